@@ -1,0 +1,32 @@
+# The model as the paper's text states it (the default profile). See shared MODEL.md.
+profile: paper
+robots: 20
+trial_length_s: 3000.0
+kilo_ticks_per_s: 32
+step_s: 0.03125                 # one kilo-tick per control/physics step
+segment_end: exact              # a D-tick motion segment lasts exactly D steps (0 allowed)
+arena_radius_m: 0.45
+body_radius_m: 0.0165
+body_offset_m: 0.0092           # body centre ahead of the axle midpoint (the reference point)
+wheel_base_m: 0.025
+straight_speed_m_per_s: 0.01
+turn_rate_deg_per_s: 45.0       # pivot on one wheel
+turn_duration: exact_angle      # turn for |theta| / turn rate
+turn_kilo_ticks_per_pi: 160     # only used by turn_duration: argos_160
+wheel_bias_mean_m_per_s: 0.00015
+wheel_bias_sd_m_per_s: 0.0027
+wheel_speed_factor_sd: 0.0      # argos multiplies wheel speeds by N(1, sd) every step
+target_radius_m: 0.015
+target_is_obstacle: false
+target_obstacle_radius_m: 0.021
+target_placement: area_uniform
+target_wall_margin_m: 0.0
+detection: proximity            # reference point within detection_range_m, checked every step
+detection_range_m: 0.03
+detection_noise_sd_m: 0.0
+beacon_period_kilo_ticks: 32
+start_placement: area_uniform   # body inside the arena, no overlap, heading U(-pi, pi)
+start_spacing_min_m: 0.0
+start_spacing_max_m: 0.0
+lmcrw_step_scale_kilo_ticks: 80
+collision_iterations: 6

@@ -1,0 +1,1 @@
+"""LMCRW and Boolean-network controllers (no ROS imports)."""

@@ -1,0 +1,130 @@
+"""Controller specifications, their registry, and the one-robot controller used by ROS nodes."""
+from __future__ import annotations
+
+import dataclasses
+from typing import ClassVar
+
+import numpy as np
+
+from kilobot_controllers import kernels as K
+from kilobot_controllers.boolean_network import BooleanNetwork
+from kilobot_sim.config import ConfigError, WorldConfig
+from kilobot_sim.rng import STREAM_CONTROLLER, stream_seed
+
+
+def timing_vector(cfg: WorldConfig) -> np.ndarray:
+    """The profile's controller timing: segment rule, turn-duration rule, LMCRW step scale."""
+    ct = np.zeros(K.CT_SIZE)
+    ct[K.CT_SEGMENT_AFTER] = cfg.segment_end == "after"
+    ct[K.CT_TURN_ARGOS] = cfg.turn_duration == "argos_160"
+    ct[K.CT_TURN_KT_PER_RAD] = cfg.kilo_ticks_per_s / cfg.turn_rate_rad_per_s
+    ct[K.CT_TURN_KT_PER_PI] = cfg.turn_kilo_ticks_per_pi
+    ct[K.CT_STEP_SCALE] = cfg.lmcrw_step_scale_kilo_ticks
+    return ct
+
+
+_NO_NETWORK = (np.zeros((1, 1), np.int32), np.zeros((1, 1), np.uint8), np.zeros(1, np.int32),
+               np.zeros((1, 1), np.int8), False)
+
+
+@dataclasses.dataclass(frozen=True)
+class LMCRWSpec:
+    """Levy-modulated correlated random walk with turn concentration rho and stability alpha."""
+
+    rho: float
+    alpha: float
+    name: ClassVar[str] = "lmcrw"
+    kind: ClassVar[int] = K.KIND_LMCRW
+
+    def __post_init__(self):
+        rho, alpha = self.rho, self.alpha
+        if isinstance(rho, bool) or not isinstance(rho, (int, float)) or not (0.0 <= rho < 1.0):
+            raise ConfigError("rho", rho, "a number with 0 <= rho < 1")
+        if isinstance(alpha, bool) or not isinstance(alpha, (int, float)) or not (0.0 < alpha <= 2.0):
+            raise ConfigError("alpha", alpha, "a number with 0 < alpha <= 2")
+        object.__setattr__(self, "rho", float(rho))
+        object.__setattr__(self, "alpha", float(alpha))
+
+    n_nodes = 0
+
+    def params(self) -> np.ndarray:
+        return np.array([self.rho, self.alpha])
+
+    def network_arrays(self):
+        return _NO_NETWORK
+
+    def describe(self) -> dict:
+        return {"controller": self.name, "rho": self.rho, "alpha": self.alpha}
+
+
+@dataclasses.dataclass(frozen=True)
+class BNSpec:
+    """A Boolean network shared by all robots; each robot starts from its own random state."""
+
+    network: BooleanNetwork
+    source: str = "file"
+    name: ClassVar[str] = "bn"
+    kind: ClassVar[int] = K.KIND_BN
+
+    @property
+    def n_nodes(self) -> int:
+        return self.network.n_nodes
+
+    def params(self) -> np.ndarray:
+        return np.zeros(2)
+
+    def network_arrays(self):
+        return self.network.compiled()
+
+    def describe(self) -> dict:
+        return {"controller": self.name, "source": self.source, **self.network.to_dict()}
+
+
+REGISTRY = {"lmcrw": LMCRWSpec, "bn": BNSpec}
+
+
+def rbn_spec(n_nodes: int, seed: int, left_fold: bool = False) -> BNSpec:
+    return BNSpec(BooleanNetwork.random(n_nodes, seed, left_fold), source=f"rbn(N={n_nodes}, seed={seed})")
+
+
+def initial_bn_state(n_nodes: int, seed: int, evaluation: int, trial: int, robot: int) -> np.ndarray:
+    """The robot's initial network state, as the batch engine draws it."""
+    out = np.zeros(n_nodes, np.uint8)
+    K.bn_init_state(out, seed, evaluation, trial, robot)
+    return out
+
+
+class RobotController:
+    """One robot's controller on the shared kernels: `mode_at(step)` gives its motor mode.
+
+    This is what a per-robot ROS node runs. Steps must be asked in order 0, 1, 2, ...
+    """
+
+    def __init__(self, spec, cfg: WorldConfig, seed: int, evaluation: int, trial: int, robot: int,
+                 initial_state: np.ndarray | None = None):
+        self.spec, self.cfg, self.robot = spec, cfg, robot
+        self.ct = timing_vector(cfg)
+        self.cf = spec.params()
+        self.inputs, self.neg, self.k, self.gates, self.left_fold = spec.network_arrays()
+        n = max(spec.n_nodes, 1)
+        self.cs = np.zeros((1, K.CS_SIZE), np.int64)
+        self.crng = np.array([stream_seed(seed, evaluation, trial, robot, STREAM_CONTROLLER)],
+                             np.uint64)
+        self.bn_state = np.zeros((1, n), np.uint8)
+        if spec.n_nodes:
+            if initial_state is None:
+                initial_state = initial_bn_state(spec.n_nodes, seed, evaluation, trial, robot)
+            self.bn_state[0] = initial_state
+        self.bn_next = np.zeros(n, np.uint8)
+        self.scratch = np.zeros(2 * n, np.uint8)
+        self.next_step = 0
+
+    def mode_at(self, step: int) -> int:
+        if step != self.next_step:
+            raise ValueError(f"expected step {self.next_step}, got {step}")
+        self.next_step += 1
+        return int(K.controller_tick(0, self.cfg.kilo_ticks_at(step), self.spec.kind, self.cf,
+                                     self.ct, self.cs, self.crng, self.bn_state, self.bn_next,
+                                     self.inputs, self.neg, self.k, self.gates, self.left_fold,
+                                     self.scratch))
+

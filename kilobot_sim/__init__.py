@@ -1,0 +1,1 @@
+"""Kilobot swarm world model, batch engine and first-passage evaluation (no ROS imports)."""

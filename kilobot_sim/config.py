@@ -1,0 +1,246 @@
+"""World profiles: flat YAML files under config/, validated where they enter.
+
+Every key carries its unit in its name. A bad key or value raises ConfigError, whose message is one
+sentence naming the key, the value and what is allowed.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+from fractions import Fraction
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import yaml
+
+PROFILES = ("paper", "argos")
+DEFAULT_PROFILE = "paper"
+PACKAGE_SHARE_NAME = "kilobot_swarm"
+
+
+class ConfigError(ValueError):
+    """A configuration value that is missing, unknown or out of its allowed range."""
+
+    def __init__(self, key: str, value: Any, allowed: str):
+        self.key, self.value, self.allowed = key, value, allowed
+        super().__init__(f"{key} = {value!r} is not allowed: {allowed}")
+
+
+def _number(lo: float | None, hi: float | None, lo_open=False, hi_open=False, integer=False):
+    parts = []
+    if lo is not None:
+        parts.append(f"{'>' if lo_open else '>='} {lo:g}")
+    if hi is not None:
+        parts.append(f"{'<' if hi_open else '<='} {hi:g}")
+    text = ("an integer" if integer else "a number") + (" " + " and ".join(parts) if parts else "")
+
+    def check(value):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            return None
+        if integer and (not float(value).is_integer()):
+            return None
+        v = float(value)
+        if not math.isfinite(v):
+            return None
+        if lo is not None and (v <= lo if lo_open else v < lo):
+            return None
+        if hi is not None and (v >= hi if hi_open else v > hi):
+            return None
+        return int(v) if integer else v
+
+    return check, text
+
+
+def _choice(*options):
+    def check(value):
+        return value if value in options else None
+
+    return check, "one of " + ", ".join(options)
+
+
+def _boolean():
+    def check(value):
+        return value if isinstance(value, bool) else None
+
+    return check, "true or false"
+
+
+SCHEMA: dict[str, tuple[Callable[[Any], Any], str]] = {
+    "profile": _choice(*PROFILES),
+    "robots": _number(1, 200, integer=True),
+    "trial_length_s": _number(0, 1e6, lo_open=True),
+    "kilo_ticks_per_s": _number(0, 1000, lo_open=True, integer=True),
+    "step_s": _number(0, 10, lo_open=True),
+    "segment_end": _choice("exact", "after"),
+    "arena_radius_m": _number(0.05, 100),
+    "body_radius_m": _number(0.001, 1),
+    "body_offset_m": _number(0, 1),
+    "wheel_base_m": _number(0.001, 1),
+    "straight_speed_m_per_s": _number(0, 1, lo_open=True),
+    "turn_rate_deg_per_s": _number(0, 3600, lo_open=True),
+    "turn_duration": _choice("exact_angle", "argos_160"),
+    "turn_kilo_ticks_per_pi": _number(0, 1e5, lo_open=True),
+    "wheel_bias_mean_m_per_s": _number(-1, 1),
+    "wheel_bias_sd_m_per_s": _number(0, 1),
+    "wheel_speed_factor_sd": _number(0, 1),
+    "target_radius_m": _number(0, 10),
+    "target_is_obstacle": _boolean(),
+    "target_obstacle_radius_m": _number(0, 10),
+    "target_placement": _choice("area_uniform", "radius_uniform"),
+    "target_wall_margin_m": _number(0, 10),
+    "detection": _choice("proximity", "beacon"),
+    "detection_range_m": _number(0, 10, lo_open=True),
+    "detection_noise_sd_m": _number(0, 10),
+    "beacon_period_kilo_ticks": _number(1, 1e6, integer=True),
+    "start_placement": _choice("area_uniform", "argos_spacing"),
+    "start_spacing_min_m": _number(0, 10),
+    "start_spacing_max_m": _number(0, 10),
+    "lmcrw_step_scale_kilo_ticks": _number(0, 1e6, lo_open=True),
+    "collision_iterations": _number(1, 100, integer=True),
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class WorldConfig:
+    """One validated profile. Field names are the YAML keys."""
+
+    profile: str
+    robots: int
+    trial_length_s: float
+    kilo_ticks_per_s: int
+    step_s: float
+    segment_end: str
+    arena_radius_m: float
+    body_radius_m: float
+    body_offset_m: float
+    wheel_base_m: float
+    straight_speed_m_per_s: float
+    turn_rate_deg_per_s: float
+    turn_duration: str
+    turn_kilo_ticks_per_pi: float
+    wheel_bias_mean_m_per_s: float
+    wheel_bias_sd_m_per_s: float
+    wheel_speed_factor_sd: float
+    target_radius_m: float
+    target_is_obstacle: bool
+    target_obstacle_radius_m: float
+    target_placement: str
+    target_wall_margin_m: float
+    detection: str
+    detection_range_m: float
+    detection_noise_sd_m: float
+    beacon_period_kilo_ticks: int
+    start_placement: str
+    start_spacing_min_m: float
+    start_spacing_max_m: float
+    lmcrw_step_scale_kilo_ticks: float
+    collision_iterations: int
+
+    # ---- derived quantities -------------------------------------------------------------------
+    @property
+    def kilo_ticks_per_step(self) -> Fraction:
+        """Exact kilo-ticks per step (1 in `paper`, 31/10 in `argos`)."""
+        return Fraction(self.kilo_ticks_per_s) * Fraction(str(self.step_s))
+
+    @property
+    def n_steps(self) -> int:
+        return int(round(self.trial_length_s / self.step_s))
+
+    @property
+    def turn_rate_rad_per_s(self) -> float:
+        return math.radians(self.turn_rate_deg_per_s)
+
+    def kilo_ticks_at(self, step: int) -> int:
+        """Kilo-tick counter after `step` steps (fraction carried)."""
+        f = self.kilo_ticks_per_step
+        return (step * f.numerator) // f.denominator
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def replace(self, **overrides: Any) -> "WorldConfig":
+        return validate_config({**self.to_dict(), **overrides}, source="override")
+
+
+def validate_config(raw: Mapping[str, Any], source: str = "config") -> WorldConfig:
+    if not isinstance(raw, Mapping):
+        raise ConfigError(source, type(raw).__name__, "a mapping of key: value")
+    unknown = sorted(set(raw) - set(SCHEMA))
+    if unknown:
+        raise ConfigError(unknown[0], raw[unknown[0]], "not a known key; known keys are "
+                          + ", ".join(SCHEMA))
+    missing = [k for k in SCHEMA if k not in raw]
+    if missing:
+        raise ConfigError(missing[0], None, "the key is required")
+    clean = {}
+    for key, (check, text) in SCHEMA.items():
+        value = check(raw[key])
+        if value is None:
+            raise ConfigError(key, raw[key], text)
+        clean[key] = value
+    cfg = WorldConfig(**clean)
+    _check_consistency(cfg)
+    return cfg
+
+
+def _check_consistency(cfg: WorldConfig) -> None:
+    if cfg.body_radius_m * 4 >= cfg.arena_radius_m:
+        raise ConfigError("arena_radius_m", cfg.arena_radius_m,
+                          f"more than 4 body radii ({4 * cfg.body_radius_m:g} m)")
+    if cfg.start_spacing_max_m < cfg.start_spacing_min_m:
+        raise ConfigError("start_spacing_max_m", cfg.start_spacing_max_m,
+                          f">= start_spacing_min_m ({cfg.start_spacing_min_m:g})")
+    if cfg.target_wall_margin_m >= cfg.arena_radius_m:
+        raise ConfigError("target_wall_margin_m", cfg.target_wall_margin_m,
+                          f"< arena_radius_m ({cfg.arena_radius_m:g})")
+    f = cfg.kilo_ticks_per_step
+    if f.denominator > 1000 or f < Fraction(1, 1000):
+        raise ConfigError("step_s", cfg.step_s,
+                          "a step of at least 1/1000 kilo-tick given as a short decimal")
+    steps = cfg.trial_length_s / cfg.step_s
+    if abs(steps - round(steps)) > 1e-6 or steps < 1:
+        raise ConfigError("trial_length_s", cfg.trial_length_s,
+                          f"a positive whole number of steps of step_s = {cfg.step_s:g} s")
+    if 2 * cfg.robots * (cfg.body_radius_m * 1.2) ** 2 > (cfg.arena_radius_m - cfg.body_radius_m) ** 2:
+        raise ConfigError("robots", cfg.robots, "few enough to fit in the arena without overlap")
+
+
+def config_dirs() -> list[Path]:
+    """Where profile YAML files are looked up: the source tree, then the installed share dir."""
+    here = Path(__file__).resolve().parent.parent / "config"
+    dirs = [here]
+    for prefix in (sys.prefix, sys.base_prefix):
+        dirs.append(Path(prefix) / "share" / PACKAGE_SHARE_NAME / "config")
+    return [d for d in dirs if d.is_dir()]
+
+
+def read_yaml(path: Path, key: str = "config file") -> Any:
+    if not path.is_file():
+        raise ConfigError(key, str(path), "an existing readable file")
+    try:
+        return yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        first = str(exc).splitlines()[0] if str(exc) else "syntax error"
+        raise ConfigError(key, str(path), f"valid YAML ({first})") from None
+
+
+def load_profile(name_or_path: str = DEFAULT_PROFILE, **overrides: Any) -> WorldConfig:
+    """Load a shipped profile by name (`paper`, `argos`) or a YAML file by path."""
+    if name_or_path in PROFILES:
+        for d in config_dirs():
+            path = d / f"{name_or_path}.yaml"
+            if path.is_file():
+                break
+        else:
+            raise ConfigError("profile", name_or_path, "a profile whose YAML file is installed")
+    elif name_or_path.endswith((".yaml", ".yml")):
+        path = Path(name_or_path)
+    else:
+        raise ConfigError("profile", name_or_path, "paper, argos or a path to a .yaml file")
+    raw = read_yaml(path, key="profile")
+    if not isinstance(raw, Mapping):
+        raise ConfigError("profile", str(path), "a YAML mapping of key: value")
+    raw = dict(raw)
+    raw.update(overrides)
+    return validate_config(raw, source=str(path))

@@ -1,0 +1,193 @@
+"""The batch engine: trials x robots simulated at once, parallel over trials.
+
+Trial k of (seed, evaluation) draws only from streams keyed by k, and each trial runs start to end
+on one thread, so its records do not depend on the batch it is in or on the thread count.
+Compiled code is cached on disk (numba cache=True): only the first run of a fresh install compiles.
+"""
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Iterable
+
+import numba
+import numpy as np
+from numba import njit, prange
+
+from kilobot_controllers import kernels as K
+from kilobot_controllers.specs import timing_vector
+from kilobot_sim import world as W
+from kilobot_sim.config import ConfigError, WorldConfig
+from kilobot_sim.rng import STREAM_CONTROLLER, STREAM_WORLD, WORLD, stream_seed
+
+MAX_TRIALS = 1_000_000
+
+
+@njit(cache=True, error_model="numpy")
+def run_trial(wp, wi, seed, evaluation, trial, kind, cf, ct, inputs, neg, k, gates, left_fold,
+              n_nodes, init_states, use_init, found, pose, target):
+    """Simulate one trial; write first-passage steps (-1 = censored), final poses and target."""
+    n = wi[W.WI_ROBOTS]
+    rng = np.empty(1, np.uint64)
+    rng[0] = stream_seed(seed, evaluation, trial, WORLD, STREAM_WORLD)
+    x, y, c, s = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    W.place_trial(wp, wi, rng, x, y, c, s, target)
+    bias = np.empty((n, 2))
+    W.draw_biases(wp, rng, bias)
+
+    cs = np.zeros((n, K.CS_SIZE), np.int64)
+    crng = np.empty(n, np.uint64)
+    nn = max(n_nodes, 1)
+    bn_state = np.zeros((n, nn), np.uint8)
+    for r in range(n):
+        crng[r] = stream_seed(seed, evaluation, trial, r, STREAM_CONTROLLER)
+        if n_nodes > 0:
+            if use_init:
+                bn_state[r, :] = init_states[r, :]
+            else:
+                K.bn_init_state(bn_state[r], seed, evaluation, trial, r)
+    bn_next = np.zeros(nn, np.uint8)
+    scratch = np.zeros(2 * nn, np.uint8)
+
+    modes = np.zeros(n, np.int64)
+    last_modes = np.full(n, -1, np.int64)
+    seg = np.zeros((n, W.SEG_SIZE))
+    bx, by, stamp = np.empty(n), np.empty(n), np.zeros(n, np.int64)
+    pairs = np.zeros((max(n * (n - 1) // 2, 1), 2), np.int64)
+    anchor = np.zeros((n, 2))
+    npairs = np.full(1, -1, np.int64)
+    beacon = np.zeros(1, np.int64)
+    found[:] = -1
+    for step in range(wi[W.WI_STEPS]):
+        kt = W.kilo_ticks(step, wi)
+        for r in range(n):
+            if kt < cs[r, K.CS_DUE]:
+                continue  # mid-segment: the mode cannot change
+            modes[r] = K.controller_tick(r, kt, kind, cf, ct, cs, crng, bn_state, bn_next, inputs,
+                                         neg, k, gates, left_fold, scratch)
+        W.step_world(wp, wi, rng, modes, last_modes, bias, seg, target, x, y, c, s, bx, by, stamp,
+                     pairs, anchor, npairs)
+        W.detect(wp, wi, step + 1, rng, target, x, y, found, beacon)
+    for r in range(n):
+        pose[r, 0] = x[r]
+        pose[r, 1] = y[r]
+        pose[r, 2] = np.arctan2(s[r], c[r])
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def run_batch(wp, wi, seed, evaluation, trials, kind, cf, ct, inputs, neg, k, gates, left_fold,
+              n_nodes, init_states, use_init, found, poses, targets):
+    for b in prange(trials.shape[0]):
+        run_trial(wp, wi, seed, evaluation, trials[b], kind, cf, ct, inputs, neg, k, gates,
+                  left_fold, n_nodes, init_states, use_init, found[b], poses[b], targets[b])
+
+
+@dataclasses.dataclass
+class TrialRecords:
+    """First passage records of a batch of trials, axis order (trials, robots)."""
+
+    trials: np.ndarray  # (S,) trial indices
+    first_passage_steps: np.ndarray  # (S, R) int64, -1 = not found (censored at T)
+    final_poses: np.ndarray  # (S, R, 3) x, y, heading
+    targets: np.ndarray  # (S, 2)
+    step_s: float
+    n_steps: int
+    kilo_ticks_per_step: tuple[int, int]
+
+    @property
+    def found(self) -> np.ndarray:
+        return self.first_passage_steps >= 0
+
+    @property
+    def trial_length_s(self) -> float:
+        return self.n_steps * self.step_s
+
+    def first_passage_s(self) -> np.ndarray:
+        """Simulated seconds; censored entries hold T."""
+        steps = np.where(self.found, self.first_passage_steps, self.n_steps)
+        return steps * self.step_s
+
+    def first_passage_kilo_ticks(self) -> np.ndarray:
+        num, den = self.kilo_ticks_per_step
+        steps = np.where(self.found, self.first_passage_steps, self.n_steps)
+        return (steps * num) // den
+
+    @staticmethod
+    def concatenate(parts: list["TrialRecords"]) -> "TrialRecords":
+        first = parts[0]
+        return TrialRecords(
+            trials=np.concatenate([p.trials for p in parts]),
+            first_passage_steps=np.concatenate([p.first_passage_steps for p in parts]),
+            final_poses=np.concatenate([p.final_poses for p in parts]),
+            targets=np.concatenate([p.targets for p in parts]),
+            step_s=first.step_s, n_steps=first.n_steps,
+            kilo_ticks_per_step=first.kilo_ticks_per_step)
+
+
+def _check_int(key: str, value, lo: int, hi: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not lo <= value <= hi:
+        raise ConfigError(key, value, f"an integer from {lo} to {hi}")
+    return int(value)
+
+
+def simulate(cfg: WorldConfig, spec, seed: int, trials: Iterable[int] | int, evaluation: int = 0,
+             initial_states: np.ndarray | None = None) -> TrialRecords:
+    """Run the given trials (indices, or a count meaning 0..n-1) of (seed, evaluation).
+
+    initial_states (robots, N) fixes every robot's initial network state for all trials (the GA
+    uses this); by default each robot of each trial draws its own.
+    """
+    seed = _check_int("seed", seed, 0, 2**63 - 1)
+    evaluation = _check_int("evaluation", evaluation, 0, 2**63 - 1)
+    if isinstance(trials, (int, np.integer)) and not isinstance(trials, bool):
+        _check_int("trials", trials, 1, MAX_TRIALS)
+        trials = np.arange(int(trials), dtype=np.int64)
+    trials = np.asarray(list(trials) if not isinstance(trials, np.ndarray) else trials, np.int64)
+    if trials.ndim != 1 or trials.size == 0 or (trials < 0).any():
+        raise ConfigError("trials", trials.tolist()[:5], "a non-empty list of trial indices >= 0")
+    n_robots = cfg.robots
+    n_nodes = spec.n_nodes
+    if initial_states is not None:
+        initial_states = np.asarray(initial_states, np.uint8)
+        expected = (n_robots, n_nodes)
+        if initial_states.shape != expected:
+            raise ConfigError("initial_states", f"shape {initial_states.shape}",
+                              f"expected shape {expected} (robots, nodes)")
+        use_init = True
+    else:
+        initial_states = np.zeros((n_robots, max(n_nodes, 1)), np.uint8)
+        use_init = False
+    wp, wi = W.pack_world(cfg)
+    inputs, neg, k, gates, left_fold = spec.network_arrays()
+    found = np.empty((trials.size, n_robots), np.int64)
+    poses = np.empty((trials.size, n_robots, 3))
+    targets = np.empty((trials.size, 2))
+    run_batch(wp, wi, seed, evaluation, trials, spec.kind, spec.params(), timing_vector(cfg),
+              inputs, neg, k, gates, left_fold, n_nodes, initial_states, use_init, found, poses,
+              targets)
+    f = cfg.kilo_ticks_per_step
+    return TrialRecords(trials, found, poses, targets, cfg.step_s, cfg.n_steps,
+                        (f.numerator, f.denominator))
+
+
+def simulate_chunked(cfg: WorldConfig, spec, seed: int, trials: int, evaluation: int = 0,
+                     chunk: int | None = None, progress=None, initial_states=None) -> TrialRecords:
+    """simulate() in chunks of trials, calling progress(n_done) after each (same records)."""
+    chunk = chunk or max(4 * numba.get_num_threads(), 8)
+    parts = []
+    for start in range(0, trials, chunk):
+        idx = np.arange(start, min(start + chunk, trials), dtype=np.int64)
+        parts.append(simulate(cfg, spec, seed, idx, evaluation, initial_states))
+        if progress is not None:
+            progress(idx.size)
+    return TrialRecords.concatenate(parts)
+
+
+def warm_up(cfg: WorldConfig, spec) -> float:
+    """Compile (or load from cache) the kernels on a one-step world; return the seconds it took."""
+    t0 = time.perf_counter()
+    simulate(cfg.replace(trial_length_s=cfg.step_s), spec, 0, 1)
+    return time.perf_counter() - t0
+
+
+__all__ = ["TrialRecords", "simulate", "simulate_chunked", "warm_up"]

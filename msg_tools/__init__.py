@@ -1,0 +1,1 @@
+"""The ROS contract: topic and service names, message types, QoS, units and conversions."""
