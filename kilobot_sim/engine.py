@@ -27,13 +27,18 @@ MAX_TRIALS = 1_000_000
 def run_trial(wp, wi, seed, evaluation, trial, kind, cf, ct, inputs, neg, k, gates, left_fold,
               n_nodes, init_states, use_init, found, pose, target):
     """Simulate one trial; write first-passage steps (-1 = censored), final poses and target."""
+    # thread-local copies: arrays shared between threads would bounce their reference counts
+    wp, wi, cf, ct = wp.copy(), wi.copy(), cf.copy(), ct.copy()
+    inputs, neg, k, gates = inputs.copy(), neg.copy(), k.copy(), gates.copy()
     n = wi[W.WI_ROBOTS]
     rng = np.empty(1, np.uint64)
     rng[0] = stream_seed(seed, evaluation, trial, WORLD, STREAM_WORLD)
-    x, y, c, s = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-    W.place_trial(wp, wi, rng, x, y, c, s, target)
-    bias = np.empty((n, 2))
-    W.draw_biases(wp, rng, bias)
+    tgt = np.zeros(2)
+    fs = np.zeros((n, W.F_SIZE))
+    ist = np.zeros((n, W.I_SIZE), np.int64)
+    pairs = np.zeros((max(n * (n - 1) // 2, 1), 2), np.int64)
+    tc = np.zeros(W.T_SIZE, np.int64)
+    W.init_trial(wp, wi, rng, tgt, fs, ist, tc)
 
     cs = np.zeros((n, K.CS_SIZE), np.int64)
     crng = np.empty(n, np.uint64)
@@ -49,29 +54,11 @@ def run_trial(wp, wi, seed, evaluation, trial, kind, cf, ct, inputs, neg, k, gat
     bn_next = np.zeros(nn, np.uint8)
     scratch = np.zeros(2 * nn, np.uint8)
 
-    modes = np.zeros(n, np.int64)
-    last_modes = np.full(n, -1, np.int64)
-    seg = np.zeros((n, W.SEG_SIZE))
-    bx, by, stamp = np.empty(n), np.empty(n), np.zeros(n, np.int64)
-    pairs = np.zeros((max(n * (n - 1) // 2, 1), 2), np.int64)
-    anchor = np.zeros((n, 2))
-    npairs = np.full(1, -1, np.int64)
-    beacon = np.zeros(1, np.int64)
-    found[:] = -1
-    for step in range(wi[W.WI_STEPS]):
-        kt = W.kilo_ticks(step, wi)
-        for r in range(n):
-            if kt < cs[r, K.CS_DUE]:
-                continue  # mid-segment: the mode cannot change
-            modes[r] = K.controller_tick(r, kt, kind, cf, ct, cs, crng, bn_state, bn_next, inputs,
-                                         neg, k, gates, left_fold, scratch)
-        W.step_world(wp, wi, rng, modes, last_modes, bias, seg, target, x, y, c, s, bx, by, stamp,
-                     pairs, anchor, npairs)
-        W.detect(wp, wi, step + 1, rng, target, x, y, found, beacon)
-    for r in range(n):
-        pose[r, 0] = x[r]
-        pose[r, 1] = y[r]
-        pose[r, 2] = np.arctan2(s[r], c[r])
+    W.advance(wp, wi, rng, tgt, fs, ist, pairs, tc, wi[W.WI_STEPS], False, kind, cf, ct, cs, crng,
+              bn_state, bn_next, inputs, neg, k, gates, left_fold, scratch)
+    target[:] = tgt
+    found[:] = ist[:, W.I_FOUND]
+    W.write_poses(fs, pose)
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
@@ -162,9 +149,13 @@ def simulate(cfg: WorldConfig, spec, seed: int, trials: Iterable[int] | int, eva
     found = np.empty((trials.size, n_robots), np.int64)
     poses = np.empty((trials.size, n_robots, 3))
     targets = np.empty((trials.size, 2))
-    run_batch(wp, wi, seed, evaluation, trials, spec.kind, spec.params(), timing_vector(cfg),
-              inputs, neg, k, gates, left_fold, n_nodes, initial_states, use_init, found, poses,
-              targets)
+    previous = numba.set_parallel_chunksize(1)  # trials differ in cost: hand them out one by one
+    try:
+        run_batch(wp, wi, seed, evaluation, trials, spec.kind, spec.params(), timing_vector(cfg),
+                  inputs, neg, k, gates, left_fold, n_nodes, initial_states, use_init, found,
+                  poses, targets)
+    finally:
+        numba.set_parallel_chunksize(previous)
     f = cfg.kilo_ticks_per_step
     return TrialRecords(trials, found, poses, targets, cfg.step_s, cfg.n_steps,
                         (f.numerator, f.denominator))

@@ -12,7 +12,7 @@ import math
 import numpy as np
 from numba import njit
 
-from kilobot_controllers.kernels import LEFT, RIGHT, STOP, STRAIGHT
+from kilobot_controllers.kernels import CS_DUE, LEFT, RIGHT, STOP, STRAIGHT, controller_tick
 from kilobot_sim.config import WorldConfig
 from kilobot_sim.rng import normal, uniform
 
@@ -22,8 +22,6 @@ from kilobot_sim.rng import normal, uniform
 (WI_ROBOTS, WI_STEPS, WI_KT_NUM, WI_KT_DEN, WI_TARGET_OBST, WI_TARGET_PLACE, WI_DETECT,
  WI_BEACON_PERIOD, WI_START_PLACE, WI_COLL_ITERS, WI_SIZE) = range(11)
 
-# segment cache columns: rotation per step (cos, sin), half rotation (cos, sin), chord length
-SEG_COS, SEG_SIN, SEG_HCOS, SEG_HSIN, SEG_CHORD, SEG_SIZE = range(6)
 
 MAX_PLACEMENT_TRIES = 100_000
 
@@ -61,8 +59,9 @@ def pack_world(cfg: WorldConfig):
 
 
 @njit(cache=True, error_model="numpy")
-def kilo_ticks(step, wi):
-    return (step * wi[WI_KT_NUM]) // wi[WI_KT_DEN]
+def kilo_ticks(step, num, den):
+    """Kilo-tick counter after `step` steps of num/den kilo-ticks each (fraction carried)."""
+    return (step * num) // den
 
 
 # ---- placement ----------------------------------------------------------------------------------
@@ -141,66 +140,67 @@ def draw_biases(wp, rng, bias):
 
 # ---- motion -------------------------------------------------------------------------------------
 @njit(cache=True, error_model="numpy")
-def wheel_speeds(wp, mode, bl, br):
+def wheel_speeds(mode, bl, br, v, turn_v):
     """Commanded wheel speeds plus the bias, which acts whenever any wheel is on."""
     if mode == STRAIGHT:
-        return wp[WP_V] + bl, wp[WP_V] + br
+        return v + bl, v + br
     if mode == LEFT:  # anticlockwise: the right wheel drives, the left one is off
-        return bl, wp[WP_TURN_V] + br
+        return bl, turn_v + br
     if mode == RIGHT:
-        return wp[WP_TURN_V] + bl, br
+        return turn_v + bl, br
     return 0.0, 0.0
 
 
+# ---- the trial state and its step ---------------------------------------------------------------
+# A trial's state lives in a few arrays so the step loop runs inside one kernel call (numba
+# reference-counts every array argument of a call; few arrays and few calls keep that off the
+# hot path):
+#   fs[r, F_*]  float64 per robot: pose, body centre, motion constants, wheel bias, Verlet anchor
+#   ist[r, I_*] int64 per robot: motor mode, last mode, contact bookkeeping, first passage step
+#   tc[T_*]     int64 per trial: steps done, candidate-pair count, last beacon kilo-tick
+(F_X, F_Y, F_C, F_S, F_BX, F_BY, F_RCOS, F_RSIN, F_HCOS, F_HSIN, F_CHORD, F_BIAS_L, F_BIAS_R,
+ F_ANCHOR_X, F_ANCHOR_Y, F_SIZE) = range(16)
+I_MODE, I_LAST_MODE, I_STAMP, I_PINNED, I_FOUND, I_SIZE = range(6)
+T_STEP, T_NPAIRS, T_BEACON_KT, T_SIZE = range(4)
+
+#: Verlet skin: the candidate pair list holds every pair closer than a diameter plus this margin,
+#: and is rebuilt as soon as any body has moved half of it since the last build.
+SKIN_M = 0.05
+
+
 @njit(cache=True, error_model="numpy")
-def segment_motion(wp, vl, vr, seg, i):
-    """Exact differential-drive motion over one step: rotation by w*dt and the chord travelled."""
-    dt = wp[WP_DT]
-    v = 0.5 * (vl + vr)
-    half = 0.5 * (vr - vl) / wp[WP_WHEEL_BASE] * dt
+def init_trial(wp, wi, rng, target, fs, ist, tc):
+    """Place target and robots and draw the wheel biases from the trial's world stream."""
+    n = fs.shape[0]
+    x, y, c, s = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    place_trial(wp, wi, rng, x, y, c, s, target)
+    bias = np.empty((n, 2))
+    draw_biases(wp, rng, bias)
+    fs[:, :] = 0.0
+    for i in range(n):
+        fs[i, F_X], fs[i, F_Y], fs[i, F_C], fs[i, F_S] = x[i], y[i], c[i], s[i]
+        fs[i, F_BIAS_L], fs[i, F_BIAS_R] = bias[i, 0], bias[i, 1]
+        ist[i, I_MODE] = STOP
+        ist[i, I_LAST_MODE] = -1
+        ist[i, I_STAMP] = 0
+        ist[i, I_PINNED] = 0
+        ist[i, I_FOUND] = -1
+    tc[T_STEP] = 0
+    tc[T_NPAIRS] = -1
+    tc[T_BEACON_KT] = 0
+
+
+@njit(cache=True, error_model="numpy")
+def motion_constants(vl, vr, dt, base):
+    """Exact differential-drive motion over one step with these wheel speeds: the rotation by
+    w*dt (cos, sin), half of it (cos, sin) and the chord travelled by the reference point."""
+    half = 0.5 * (vr - vl) / base * dt
     if abs(half) < 1e-6:
         sinc = 1.0 - half * half / 6.0
     else:
         sinc = np.sin(half) / half
-    seg[i, SEG_COS], seg[i, SEG_SIN] = np.cos(2.0 * half), np.sin(2.0 * half)
-    seg[i, SEG_HCOS], seg[i, SEG_HSIN] = np.cos(half), np.sin(half)
-    seg[i, SEG_CHORD] = v * dt * sinc
-
-
-@njit(cache=True, error_model="numpy")
-def move_robots(wp, rng, modes, last_modes, bias, seg, x, y, c, s):
-    """Integrate every robot over one step. Segment constants are recomputed on a mode change
-    (or every step when the profile jitters wheel speeds)."""
-    jitter = wp[WP_FACTOR_SD]
-    for i in range(x.shape[0]):
-        m = modes[i]
-        if jitter > 0.0:
-            vl, vr = wheel_speeds(wp, m, bias[i, 0], bias[i, 1])
-            vl *= 1.0 + jitter * normal(rng, 0)
-            vr *= 1.0 + jitter * normal(rng, 0)
-            segment_motion(wp, vl, vr, seg, i)
-        elif m != last_modes[i]:
-            vl, vr = wheel_speeds(wp, m, bias[i, 0], bias[i, 1])
-            segment_motion(wp, vl, vr, seg, i)
-        last_modes[i] = m
-        if m == STOP:
-            continue
-        ci, si = c[i], s[i]
-        hc, hs, chord = seg[i, SEG_HCOS], seg[i, SEG_HSIN], seg[i, SEG_CHORD]
-        x[i] += chord * (ci * hc - si * hs)
-        y[i] += chord * (si * hc + ci * hs)
-        rc, rs = seg[i, SEG_COS], seg[i, SEG_SIN]
-        nc = ci * rc - si * rs
-        ns = si * rc + ci * rs
-        # keep the heading a unit vector (rounding drift over 10^5 rotations)
-        norm = 1.5 - 0.5 * (nc * nc + ns * ns)
-        c[i], s[i] = nc * norm, ns * norm
-
-
-# ---- collisions ---------------------------------------------------------------------------------
-#: Verlet skin: the candidate pair list holds every pair closer than a diameter plus this margin,
-#: and is rebuilt as soon as any body has moved half of it since the last build.
-SKIN_M = 0.01
+    return (np.cos(2.0 * half), np.sin(2.0 * half), np.cos(half), np.sin(half),
+            0.5 * (vl + vr) * dt * sinc)
 
 
 @njit(cache=True, error_model="numpy")
@@ -233,14 +233,14 @@ def _contain(bxi, byi, tx, ty, obstacle, reach, wall):
 
 
 @njit(cache=True, error_model="numpy")
-def _rebuild_pairs(bx, by, reach, pairs, anchor):
-    n = bx.shape[0]
+def _rebuild_pairs(fs, reach, pairs):
+    n = fs.shape[0]
     count = 0
     for i in range(n):
-        anchor[i, 0], anchor[i, 1] = bx[i], by[i]
+        fs[i, F_ANCHOR_X], fs[i, F_ANCHOR_Y] = fs[i, F_BX], fs[i, F_BY]
     for i in range(n - 1):
         for j in range(i + 1, n):
-            dx, dy = bx[j] - bx[i], by[j] - by[i]
+            dx, dy = fs[j, F_BX] - fs[i, F_BX], fs[j, F_BY] - fs[i, F_BY]
             if dx * dx + dy * dy < reach * reach:
                 pairs[count, 0], pairs[count, 1] = i, j
                 count += 1
@@ -248,160 +248,232 @@ def _rebuild_pairs(bx, by, reach, pairs, anchor):
 
 
 @njit(cache=True, error_model="numpy")
-def resolve_collisions(wp, wi, target, x, y, c, s, bx, by, stamp, pairs, anchor, npairs):
-    """Project bodies apart (robots share the correction), out of the target obstacle and back
-    inside the wall, by Gauss-Seidel passes over a Verlet list of candidate pairs.
+def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf, ct, cs, crng,
+            bn_state, bn_next, inputs, neg, k, gates, left_fold, scratch):
+    """Advance the trial by up to n_steps steps (never past its end).
 
-    Every body is first contained; the first pass then checks every candidate pair, later passes
-    only pairs with a body moved since. Each correction is followed by containment, so no robot
-    ever ends a step outside the arena. npairs[0] < 0 forces a rebuild of the pair list.
+    Each step: (1) controllers give a motor mode per robot, unless `external`, where the caller
+    has put the modes in ist[:, I_MODE] (the ROS lockstep); (2) motion; (3) contacts;
+    (4) detection of the target.
+
+    Motion is exact differential drive over the step; its constants are recomputed on a mode
+    change (or every step when the profile jitters wheel speeds).
+
+    Contacts are resolved by projection, in Gauss-Seidel passes over a Verlet list of candidate
+    pairs: every body is first kept inside the wall (and out of an obstacle target); the first
+    pass checks every candidate pair, later passes only pairs with a body moved since. Two
+    bodies share a correction, except that a body held by the wall or the target gives way to
+    none (the other takes it all), so a robot pushing along the wall slides rather than shoves.
+    Each correction is followed by containment, so no robot ever ends a step outside the arena.
     """
+    n = fs.shape[0]
+    jitter = wp[WP_FACTOR_SD]
     rb = wp[WP_BODY_R]
     off = wp[WP_BODY_OFF]
     diam = 2.0 * rb
     diam2 = diam * diam
     wall = wp[WP_ARENA_R] - rb
+    wall2 = wall * wall
     obstacle = wi[WI_TARGET_OBST] != 0
     reach = rb + wp[WP_OBST_R]
-    tx, ty = target[0], target[1]
-    n = x.shape[0]
-    half_skin2 = 0.25 * SKIN_M * SKIN_M
-    wall2 = wall * wall
     reach2 = reach * reach
-    rebuild = npairs[0] < 0
-    any_moved = False
-    # stamp[i] = the last pass that moved body i (0 = not moved in this step)
-    for i in range(n):
-        bxi = x[i] + off * c[i]
-        byi = y[i] + off * s[i]
-        stamp[i] = 0
-        outside = bxi * bxi + byi * byi > wall2
-        if obstacle:
-            outside |= (bxi - tx) ** 2 + (byi - ty) ** 2 < reach2
-        if outside:
-            bxi, byi = _contain(bxi, byi, tx, ty, obstacle, reach, wall)
-            stamp[i] = 1
-            any_moved = True
-        bx[i] = bxi
-        by[i] = byi
-        dx, dy = bxi - anchor[i, 0], byi - anchor[i, 1]
-        rebuild |= dx * dx + dy * dy > half_skin2
-    if rebuild:
-        npairs[0] = _rebuild_pairs(bx, by, diam + SKIN_M, pairs, anchor)
-    m = npairs[0]
-    p = 1
-    while p <= wi[WI_COLL_ITERS] and (any_moved or p == 1):
+    tx, ty = target[0], target[1]
+    half_skin2 = 0.25 * SKIN_M * SKIN_M
+    beacon = wi[WI_DETECT] != 0
+    det2 = wp[WP_DET_RANGE] * wp[WP_DET_RANGE]
+    iterations = wi[WI_COLL_ITERS]
+    kt_num, kt_den = wi[WI_KT_NUM], wi[WI_KT_DEN]
+    v, turn_v, dt, base = wp[WP_V], wp[WP_TURN_V], wp[WP_DT], wp[WP_WHEEL_BASE]
+    for _ in range(n_steps):
+        step = tc[T_STEP]
+        if step >= wi[WI_STEPS]:
+            break
+        kt = kilo_ticks(step, kt_num, kt_den)
+        # (1) controllers: a robot mid-segment keeps its mode
+        if not external:
+            for r in range(n):
+                if kt >= cs[r, CS_DUE]:
+                    ist[r, I_MODE] = controller_tick(r, kt, kind, cf, ct, cs, crng, bn_state,
+                                                     bn_next, inputs, neg, k, gates, left_fold,
+                                                     scratch)
+        # (2) motion, and (3a) containment of each body
+        far = -1.0 if tc[T_NPAIRS] < 0 else 0.0
         any_moved = False
-        for q in range(m):
-            i, j = pairs[q, 0], pairs[q, 1]
-            if p > 1 and stamp[i] < p - 1 and stamp[j] < p - 1:
-                continue  # neither body moved since this pair was last checked
-            dx, dy = bx[j] - bx[i], by[j] - by[i]
-            if dx * dx + dy * dy < diam2:
-                px, py = _separation(dx, dy, diam)
-                bx[i], by[i] = _contain(bx[i] - px, by[i] - py, tx, ty, obstacle, reach, wall)
-                bx[j], by[j] = _contain(bx[j] + px, by[j] + py, tx, ty, obstacle, reach, wall)
-                stamp[i] = p
-                stamp[j] = p
+        for i in range(n):
+            m = ist[i, I_MODE]
+            if jitter > 0.0:
+                vl, vr = wheel_speeds(m, fs[i, F_BIAS_L], fs[i, F_BIAS_R], v, turn_v)
+                vl *= 1.0 + jitter * normal(rng, 0)
+                vr *= 1.0 + jitter * normal(rng, 0)
+                (fs[i, F_RCOS], fs[i, F_RSIN], fs[i, F_HCOS], fs[i, F_HSIN],
+                 fs[i, F_CHORD]) = motion_constants(vl, vr, dt, base)
+            elif m != ist[i, I_LAST_MODE]:
+                vl, vr = wheel_speeds(m, fs[i, F_BIAS_L], fs[i, F_BIAS_R], v, turn_v)
+                (fs[i, F_RCOS], fs[i, F_RSIN], fs[i, F_HCOS], fs[i, F_HSIN],
+                 fs[i, F_CHORD]) = motion_constants(vl, vr, dt, base)
+            ist[i, I_LAST_MODE] = m
+            ci, si = fs[i, F_C], fs[i, F_S]
+            if m != STOP:
+                chord, hc, hs = fs[i, F_CHORD], fs[i, F_HCOS], fs[i, F_HSIN]
+                fs[i, F_X] += chord * (ci * hc - si * hs)
+                fs[i, F_Y] += chord * (si * hc + ci * hs)
+                rc, rs = fs[i, F_RCOS], fs[i, F_RSIN]
+                nc = ci * rc - si * rs
+                ns = si * rc + ci * rs
+                # keep the heading a unit vector (rounding drift over 10^5 rotations)
+                norm = 1.5 - 0.5 * (nc * nc + ns * ns)
+                ci, si = nc * norm, ns * norm
+                fs[i, F_C], fs[i, F_S] = ci, si
+            bxi = fs[i, F_X] + off * ci
+            byi = fs[i, F_Y] + off * si
+            held = bxi * bxi + byi * byi > wall2
+            if obstacle:
+                held |= (bxi - tx) * (bxi - tx) + (byi - ty) * (byi - ty) < reach2
+            ist[i, I_STAMP] = 0
+            if held:
+                bxi, byi = _contain(bxi, byi, tx, ty, obstacle, reach, wall)
+                ist[i, I_STAMP] = 1
                 any_moved = True
-        p += 1
-    for i in range(n):
-        if stamp[i] > 0:
-            x[i] = bx[i] - off * c[i]
-            y[i] = by[i] - off * s[i]
+            ist[i, I_PINNED] = held
+            fs[i, F_BX], fs[i, F_BY] = bxi, byi
+            if far >= 0.0:
+                dx, dy = bxi - fs[i, F_ANCHOR_X], byi - fs[i, F_ANCHOR_Y]
+                far = max(far, dx * dx + dy * dy)
+        # (3b) pairwise contacts
+        if far < 0.0 or far > half_skin2:
+            tc[T_NPAIRS] = _rebuild_pairs(fs, diam + SKIN_M, pairs)
+        m_pairs = tc[T_NPAIRS]
+        p = 1
+        while p <= iterations and (any_moved or p == 1):
+            any_moved = False
+            for q in range(m_pairs):
+                i, j = pairs[q, 0], pairs[q, 1]
+                if p > 1 and ist[i, I_STAMP] < p - 1 and ist[j, I_STAMP] < p - 1:
+                    continue  # neither body moved since this pair was last checked
+                dx, dy = fs[j, F_BX] - fs[i, F_BX], fs[j, F_BY] - fs[i, F_BY]
+                if dx * dx + dy * dy < diam2:
+                    px, py = _separation(dx, dy, diam)
+                    share_i = 1.0
+                    if ist[i, I_PINNED] != ist[j, I_PINNED]:
+                        share_i = 0.0 if ist[i, I_PINNED] else 2.0
+                    ux, uy = fs[i, F_BX] - share_i * px, fs[i, F_BY] - share_i * py
+                    vx, vy = fs[j, F_BX] + (2.0 - share_i) * px, fs[j, F_BY] + (2.0 - share_i) * py
+                    fs[i, F_BX], fs[i, F_BY] = _contain(ux, uy, tx, ty, obstacle, reach, wall)
+                    fs[j, F_BX], fs[j, F_BY] = _contain(vx, vy, tx, ty, obstacle, reach, wall)
+                    if fs[i, F_BX] != ux or fs[i, F_BY] != uy:
+                        ist[i, I_PINNED] = 1
+                    if fs[j, F_BX] != vx or fs[j, F_BY] != vy:
+                        ist[j, I_PINNED] = 1
+                    ist[i, I_STAMP] = p
+                    ist[j, I_STAMP] = p
+                    any_moved = True
+            p += 1
+        for i in range(n):
+            if ist[i, I_STAMP] > 0:
+                fs[i, F_X] = fs[i, F_BX] - off * fs[i, F_C]
+                fs[i, F_Y] = fs[i, F_BY] - off * fs[i, F_S]
+        # (4) detection, after the step
+        done = step + 1
+        tc[T_STEP] = done
+        if not beacon:
+            for i in range(n):
+                if ist[i, I_FOUND] < 0:
+                    dx, dy = fs[i, F_X] - tx, fs[i, F_Y] - ty
+                    if dx * dx + dy * dy <= det2:
+                        ist[i, I_FOUND] = done
+        else:
+            kt_done = kilo_ticks(done, kt_num, kt_den)
+            if kt_done > tc[T_BEACON_KT] + wi[WI_BEACON_PERIOD]:
+                # the target transmits; each robot hears it if its noisy distance is in range
+                tc[T_BEACON_KT] = kt_done
+                for i in range(n):
+                    dx, dy = fs[i, F_X] - tx, fs[i, F_Y] - ty
+                    noisy = np.sqrt(dx * dx + dy * dy) + wp[WP_DET_NOISE] * normal(rng, 0)
+                    if ist[i, I_FOUND] < 0 and noisy <= wp[WP_DET_RANGE]:
+                        ist[i, I_FOUND] = done
 
 
-@njit(cache=True, error_model="numpy")
-def step_world(wp, wi, rng, modes, last_modes, bias, seg, target, x, y, c, s, bx, by, stamp, pairs,
-               anchor, npairs):
-    """One physics step: move every robot, then resolve contacts."""
-    move_robots(wp, rng, modes, last_modes, bias, seg, x, y, c, s)
-    resolve_collisions(wp, wi, target, x, y, c, s, bx, by, stamp, pairs, anchor, npairs)
+def new_trial_arrays(n_robots: int):
+    """(rng, target, fs, ist, pairs, tc) for one trial of n_robots."""
+    return (np.zeros(1, np.uint64), np.zeros(2), np.zeros((n_robots, F_SIZE)),
+            np.zeros((n_robots, I_SIZE), np.int64),
+            np.zeros((max(n_robots * (n_robots - 1) // 2, 1), 2), np.int64),
+            np.zeros(T_SIZE, np.int64))
 
 
-class CollisionScratch:
-    """Work arrays of resolve_collisions for one trial."""
-
-    def __init__(self, n: int):
-        self.bx, self.by = np.zeros(n), np.zeros(n)
-        self.stamp = np.zeros(n, np.int64)
-        self.pairs = np.zeros((max(n * (n - 1) // 2, 1), 2), np.int64)
-        self.anchor = np.zeros((n, 2))
-        self.npairs = np.full(1, -1, np.int64)
-
-    def arrays(self):
-        return (self.bx, self.by, self.stamp, self.pairs, self.anchor, self.npairs)
+_NO_CONTROLLER = None
 
 
-# ---- detection ----------------------------------------------------------------------------------
-@njit(cache=True, error_model="numpy")
-def detect(wp, wi, step_done, rng, target, x, y, found, beacon):
-    """Record first passages after `step_done` steps. `beacon[0]` is the kilo-tick of the target's
-    last transmission (beacon profile only)."""
-    if wi[WI_DETECT] == 0:
-        r2 = wp[WP_DET_RANGE] ** 2
-        for i in range(x.shape[0]):
-            if found[i] < 0:
-                dx, dy = x[i] - target[0], y[i] - target[1]
-                if dx * dx + dy * dy <= r2:
-                    found[i] = step_done
-        return
-    kt = kilo_ticks(step_done, wi)
-    if kt <= beacon[0] + wi[WI_BEACON_PERIOD]:
-        return
-    beacon[0] = kt
-    for i in range(x.shape[0]):
-        dist = np.sqrt((x[i] - target[0]) ** 2 + (y[i] - target[1]) ** 2)
-        noisy = dist + wp[WP_DET_NOISE] * normal(rng, 0)
-        if found[i] < 0 and noisy <= wp[WP_DET_RANGE]:
-            found[i] = step_done
+def _no_controller():
+    global _NO_CONTROLLER
+    if _NO_CONTROLLER is None:
+        _NO_CONTROLLER = (0, np.zeros(2), np.zeros(5), np.zeros((1, 4), np.int64),
+                          np.zeros(1, np.uint64), np.zeros((1, 1), np.uint8),
+                          np.zeros(1, np.uint8), np.zeros((1, 1), np.int32),
+                          np.zeros((1, 1), np.uint8), np.zeros(1, np.int32),
+                          np.zeros((1, 1), np.int8), False, np.zeros(2, np.uint8))
+    return _NO_CONTROLLER
 
 
 class TrialWorld:
-    """One trial's world state, stepped from Python (the simulator node's lockstep mode).
+    """One trial's world, stepped from Python with externally given motor modes.
 
-    It calls the same kernels, in the same order, as the batch engine's inner loop.
+    This is the simulator node's lockstep mode. It runs the batch engine's own kernel, one step
+    per call, so the same seed gives the same trajectories and first passage times.
     """
 
     def __init__(self, cfg: WorldConfig, seed: int, evaluation: int, trial: int):
-        from kilobot_sim.rng import STREAM_WORLD, WORLD, new_stream
+        from kilobot_sim.rng import STREAM_WORLD, WORLD, stream_seed
 
         self.cfg = cfg
         self.wp, self.wi = pack_world(cfg)
-        n = cfg.robots
-        self.rng = new_stream(seed, evaluation, trial, WORLD, STREAM_WORLD)
-        self.x, self.y, self.c, self.s = (np.zeros(n) for _ in range(4))
-        self.target = np.zeros(2)
-        self.bias = np.zeros((n, 2))
-        place_trial(self.wp, self.wi, self.rng, self.x, self.y, self.c, self.s, self.target)
-        draw_biases(self.wp, self.rng, self.bias)
-        self.seg = np.zeros((n, SEG_SIZE))
-        self.last_modes = np.full(n, -1, np.int64)
-        self.collision = CollisionScratch(n)
-        self.found = np.full(n, -1, np.int64)
-        self.beacon = np.zeros(1, np.int64)
-        self.step_index = 0
+        self.rng, self.target, self.fs, self.ist, self.pairs, self.tc = new_trial_arrays(cfg.robots)
+        self.rng[0] = stream_seed(seed, evaluation, trial, WORLD, STREAM_WORLD)
+        init_trial(self.wp, self.wi, self.rng, self.target, self.fs, self.ist, self.tc)
 
     def step(self, modes) -> None:
         modes = np.asarray(modes, dtype=np.int64)
         if modes.shape != (self.cfg.robots,):
             raise ValueError(f"expected modes of shape ({self.cfg.robots},), got {modes.shape}")
-        step_world(self.wp, self.wi, self.rng, modes, self.last_modes, self.bias, self.seg,
-                   self.target, self.x, self.y, self.c, self.s, *self.collision.arrays())
-        self.step_index += 1
-        detect(self.wp, self.wi, self.step_index, self.rng, self.target, self.x, self.y,
-               self.found, self.beacon)
+        if self.done:
+            raise RuntimeError("the trial has ended")
+        self.ist[:, I_MODE] = modes
+        advance(self.wp, self.wi, self.rng, self.target, self.fs, self.ist, self.pairs, self.tc,
+                1, True, *_no_controller())
+
+    @property
+    def step_index(self) -> int:
+        return int(self.tc[T_STEP])
 
     @property
     def done(self) -> bool:
         return self.step_index >= self.cfg.n_steps
 
+    @property
+    def first_passage_steps(self) -> np.ndarray:
+        return self.ist[:, I_FOUND].copy()
+
     def poses(self) -> np.ndarray:
         """(robots, 3): x, y of the reference point and heading in radians."""
-        return np.stack([self.x, self.y, np.arctan2(self.s, self.c)], axis=1)
+        return poses_of(self.fs)
 
     def body_centres(self) -> np.ndarray:
         return body_centres(self.cfg, self.poses())
+
+
+@njit(cache=True, error_model="numpy")
+def write_poses(fs, out):
+    """(robots, 3) poses: reference point x, y and heading in radians."""
+    for r in range(fs.shape[0]):
+        out[r, 0] = fs[r, F_X]
+        out[r, 1] = fs[r, F_Y]
+        out[r, 2] = np.arctan2(fs[r, F_S], fs[r, F_C])
+
+
+def poses_of(fs: np.ndarray) -> np.ndarray:
+    out = np.empty((fs.shape[0], 3))
+    write_poses(fs, out)
+    return out
 
 
 def turn_radius_from_bias(cfg: WorldConfig, bias_left: float, bias_right: float) -> float:
