@@ -1,0 +1,249 @@
+"""kilobot-swarm: evaluate a search strategy, measure a network's chaos, make random networks.
+
+Bad input gets one line on stderr naming the key, the value and what is allowed, and exit code 2;
+nothing is written before the input has been checked.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import yaml
+
+from kilobot_sim.config import DEFAULT_PROFILE, ConfigError
+
+PROG = "kilobot-swarm"
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2
+        sys.stderr.write(f"{PROG}: error: {message}\n")
+        raise SystemExit(2)
+
+
+def _int(text):
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+
+
+def _float(text):
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog=PROG, description="Minimalist exploration strategies for Kilobot swarms.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    ev = sub.add_parser("evaluate", help="run S trials of a strategy and fit its first passage times")
+    ev.add_argument("--controller", choices=("lmcrw", "bn", "rbn"), default="lmcrw")
+    ev.add_argument("--rho", type=_float, default=0.75, help="LMCRW turn concentration, 0 <= rho < 1")
+    ev.add_argument("--alpha", type=_float, default=1.8, help="LMCRW stability index, 0 < alpha <= 2")
+    ev.add_argument("--network", help="Boolean network JSON file (controller bn)")
+    ev.add_argument("--nodes", type=_int, default=20, help="RBN size N (controller rbn)")
+    ev.add_argument("--network-seed", type=_int, help="RBN generator seed (default: --seed)")
+    ev.add_argument("--fold", choices=("pairwise", "left"), default="pairwise",
+                    help="gate reduction of the network (default: the authors' pairwise)")
+    ev.add_argument("--trials", type=_int, default=100, help="trials S (default 100)")
+    ev.add_argument("--seed", type=_int, default=1, help="experiment seed")
+    ev.add_argument("--evaluation", type=_int, default=0, help="evaluation index within the seed")
+    ev.add_argument("--profile", default=DEFAULT_PROFILE, help="paper, argos or a YAML file")
+    ev.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a profile key, e.g. --set trial_length_s=600")
+    ev.add_argument("--threads", type=_int, help="worker threads (default: all cores)")
+    ev.add_argument("--out", help="run folder (default: runs/<controller>-<profile>-seed<seed>)")
+    ev.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    ch = sub.add_parser("chaos", help="sensitivity to perturbations (Delta) and mean straight duration")
+    ch.add_argument("--network", help="Boolean network JSON file")
+    ch.add_argument("--nodes", type=_int, help="make an RBN of N nodes instead")
+    ch.add_argument("--network-seed", type=_int, default=0, help="RBN generator seed")
+    ch.add_argument("--fold", choices=("pairwise", "left"), default="pairwise")
+    ch.add_argument("--samples", type=_int, default=100, help="random initial states (default 100)")
+    ch.add_argument("--steps", type=_int, default=10_000, help="steps per run (default 10^4)")
+    ch.add_argument("--seed", type=_int, default=0, help="seed of the initial states and flips")
+
+    nw = sub.add_parser("network", help="write a random Boolean network to a JSON file")
+    nw.add_argument("--nodes", type=_int, required=True)
+    nw.add_argument("--network-seed", type=_int, default=0)
+    nw.add_argument("--fold", choices=("pairwise", "left"), default="pairwise")
+    nw.add_argument("--out", required=True)
+    return p
+
+
+def parse_overrides(items: list[str]) -> dict:
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise ConfigError("--set", item, "KEY=VALUE, e.g. trial_length_s=600")
+        key, value = item.split("=", 1)
+        try:
+            out[key.strip()] = yaml.safe_load(value)
+        except yaml.YAMLError:
+            raise ConfigError(key.strip(), value, "a YAML scalar") from None
+    return out
+
+
+def _check_range(key, value, lo, hi):
+    if value is None or not lo <= value <= hi:
+        raise ConfigError(key, value, f"an integer from {lo} to {hi}")
+
+
+def make_spec(args):
+    from kilobot_controllers.boolean_network import BooleanNetwork
+    from kilobot_controllers.specs import BNSpec, LMCRWSpec, rbn_spec
+
+    left = args.fold == "left"
+    if args.controller == "lmcrw":
+        return LMCRWSpec(args.rho, args.alpha)
+    if args.controller == "bn":
+        if not args.network:
+            raise ConfigError("network", None, "a network JSON file (--network FILE) for controller bn")
+        net = BooleanNetwork.load(args.network)
+        if left:
+            net = BooleanNetwork(net.connections, net.gates, True)
+        return BNSpec(net, source=str(args.network))
+    seed = args.seed if args.network_seed is None else args.network_seed
+    _check_range("network-seed", seed, 0, 2**63 - 1)
+    return rbn_spec(args.nodes, seed, left)
+
+
+def cmd_evaluate(args) -> int:
+    import numba
+    import numpy as np
+
+    from kilobot_sim.config import load_profile
+    from kilobot_sim.engine import MAX_TRIALS, TrialRecords, simulate, warm_up
+    from kilobot_sim.runs import CHUNK_TRIALS, RunFolder, code_version, config_yaml
+    from kilobot_sim.survival import fit_records
+
+    # ---- check everything before writing anything
+    cfg = load_profile(args.profile, **parse_overrides(args.set))
+    spec = make_spec(args)
+    _check_range("trials", args.trials, 1, MAX_TRIALS)
+    _check_range("seed", args.seed, 0, 2**63 - 1)
+    _check_range("evaluation", args.evaluation, 0, 2**63 - 1)
+    if args.threads is not None:
+        _check_range("threads", args.threads, 1, numba.config.NUMBA_NUM_THREADS)
+        numba.set_num_threads(args.threads)
+    profile_name = Path(args.profile).stem if args.profile.endswith((".yaml", ".yml")) else args.profile
+    out = Path(args.out or f"runs/{spec.name if args.controller != 'rbn' else 'rbn'}-{profile_name}-seed{args.seed}")
+    manifest = {"config": cfg.to_dict(), "controller": spec.describe(), "seed": args.seed,
+                "evaluation": args.evaluation, "trials": args.trials,
+                "chunk_trials": CHUNK_TRIALS, "code_version": code_version()}
+    folder = RunFolder(out, manifest)
+    folder.check()
+
+    # ---- run, chunk by chunk, keeping each finished chunk
+    folder.start()
+    t0 = time.perf_counter()
+    compile_s = warm_up(cfg, spec)
+    starts = list(range(0, args.trials, CHUNK_TRIALS))
+    parts = []
+    from tqdm import tqdm
+
+    with tqdm(total=args.trials, unit="trial", desc="evaluate", disable=True if args.no_progress else None,
+              file=sys.stderr) as bar:
+        for start in starts:
+            stop = min(start + CHUNK_TRIALS, args.trials)
+            done = folder.load_chunk(start)
+            if done is None:
+                rec = simulate(cfg, spec, args.seed, np.arange(start, stop), args.evaluation)
+                folder.save_chunk(start, rec)
+            else:
+                f = cfg.kilo_ticks_per_step
+                rec = TrialRecords(done["trials"], done["first_passage_steps"], done["final_poses"],
+                                   done["targets"], cfg.step_s, cfg.n_steps,
+                                   (f.numerator, f.denominator))
+            parts.append(rec)
+            bar.update(stop - start)
+    records = TrialRecords.concatenate(parts)
+    sim_s = time.perf_counter() - t0 - compile_s
+
+    fit = fit_records(records, "s")
+    results = {"command": "evaluate", **manifest, "key": folder.manifest["key"],
+               "fit_s": fit.summary(), "wall_s": {"compile_or_cache_load": compile_s,
+                                                 "simulate": sim_s}}
+    paper_unit = cfg.profile == "argos" or cfg.kilo_ticks_per_s != 32
+    if paper_unit:
+        results["fit_paper_s"] = fit_records(records, "paper_s").summary()
+    folder.write_results(records, results, config_yaml(cfg.to_dict()), paper_unit)
+
+    def line(label, s):
+        return (f"{label}t_f = {s['t_f']:.1f} (lambda = {s['lambda']:.1f}, k = {s['k']:.3f}); "
+                f"censored-MLE t_f = {s['mle_t_f']:.1f}")
+
+    print(f"{spec.name} under {cfg.profile}: {args.trials} trials x {cfg.robots} robots, "
+          f"found {100 * fit.fraction_found_:.1f}% within {cfg.trial_length_s:g} s")
+    print(line("simulated seconds: ", results["fit_s"]))
+    if paper_unit:
+        print(line("paper unit (kilo-ticks / 32): ", results["fit_paper_s"]))
+    print(f"records: {out / 'records.csv'}  results: {out / 'results.json'}")
+    return 0
+
+
+def _load_or_make_network(args):
+    from kilobot_controllers.boolean_network import BooleanNetwork
+
+    if args.network:
+        net = BooleanNetwork.load(args.network)
+        return BooleanNetwork(net.connections, net.gates, args.fold == "left") if args.fold == "left" else net
+    if args.nodes is None:
+        raise ConfigError("network", None, "a network JSON file (--network) or a size (--nodes)")
+    _check_range("network-seed", args.network_seed, 0, 2**63 - 1)
+    return BooleanNetwork.random(args.nodes, args.network_seed, args.fold == "left")
+
+
+def cmd_chaos(args) -> int:
+    from kilobot_controllers.boolean_network import chaos_measure
+
+    net = _load_or_make_network(args)
+    _check_range("samples", args.samples, 1, 100_000)
+    _check_range("steps", args.steps, 1, 10_000_000)
+    _check_range("seed", args.seed, 0, 2**63 - 1)
+    m = chaos_measure(net, seed=args.seed, samples=args.samples, steps=args.steps)
+    regime = "chaotic or edge of chaos" if m.delta > 0 else "ordered"
+    print(json.dumps({"nodes": net.n_nodes, "delta": m.delta, "hamming": m.hamming,
+                      "mean_straight_kilo_ticks": m.mean_straight_kilo_ticks,
+                      "samples": m.samples, "steps": m.steps, "regime": regime}))
+    return 0
+
+
+def cmd_network(args) -> int:
+    from kilobot_controllers.boolean_network import BooleanNetwork
+    from kilobot_sim.runs import atomic_write_text
+
+    _check_range("network-seed", args.network_seed, 0, 2**63 - 1)
+    net = BooleanNetwork.random(args.nodes, args.network_seed, args.fold == "left")
+    out = Path(args.out)
+    if out.is_dir():
+        raise ConfigError("out", str(out), "a file path, not a folder")
+    atomic_write_text(out, json.dumps(net.to_dict(), indent=1) + "\n")
+    print(f"wrote an RBN of {net.n_nodes} nodes (seed {args.network_seed}) to {out}")
+    return 0
+
+
+COMMANDS = {"evaluate": cmd_evaluate, "chaos": cmd_chaos, "network": cmd_network}
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except ConfigError as exc:
+        sys.stderr.write(f"{PROG}: error: {exc}\n")
+        return 2
+    except KeyboardInterrupt:
+        sys.stderr.write(f"{PROG}: interrupted; finished chunks are kept, run again to resume\n")
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,144 @@
+"""Run folders: a manifest of what the run is, finished chunks of trials, then the results.
+
+A run folder holds `manifest.json` (the full config, controller, seed and code version),
+`chunks/` with each finished chunk of trials (written atomically), and at the end
+`records.csv`, `results.json` and `config.yaml`. Re-running the same command resumes from the
+finished chunks; a folder that holds a different run is refused.
+"""
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import os
+import subprocess
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from kilobot_sim.config import ConfigError
+
+CHUNK_TRIALS = 25
+
+
+def code_version() -> str:
+    try:
+        from importlib.metadata import version
+
+        v = version("kilobot_swarm")
+    except Exception:
+        v = "unknown"
+    try:
+        here = Path(__file__).resolve().parent
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=here,
+                                capture_output=True, text=True, timeout=5).stdout.strip()
+        if commit:
+            v += f"+{commit}"
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return v
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def atomic_save_npz(path: Path, **arrays) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, **arrays)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def run_key(manifest: dict) -> str:
+    """Hash of what determines a run's records (not the code version, not the thread count)."""
+    keyed = {k: manifest[k] for k in ("config", "controller", "seed", "evaluation", "trials",
+                                      "chunk_trials")}
+    return hashlib.sha256(json.dumps(keyed, sort_keys=True).encode()).hexdigest()[:16]
+
+
+class RunFolder:
+    def __init__(self, path: Path, manifest: dict):
+        self.path = Path(path)
+        self.manifest = dict(manifest, key=run_key(manifest))
+
+    def check(self) -> None:
+        """Refuse a folder that holds something else; touches nothing."""
+        if self.path.exists() and not self.path.is_dir():
+            raise ConfigError("out", str(self.path), "a directory path")
+        existing = self.path / "manifest.json"
+        if existing.is_file():
+            try:
+                old = json.loads(existing.read_text())
+            except json.JSONDecodeError:
+                raise ConfigError("out", str(self.path), "a run folder with a readable manifest.json") from None
+            if old.get("key") != self.manifest["key"]:
+                differing = [k for k in ("config", "controller", "seed", "evaluation", "trials")
+                             if old.get(k) != self.manifest.get(k)]
+                raise ConfigError("out", str(self.path),
+                                  "a new folder or one holding this same run (it holds a run that "
+                                  f"differs in {', '.join(differing) or 'its settings'})")
+        elif self.path.is_dir() and any(self.path.iterdir()):
+            raise ConfigError("out", str(self.path), "a new or empty folder, or a previous run's folder")
+
+    def start(self) -> None:
+        self.check()
+        if not (self.path / "manifest.json").is_file():
+            atomic_write_text(self.path / "manifest.json", json.dumps(self.manifest, indent=1) + "\n")
+
+    def chunk_path(self, start: int) -> Path:
+        return self.path / "chunks" / f"trials_{start:07d}.npz"
+
+    def load_chunk(self, start: int):
+        p = self.chunk_path(start)
+        if not p.is_file():
+            return None
+        try:
+            with np.load(p) as z:
+                return {k: z[k] for k in z.files}
+        except (OSError, ValueError):
+            return None  # a damaged chunk is simply run again
+
+    def save_chunk(self, start: int, records) -> None:
+        atomic_save_npz(self.chunk_path(start), trials=records.trials,
+                        first_passage_steps=records.first_passage_steps,
+                        final_poses=records.final_poses, targets=records.targets)
+
+    def write_results(self, records, results: dict, config_yaml: str, paper_unit: bool) -> None:
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        header = ["trial", "robot", "found", "first_passage_s"]
+        if paper_unit:
+            header.append("first_passage_paper_s")
+        w.writerow(header)
+        t_s = records.first_passage_s()
+        t_p = records.first_passage_kilo_ticks() / 32.0
+        for b, trial in enumerate(records.trials):
+            for r in range(records.found.shape[1]):
+                row = [int(trial), r, int(records.found[b, r]), f"{t_s[b, r]:.6g}"]
+                if paper_unit:
+                    row.append(f"{t_p[b, r]:.6g}")
+                w.writerow(row)
+        atomic_write_text(self.path / "records.csv", buf.getvalue())
+        atomic_write_text(self.path / "config.yaml", config_yaml)
+        atomic_write_text(self.path / "results.json", json.dumps(results, indent=1) + "\n")
+
+
+def config_yaml(cfg_dict: dict) -> str:
+    return yaml.safe_dump(cfg_dict, sort_keys=False)

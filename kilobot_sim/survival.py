@@ -1,0 +1,125 @@
+"""First-passage survival analysis: Kaplan-Meier, then a Weibull fit, then t_f.
+
+The paper's method fits F(t) = 1 - exp(-(t/lambda)^k) by least squares to the Kaplan-Meier CDF
+of the pooled first passage times (right-censored at T) and reports t_f = lambda * Gamma(1 + 1/k).
+The censored maximum-likelihood Weibull fit is offered beside it.
+"""
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+from scipy.optimize import curve_fit
+from scipy.special import gamma
+
+
+def weibull_cdf(t, lam, k):
+    return 1.0 - np.exp(-np.power(np.maximum(t, 0.0) / lam, k))
+
+
+def weibull_mean(lam: float, k: float) -> float:
+    return float(lam * gamma(1.0 + 1.0 / k))
+
+
+class FirstPassageFit:
+    """Fit first passage times; results in trailing-underscore attributes.
+
+    >>> fit = FirstPassageFit().fit(times_s, found, horizon_s)
+    >>> fit.t_f_, fit.lambda_, fit.k_
+    """
+
+    def fit(self, times, found, horizon: float) -> "FirstPassageFit":
+        times = np.asarray(times, dtype=float).ravel()
+        found = np.asarray(found, dtype=bool).ravel()
+        if times.shape != found.shape:
+            raise ValueError(f"expected times and found of one shape, got {times.shape} and {found.shape}")
+        if times.size == 0:
+            raise ValueError("expected at least one first passage time, got none")
+        durations = np.where(found, times, horizon)
+        self.n_ = int(times.size)
+        self.n_found_ = int(found.sum())
+        self.fraction_found_ = self.n_found_ / self.n_
+        self.horizon_ = float(horizon)
+        self._fit_km(durations, found)
+        self._fit_least_squares()
+        self._fit_mle(durations, found)
+        return self
+
+    def _fit_km(self, durations, found):
+        from lifelines import KaplanMeierFitter
+
+        km = KaplanMeierFitter()
+        km.fit(durations, event_observed=found)
+        self.km_ = km
+        timeline = km.cumulative_density_.index.to_numpy(dtype=float)
+        cdf = km.cumulative_density_.iloc[:, 0].to_numpy(dtype=float)
+        event_times = np.unique(durations[found])
+        keep = np.isin(timeline, event_times)
+        self.km_times_ = timeline[keep]
+        self.km_cdf_ = cdf[keep]
+
+    def _initial_guess(self):
+        t, f = self.km_times_, self.km_cdf_
+        ok = (f > 0) & (f < 1) & (t > 0)
+        if ok.sum() >= 2:
+            # Weibull plot: log(-log(1-F)) = k log t - k log lambda
+            k, b = np.polyfit(np.log(t[ok]), np.log(-np.log1p(-f[ok])), 1)
+            if k > 0 and np.isfinite(b):
+                return math.exp(-b / k), k
+        return max(float(np.median(t)), 1e-9), 1.0
+
+    def _fit_least_squares(self):
+        self.lambda_ = self.k_ = self.t_f_ = math.nan
+        if self.n_found_ == 0:
+            self.t_f_ = math.inf
+            return
+        if self.km_times_.size < 2:
+            return
+        lam0, k0 = self._initial_guess()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            try:
+                (lam, k), _ = curve_fit(weibull_cdf, self.km_times_, self.km_cdf_, p0=(lam0, k0),
+                                        bounds=([1e-12, 1e-3], [np.inf, 100.0]), maxfev=20000)
+            except (RuntimeError, ValueError):
+                return
+        self.lambda_, self.k_ = float(lam), float(k)
+        self.t_f_ = weibull_mean(lam, k)
+
+    def _fit_mle(self, durations, found):
+        self.mle_lambda_ = self.mle_k_ = self.mle_t_f_ = math.nan
+        if self.n_found_ == 0:
+            self.mle_t_f_ = math.inf
+            return
+        from lifelines import WeibullFitter
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            try:
+                wf = WeibullFitter().fit(np.maximum(durations, 1e-9), event_observed=found)
+            except Exception:  # lifelines raises its own convergence errors
+                return
+        self.mle_lambda_, self.mle_k_ = float(wf.lambda_), float(wf.rho_)
+        self.mle_t_f_ = weibull_mean(self.mle_lambda_, self.mle_k_)
+
+    def summary(self) -> dict:
+        return {
+            "t_f": self.t_f_, "lambda": self.lambda_, "k": self.k_,
+            "mle_t_f": self.mle_t_f_, "mle_lambda": self.mle_lambda_, "mle_k": self.mle_k_,
+            "fraction_found": self.fraction_found_, "n": self.n_, "n_found": self.n_found_,
+            "horizon": self.horizon_,
+        }
+
+
+def fit_records(records, unit: str = "s") -> FirstPassageFit:
+    """Fit a TrialRecords in simulated seconds ('s') or the paper's unit ('paper_s' = kilo-ticks/32)."""
+    if unit == "s":
+        return FirstPassageFit().fit(records.first_passage_s(), records.found,
+                                     records.trial_length_s)
+    if unit == "paper_s":
+        num, den = records.kilo_ticks_per_step
+        horizon = (records.n_steps * num // den) / 32.0
+        return FirstPassageFit().fit(records.first_passage_kilo_ticks() / 32.0, records.found,
+                                     horizon)
+    raise ValueError(f"expected unit 's' or 'paper_s', got {unit!r}")
