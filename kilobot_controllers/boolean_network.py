@@ -35,7 +35,7 @@ def nodes_for_genome_length(length: int) -> int:
         if cand >= 2 and cand % 2 == 0 and genome_length(cand) == length:
             return check_nodes(cand)
     raise ConfigError("genome", f"length {length}",
-                      "a length N^2 + N(N-1) for an even N >= 2 (e.g. 760 for N = 20)")
+                      "a length N^2 + N(N-1) for an even N >= 2 (e.g. 780 for N = 20)")
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

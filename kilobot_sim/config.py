@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import sys
 from fractions import Fraction
 from pathlib import Path
@@ -208,10 +209,14 @@ def _check_consistency(cfg: WorldConfig) -> None:
 
 def config_dirs() -> list[Path]:
     """Where profile YAML files are looked up: the source tree, then the installed share dir."""
-    here = Path(__file__).resolve().parent.parent / "config"
-    dirs = [here]
-    for prefix in (sys.prefix, sys.base_prefix):
-        dirs.append(Path(prefix) / "share" / PACKAGE_SHARE_NAME / "config")
+    module = Path(__file__).resolve()
+    dirs = [module.parent.parent / "config"]  # a source checkout or an editable install
+    # an installed prefix: <prefix>/lib/pythonX.Y/site-packages/kilobot_sim/config.py
+    if len(module.parents) > 4:
+        dirs.append(module.parents[4] / "share" / PACKAGE_SHARE_NAME / "config")
+    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) + [sys.prefix]:
+        if prefix:
+            dirs.append(Path(prefix) / "share" / PACKAGE_SHARE_NAME / "config")
     return [d for d in dirs if d.is_dir()]
 
 

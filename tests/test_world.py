@@ -1,0 +1,173 @@
+"""World physics and detection: speeds, pivots, bias circles, containment, no overlap, targets."""
+import math
+
+import numpy as np
+import pytest
+
+from kilobot_controllers.kernels import LEFT, RIGHT, STOP, STRAIGHT
+from kilobot_controllers.specs import LMCRWSpec, RobotController
+from kilobot_sim import world as W
+from kilobot_sim.config import load_profile
+
+
+def placed_world(cfg, poses, biases=None, target=(5.0, 5.0)):
+    """A TrialWorld with hand-placed robots (x, y, heading), wheel biases and target."""
+    w = W.TrialWorld(cfg, 0, 0, 0)
+    poses = np.asarray(poses, float)
+    w.fs[:, W.F_X], w.fs[:, W.F_Y] = poses[:, 0], poses[:, 1]
+    w.fs[:, W.F_C], w.fs[:, W.F_S] = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+    b = np.zeros((len(poses), 2)) if biases is None else np.asarray(biases, float)
+    w.fs[:, W.F_BIAS_L], w.fs[:, W.F_BIAS_R] = b[:, 0], b[:, 1]
+    w.target[:] = target
+    w.tc[W.T_NPAIRS] = -1  # positions changed: rebuild the contact candidates
+    return w
+
+
+def free_space(profile="paper", robots=1, **over):
+    return load_profile(profile, robots=robots, arena_radius_m=5.0, **over)
+
+
+def test_straight_speed_matches_model():
+    cfg = free_space()
+    w = placed_world(cfg, [[0.1, -0.2, 0.7]])
+    for _ in range(320):  # 10 s
+        w.step([STRAIGHT])
+    x, y, h = w.poses()[0]
+    assert math.hypot(x - 0.1, y + 0.2) == pytest.approx(0.01 * 10, rel=1e-9)
+    assert h == pytest.approx(0.7, abs=1e-12)
+
+
+def test_left_pivot_turns_at_45_deg_per_s_about_the_left_wheel():
+    cfg = free_space()
+    h0 = 0.3
+    w = placed_world(cfg, [[0.0, 0.0, h0]])
+    left_wheel = np.array([-0.0125 * math.sin(h0), 0.0125 * math.cos(h0)])
+    for _ in range(64):  # 2 s
+        w.step([LEFT])
+    x, y, h = w.poses()[0]
+    assert h - h0 == pytest.approx(math.pi / 2, abs=1e-9)  # anticlockwise
+    wheel_now = np.array([x - 0.0125 * math.sin(h), y + 0.0125 * math.cos(h)])
+    assert np.allclose(wheel_now, left_wheel, atol=1e-12)
+
+
+def test_right_pivot_turns_clockwise():
+    cfg = free_space()
+    w = placed_world(cfg, [[0.0, 0.0, 0.0]])
+    for _ in range(32):
+        w.step([RIGHT])
+    assert w.poses()[0, 2] == pytest.approx(-math.pi / 4, abs=1e-9)
+
+
+def test_bias_makes_straight_motion_trace_the_predicted_circle():
+    cfg = free_space()
+    bl, br = -0.002, 0.0035
+    w = placed_world(cfg, [[0.0, 0.0, 0.0]], [[bl, br]])
+    radius = W.turn_radius_from_bias(cfg, bl, br)
+    vl, vr = 0.01 + bl, 0.01 + br
+    assert radius == pytest.approx(0.5 * (vl + vr) * 0.025 / (vr - vl))
+    centre = np.array([0.0, radius])  # turning left (vr > vl) from heading 0
+    for _ in range(500):
+        w.step([STRAIGHT])
+        assert np.linalg.norm(w.poses()[0, :2] - centre) == pytest.approx(radius, rel=1e-9)
+    omega = (vr - vl) / 0.025
+    turned = omega * 500 / 32
+    h = w.poses()[0, 2]
+    assert (math.cos(h), math.sin(h)) == pytest.approx((math.cos(turned), math.sin(turned)), abs=1e-9)
+
+
+def test_bias_acts_when_any_wheel_is_on_and_stop_is_still():
+    cfg = free_space()
+    w = placed_world(cfg, [[0.0, 0.0, 0.0]], [[0.001, 0.002]])
+    for _ in range(10):
+        w.step([STOP])
+    assert np.array_equal(w.poses()[0], [0.0, 0.0, 0.0])
+    for _ in range(32):
+        w.step([LEFT])
+    # the stopped left wheel creeps at its bias: heading rate (u + br - bl) / L
+    rate = (math.pi / 4 * 0.025 + 0.002 - 0.001) / 0.025
+    assert w.poses()[0, 2] == pytest.approx(rate, abs=1e-9)
+
+
+def test_bias_distribution_per_robot():
+    cfg = load_profile("paper")
+    b = np.concatenate([W.TrialWorld(cfg, 3, 0, t).fs[:, [W.F_BIAS_L, W.F_BIAS_R]]
+                        for t in range(100)])
+    assert b.mean() == pytest.approx(0.00015, abs=0.0002)
+    assert b.std() == pytest.approx(0.0027, rel=0.08)
+    assert (b[:, 1] - b[:, 0]).std() == pytest.approx(0.0038, rel=0.1)
+
+
+@pytest.mark.parametrize("profile", ["paper", "argos"])
+def test_long_random_runs_stay_inside_without_overlap(profile):
+    cfg = load_profile(profile, trial_length_s=400.0)
+    spec = LMCRWSpec(0.3, 1.4)
+    worst_overlap, worst_wall, worst_target = 0.0, -1.0, -1.0
+    for trial in range(2):
+        w = W.TrialWorld(cfg, 11, 0, trial)
+        ctrls = [RobotController(spec, cfg, 11, 0, trial, r) for r in range(cfg.robots)]
+        prev = w.body_centres()
+        while not w.done:
+            w.step([c.mode_at(w.step_index) for c in ctrls])
+            b = w.body_centres()
+            assert np.abs(b - prev).max() < 0.005  # no jumps, so no tunnelling
+            prev = b
+            d = np.linalg.norm(b[:, None] - b[None], axis=-1) + 10 * np.eye(cfg.robots)
+            worst_overlap = max(worst_overlap, 2 * cfg.body_radius_m - d.min())
+            worst_wall = max(worst_wall, np.linalg.norm(b, axis=1).max()
+                             - (cfg.arena_radius_m - cfg.body_radius_m))
+            if cfg.target_is_obstacle:
+                gap = np.linalg.norm(b - w.target, axis=1).min()
+                worst_target = max(worst_target, cfg.body_radius_m + cfg.target_obstacle_radius_m - gap)
+    assert worst_wall <= 1e-12
+    assert worst_overlap < 1e-4  # residual overlap of jammed clusters, well under 1% of a diameter
+    assert worst_target <= 1e-4
+
+
+def test_start_positions_are_inside_and_apart():
+    for profile in ("paper", "argos"):
+        cfg = load_profile(profile)
+        for trial in range(20):
+            w = W.TrialWorld(cfg, 5, 0, trial)
+            b = w.body_centres()
+            assert np.linalg.norm(b, axis=1).max() <= cfg.arena_radius_m - cfg.body_radius_m
+            d = np.linalg.norm(b[:, None] - b[None], axis=-1) + np.eye(cfg.robots)
+            assert d.min() >= 2 * cfg.body_radius_m
+            assert np.linalg.norm(w.target) <= cfg.arena_radius_m - cfg.target_wall_margin_m
+
+
+def test_target_placement_rules():
+    paper = load_profile("paper")
+    r = np.array([np.linalg.norm(W.TrialWorld(paper, 1, 0, t).target) for t in range(400)])
+    # area-uniform: P(r <= R/2) = 1/4
+    assert np.mean(r <= paper.arena_radius_m / 2) == pytest.approx(0.25, abs=0.07)
+    argos = load_profile("argos")
+    r = np.array([np.linalg.norm(W.TrialWorld(argos, 1, 0, t).target) for t in range(400)])
+    # radius-uniform: P(r <= (R - 0.025)/2) = 1/2
+    assert np.mean(r <= (argos.arena_radius_m - 0.025) / 2) == pytest.approx(0.5, abs=0.08)
+
+
+def test_paper_detection_radius():
+    cfg = free_space(robots=2)
+    w = placed_world(cfg, [[0.0299, 0.0, 0.0], [0.0, 0.0302, 1.0]], target=(0.0, 0.0))
+    w.step([STOP, STOP])
+    assert w.first_passage_steps.tolist() == [1, -1]
+
+
+def test_argos_beacon_range_and_timing():
+    cfg = free_space("argos", robots=3, detection_noise_sd_m=0.0, wheel_speed_factor_sd=0.0,
+                     target_is_obstacle=False)
+    w = placed_world(cfg, [[0.09, 0.0, 0.0], [0.0, 0.3, 0.0], [-0.5, 0.0, 0.0]], target=(0.0, 0.0))
+    for _ in range(25):
+        w.step([STOP, STOP, STOP])
+    # the target transmits at the first step whose kilo-tick passes 32 (floor(3.1 n) > 32: n = 11)
+    assert w.first_passage_steps.tolist() == [11, -1, -1]
+
+
+def test_argos_target_blocks_robots():
+    cfg = free_space("argos", robots=1)
+    w = placed_world(cfg, [[-0.2, 0.0, 0.0]], target=(0.0, 0.0))
+    for _ in range(400):  # 40 s straight at the target
+        w.step([STRAIGHT])
+    centre = w.body_centres()[0]
+    assert np.linalg.norm(centre) >= cfg.body_radius_m + cfg.target_obstacle_radius_m - 1e-12
+    assert w.first_passage_steps[0] > 0
