@@ -126,7 +126,9 @@ def simulate(cfg: WorldConfig, spec, seed: int, trials: Iterable[int] | int, eva
     """
     seed = _check_int("seed", seed, 0, 2**63 - 1)
     evaluation = _check_int("evaluation", evaluation, 0, 2**63 - 1)
-    if isinstance(trials, (int, np.integer)) and not isinstance(trials, bool):
+    if isinstance(trials, bool):
+        raise ConfigError("trials", trials, f"a trial count from 1 to {MAX_TRIALS} or trial indices")
+    if isinstance(trials, (int, np.integer)):
         _check_int("trials", trials, 1, MAX_TRIALS)
         trials = np.arange(int(trials), dtype=np.int64)
     trials = np.asarray(list(trials) if not isinstance(trials, np.ndarray) else trials, np.int64)

@@ -1,0 +1,87 @@
+"""Batch engine: determinism across batches and threads, and equality with the stepped world."""
+import numpy as np
+import pytest
+
+from kilobot_controllers.specs import REGISTRY, BNSpec, LMCRWSpec, RobotController, rbn_spec
+from kilobot_controllers.boolean_network import BooleanNetwork
+from kilobot_sim.config import ConfigError, load_profile
+from kilobot_sim.engine import simulate, simulate_chunked
+from kilobot_sim.world import TrialWorld
+
+SPECS = {"lmcrw": LMCRWSpec(0.75, 1.8), "bn": rbn_spec(20, 3)}
+
+
+def short(profile, seconds=60.0):
+    return load_profile(profile, trial_length_s=seconds)
+
+
+def test_every_registered_controller_has_a_smoke_spec():
+    assert set(SPECS) == set(REGISTRY)
+
+
+def same(a, b):
+    return (np.array_equal(a.first_passage_steps, b.first_passage_steps)
+            and np.array_equal(a.final_poses, b.final_poses)
+            and np.array_equal(a.targets, b.targets))
+
+
+@pytest.mark.parametrize("profile", ["paper", "argos"])
+@pytest.mark.parametrize("name", sorted(SPECS))
+def test_same_trials_whatever_the_batch_and_threads(profile, name, threads):
+    cfg, spec = short(profile), SPECS[name]
+    threads(2)
+    whole = simulate(cfg, spec, 5, 6, evaluation=1)
+    assert same(whole, simulate(cfg, spec, 5, 6, evaluation=1))  # bit for bit
+    halves = [simulate(cfg, spec, 5, [0, 1, 2], 1), simulate(cfg, spec, 5, [3, 4, 5], 1)]
+    assert np.array_equal(np.concatenate([h.final_poses for h in halves]), whole.final_poses)
+    one = simulate(cfg, spec, 5, [4], 1)
+    assert np.array_equal(one.first_passage_steps[0], whole.first_passage_steps[4])
+    threads(1)
+    assert same(whole, simulate(cfg, spec, 5, 6, evaluation=1))
+    assert same(whole, simulate_chunked(cfg, spec, 5, 6, evaluation=1, chunk=4))
+    # and a different seed or evaluation is a different experiment
+    assert not np.array_equal(whole.targets, simulate(cfg, spec, 6, 6, 1).targets)
+    assert not np.array_equal(whole.targets, simulate(cfg, spec, 5, 6, 2).targets)
+
+
+@pytest.mark.parametrize("profile", ["paper", "argos"])
+@pytest.mark.parametrize("name", sorted(SPECS))
+def test_stepped_world_with_robot_controllers_equals_the_batch(profile, name):
+    """The ROS lockstep path (one world stepped with per-robot controllers) is the same model."""
+    cfg, spec = short(profile, 90.0), SPECS[name]
+    batch = simulate(cfg, spec, 7, [3], evaluation=2)
+    w = TrialWorld(cfg, 7, 2, 3)
+    ctrls = [RobotController(spec, cfg, 7, 2, 3, r) for r in range(cfg.robots)]
+    while not w.done:
+        w.step([c.mode_at(w.step_index) for c in ctrls])
+    assert np.array_equal(w.first_passage_steps, batch.first_passage_steps[0])
+    assert np.array_equal(w.poses(), batch.final_poses[0])
+    assert np.array_equal(w.target, batch.targets[0])
+
+
+def test_fixed_initial_states_apply_to_every_trial():
+    cfg = short("paper", 30.0)
+    net = BooleanNetwork.random(20, 4)
+    states = np.random.default_rng(0).integers(0, 2, (cfg.robots, 20))
+    a = simulate(cfg, BNSpec(net), 1, [0, 1], initial_states=states)
+    b = simulate(cfg, BNSpec(net), 1, [0, 1])
+    assert not np.array_equal(a.final_poses, b.final_poses)
+    c = simulate(cfg, BNSpec(net), 1, [1], initial_states=states)
+    assert np.array_equal(a.final_poses[1], c.final_poses[0])
+    with pytest.raises(ConfigError):
+        simulate(cfg, BNSpec(net), 1, 2, initial_states=states[:, :10])
+
+
+def test_records_units():
+    cfg = short("argos", 300.0)
+    rec = simulate(cfg, LMCRWSpec(0.75, 1.8), 2, 4)
+    t = rec.first_passage_s()
+    assert np.all(t[~rec.found] == 300.0) and np.all(t[rec.found] < 300.0)
+    kt = rec.first_passage_kilo_ticks()
+    assert np.array_equal(kt, (np.where(rec.found, rec.first_passage_steps, 3000) * 31) // 10)
+
+
+@pytest.mark.parametrize("bad", [0, -1, 10**9, True])
+def test_bad_trial_counts(bad):
+    with pytest.raises(ConfigError):
+        simulate(short("paper"), LMCRWSpec(0.5, 1.5), 1, bad)

@@ -1,0 +1,54 @@
+"""Kaplan-Meier and Weibull fits recover known answers."""
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+from scipy.special import gamma
+
+from kilobot_sim.survival import FirstPassageFit
+
+
+def test_kaplan_meier_by_hand():
+    # robots that never found the target are censored at the horizon T = 5, so at risk are
+    # 4, 3 and 2: S = 3/4, 3/4 * 2/3 = 1/2, 1/2 * 1/2 = 1/4
+    fit = FirstPassageFit().fit([1, 2, 3, 4], [True, True, False, True], horizon=5)
+    assert fit.km_times_.tolist() == [1, 2, 4]
+    assert fit.km_cdf_ == pytest.approx([0.25, 0.5, 0.75])
+    assert fit.fraction_found_ == 0.75
+
+
+@pytest.mark.parametrize("lam, k", [(1000.0, 0.8), (600.0, 1.5)])
+def test_weibull_recovered_from_censored_samples(lam, k):
+    rng = np.random.default_rng(7)
+    t = lam * rng.weibull(k, 4000)
+    horizon = 1500.0
+    found = t < horizon
+    fit = FirstPassageFit().fit(np.minimum(t, horizon), found, horizon)
+    assert fit.lambda_ == pytest.approx(lam, rel=0.06)
+    assert fit.k_ == pytest.approx(k, rel=0.06)
+    assert fit.t_f_ == pytest.approx(lam * gamma(1 + 1 / k), rel=0.06)
+    assert fit.mle_lambda_ == pytest.approx(lam, rel=0.06)
+    assert fit.mle_k_ == pytest.approx(k, rel=0.06)
+    assert fit.fraction_found_ == pytest.approx(found.mean())
+
+
+@pytest.mark.slow
+def test_weibull_interval_covers_the_truth():
+    """Over many synthetic evaluations the LSQ estimate of t_f is unbiased within its spread."""
+    lam, k, horizon = 900.0, 0.9, 3000.0
+    truth = lam * gamma(1 + 1 / k)
+    rng = np.random.default_rng(1)
+    estimates = []
+    for _ in range(60):
+        t = lam * rng.weibull(k, 2000)
+        estimates.append(FirstPassageFit().fit(np.minimum(t, horizon), t < horizon, horizon).t_f_)
+    estimates = np.array(estimates)
+    lo, hi = stats.t.interval(0.999, len(estimates) - 1, loc=estimates.mean(),
+                              scale=stats.sem(estimates))
+    assert lo <= truth <= hi
+
+
+def test_nobody_found():
+    fit = FirstPassageFit().fit([10, 10], [False, False], horizon=10)
+    assert fit.fraction_found_ == 0 and math.isinf(fit.t_f_)
