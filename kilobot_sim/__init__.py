@@ -1,1 +1,28 @@
 """Kilobot swarm world model, batch engine and first-passage evaluation (no ROS imports)."""
+import hashlib
+import os
+from pathlib import Path
+
+import numba
+
+_HERE = Path(__file__).resolve().parent
+#: the files whose numba kernels call one another. numba's on-disk cache checks only the file of
+#: the function it loads, so a kernel that inlines an edited callee from another file would load
+#: stale code; keying the cache folder by all of them makes any edit or upgrade recompile.
+KERNEL_FILES = (_HERE / "rng.py", _HERE / "world.py", _HERE / "engine.py",
+                _HERE.parent / "kilobot_controllers" / "kernels.py",
+                _HERE.parent / "kilobot_controllers" / "boolean_network.py")
+
+
+def kernel_cache_dir() -> str:
+    digest = hashlib.sha256()
+    for path in KERNEL_FILES:
+        digest.update(path.name.encode())
+        digest.update(path.read_bytes())
+    base = os.environ.get("NUMBA_CACHE_DIR") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"),
+        "kilobot_swarm")
+    return os.path.join(base, f"numba-{numba.__version__}-{digest.hexdigest()[:16]}")
+
+
+numba.config.CACHE_DIR = kernel_cache_dir()

@@ -67,6 +67,18 @@ def normal(state, i):
 
 
 @njit(cache=True, error_model="numpy")
+def normal_pair(state, i):
+    """Two independent standard normals by Marsaglia's polar method (no trigonometry)."""
+    while True:
+        u = 2.0 * uniform(state, i) - 1.0
+        v = 2.0 * uniform(state, i) - 1.0
+        s = u * u + v * v
+        if 0.0 < s < 1.0:
+            f = np.sqrt(-2.0 * np.log(s) / s)
+            return u * f, v * f
+
+
+@njit(cache=True, error_model="numpy")
 def exponential(state, i):
     return -np.log(uniform_open(state, i))
 

@@ -14,7 +14,7 @@ from numba import njit
 
 from kilobot_controllers.kernels import CS_DUE, LEFT, RIGHT, STOP, STRAIGHT, controller_tick
 from kilobot_sim.config import WorldConfig
-from kilobot_sim.rng import normal, uniform
+from kilobot_sim.rng import normal, normal_pair, uniform
 
 (WP_DT, WP_ARENA_R, WP_BODY_R, WP_BODY_OFF, WP_WHEEL_BASE, WP_V, WP_TURN_V, WP_BIAS_MEAN,
  WP_BIAS_SD, WP_FACTOR_SD, WP_OBST_R, WP_TARGET_MARGIN, WP_DET_RANGE, WP_DET_NOISE,
@@ -195,12 +195,19 @@ def motion_constants(vl, vr, dt, base):
     """Exact differential-drive motion over one step with these wheel speeds: the rotation by
     w*dt (cos, sin), half of it (cos, sin) and the chord travelled by the reference point."""
     half = 0.5 * (vr - vl) / base * dt
-    if abs(half) < 1e-6:
-        sinc = 1.0 - half * half / 6.0
+    if abs(half) < 0.25:
+        # Taylor series, exact to rounding for |half| < 0.25 (the next term is below 1e-17)
+        h2 = half * half
+        sinc = 1.0 - h2 * (1 / 6) * (1.0 - h2 * (1 / 20) * (1.0 - h2 * (1 / 42) * (
+            1.0 - h2 * (1 / 72) * (1.0 - h2 * (1 / 110)))))
+        ch = 1.0 - h2 * 0.5 * (1.0 - h2 * (1 / 12) * (1.0 - h2 * (1 / 30) * (
+            1.0 - h2 * (1 / 56) * (1.0 - h2 * (1 / 90)))))
+        sh = half * sinc
     else:
         sinc = np.sin(half) / half
-    return (np.cos(2.0 * half), np.sin(2.0 * half), np.cos(half), np.sin(half),
-            0.5 * (vl + vr) * dt * sinc)
+        ch, sh = np.cos(half), np.sin(half)
+    # the full-step rotation by the double-angle formulas
+    return (ch * ch - sh * sh, 2.0 * sh * ch, ch, sh, 0.5 * (vl + vr) * dt * sinc)
 
 
 @njit(cache=True, error_model="numpy")
@@ -284,18 +291,21 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
     iterations = wi[WI_COLL_ITERS]
     kt_num, kt_den = wi[WI_KT_NUM], wi[WI_KT_DEN]
     v, turn_v, dt, base = wp[WP_V], wp[WP_TURN_V], wp[WP_DT], wp[WP_WHEEL_BASE]
+    next_due = -1
     for _ in range(n_steps):
         step = tc[T_STEP]
         if step >= wi[WI_STEPS]:
             break
         kt = kilo_ticks(step, kt_num, kt_den)
-        # (1) controllers: a robot mid-segment keeps its mode
-        if not external:
+        # (1) controllers: a robot mid-segment keeps its mode; none is due before next_due
+        if not external and kt >= next_due:
+            next_due = np.int64(1) << 62
             for r in range(n):
                 if kt >= cs[r, CS_DUE]:
                     ist[r, I_MODE] = controller_tick(r, kt, kind, cf, ct, cs, crng, bn_state,
                                                      bn_next, inputs, neg, k, gates, left_fold,
                                                      scratch)
+                next_due = min(next_due, cs[r, CS_DUE])
         # (2) motion, and (3a) containment of each body
         far = -1.0 if tc[T_NPAIRS] < 0 else 0.0
         any_moved = False
@@ -303,8 +313,9 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
             m = ist[i, I_MODE]
             if jitter > 0.0:
                 vl, vr = wheel_speeds(m, fs[i, F_BIAS_L], fs[i, F_BIAS_R], v, turn_v)
-                vl *= 1.0 + jitter * normal(rng, 0)
-                vr *= 1.0 + jitter * normal(rng, 0)
+                zl, zr = normal_pair(rng, 0)
+                vl *= 1.0 + jitter * zl
+                vr *= 1.0 + jitter * zr
                 (fs[i, F_RCOS], fs[i, F_RSIN], fs[i, F_HCOS], fs[i, F_HSIN],
                  fs[i, F_CHORD]) = motion_constants(vl, vr, dt, base)
             elif m != ist[i, I_LAST_MODE]:
@@ -368,20 +379,18 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
                     ist[j, I_STAMP] = p
                     any_moved = True
             p += 1
+        # (4) detection, after the step
+        done = step + 1
+        tc[T_STEP] = done
         for i in range(n):
             if ist[i, I_STAMP] > 0:
                 fs[i, F_X] = fs[i, F_BX] - off * fs[i, F_C]
                 fs[i, F_Y] = fs[i, F_BY] - off * fs[i, F_S]
-        # (4) detection, after the step
-        done = step + 1
-        tc[T_STEP] = done
-        if not beacon:
-            for i in range(n):
-                if ist[i, I_FOUND] < 0:
-                    dx, dy = fs[i, F_X] - tx, fs[i, F_Y] - ty
-                    if dx * dx + dy * dy <= det2:
-                        ist[i, I_FOUND] = done
-        else:
+            if not beacon and ist[i, I_FOUND] < 0:
+                dx, dy = fs[i, F_X] - tx, fs[i, F_Y] - ty
+                if dx * dx + dy * dy <= det2:
+                    ist[i, I_FOUND] = done
+        if beacon:
             kt_done = kilo_ticks(done, kt_num, kt_den)
             if kt_done > tc[T_BEACON_KT] + wi[WI_BEACON_PERIOD]:
                 # the target transmits; each robot hears it if its noisy distance is in range
