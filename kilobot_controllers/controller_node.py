@@ -1,0 +1,126 @@
+"""Per-robot controller node (LMCRW or Boolean network): answers each tick with a motor command.
+
+One node per robot, named kilobot_<i>. It runs the same controller kernels as the batch engine on
+the robot's own stream, keyed by the (seed, evaluation, trial) that each tick carries, so the
+distributed run reproduces the engine's trials.
+
+  ros2 run kilobot_swarm controller --ros-args -p robot_id:=3 -p controller:=lmcrw -p rho:=0.75
+  ros2 run kilobot_swarm controller --robots 0-9 --ros-args -p controller:=rbn -p nodes:=20
+The second form hosts many robots in one process, on one executor, with the same class.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+
+from kilobot_controllers.boolean_network import BooleanNetwork
+from kilobot_controllers.specs import BNSpec, LMCRWSpec, RobotController, rbn_spec
+from kilobot_sim.config import ConfigError, load_profile
+from msg_tools import contract as C
+
+
+def spec_from_parameters(node: Node):
+    p = node.declare_parameter
+    kind = p("controller", "lmcrw").value
+    fold = p("fold", "pairwise").value
+    rho, alpha = p("rho", 0.75).value, p("alpha", 1.8).value
+    network_file = p("network_file", "").value
+    genome = list(p("genome", [0]).value)
+    nodes, network_seed = p("nodes", 20).value, p("network_seed", 0).value
+    if fold not in ("pairwise", "left"):
+        raise ConfigError("fold", fold, "pairwise or left")
+    if kind == "lmcrw":
+        return LMCRWSpec(rho, alpha)
+    if kind == "bn":
+        if network_file:
+            net = BooleanNetwork.load(network_file)
+            return BNSpec(BooleanNetwork(net.connections, net.gates, fold == "left"), network_file)
+        return BNSpec(BooleanNetwork.from_genome(np.array(genome), fold == "left"), "genome")
+    if kind == "rbn":
+        return rbn_spec(nodes, network_seed, fold == "left")
+    raise ConfigError("controller", kind, "lmcrw, bn or rbn")
+
+
+class ControllerNode(Node):
+    def __init__(self, robot_id: int | None = None, **kwargs):
+        name = C.robot_name(robot_id) if robot_id is not None else "kilobot_controller"
+        super().__init__(name, **kwargs)
+        declared = self.declare_parameter("robot_id", -1 if robot_id is None else robot_id).value
+        self.robot = robot_id if robot_id is not None else declared
+        if self.robot < 0:
+            raise ConfigError("robot_id", self.robot, "an integer >= 0 (set -p robot_id:=N)")
+        profile = self.declare_parameter("profile", "paper").value
+        self.cfg = load_profile(profile)
+        self.spec = spec_from_parameters(self)
+        self.key = None
+        self.controller = None
+        qos = C.reliable_qos()
+        self.cmd_pub = self.create_publisher(C.CmdMsg, C.cmd_vel_topic(self.robot), qos)
+        self.create_subscription(C.TickMsg, C.TOPIC_TICK, self.on_tick, qos)
+
+    def on_tick(self, msg):
+        seed, evaluation, trial, step = C.tick_fields(msg)
+        key = (seed, evaluation, trial)
+        if key != self.key or step == 0:
+            if step != 0:
+                self.get_logger().error(f"joined trial {trial} at step {step}: not answering")
+                return
+            self.key = key
+            self.controller = RobotController(self.spec, self.cfg, seed, evaluation, trial,
+                                              self.robot)
+        if step != self.controller.next_step:
+            self.get_logger().error(f"tick {step} out of order (expected {self.controller.next_step})")
+            return
+        self.cmd_pub.publish(C.mode_to_twist(self.controller.mode_at(step), step, self.cfg))
+
+
+def parse_robots(text: str) -> list[int]:
+    """'3', '0-9' or '0,2,5-7'."""
+    robots = []
+    for part in text.split(","):
+        lo, _, hi = part.partition("-")
+        try:
+            a, b = int(lo), int(hi or lo)
+        except ValueError:
+            raise ConfigError("robots", text, "robot ids like 3, 0-9 or 0,2,5-7") from None
+        if a < 0 or b < a:
+            raise ConfigError("robots", text, "robot ids like 3, 0-9 or 0,2,5-7")
+        robots.extend(range(a, b + 1))
+    return robots
+
+
+def main(args=None):
+    argv = sys.argv if args is None else args
+    ros_args = rclpy.utilities.remove_ros_args(argv)
+    parser = argparse.ArgumentParser(prog="controller")
+    parser.add_argument("--robots", help="host these robots in one process, e.g. 0-9")
+    opts = parser.parse_args(ros_args[1:])
+    rclpy.init(args=argv)
+    nodes = []
+    try:
+        ids = parse_robots(opts.robots) if opts.robots else [None]
+        nodes = [ControllerNode(i) for i in ids]
+        executor = SingleThreadedExecutor()
+        for n in nodes:
+            executor.add_node(n)
+        executor.spin()
+    except ConfigError as exc:
+        sys.stderr.write(f"controller: error: {exc}\n")
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        for n in nodes:
+            n.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,209 @@
+"""The ROS contract: every topic and service name, message type, QoS, unit and conversion.
+
+No other module spells a topic name. Only standard message types are used; where a payload needs
+more structure than they offer it is JSON in std_msgs/String with a versioned schema name, or a
+std_msgs multi-array whose element order is fixed here.
+
+Topics (all reliable unless noted; times are simulated seconds, lengths metres, angles radians):
+  /clock                    rosgraph_msgs/Clock     simulated time, for use_sim_time tools (not a
+                                                    barrier: rclpy reads it best effort, depth 1)
+  /kilobot/tick             std_msgs/Int64MultiArray  lockstep tick: [seed, evaluation, trial, step]
+  /kilobot_<i>/cmd_vel      geometry_msgs/TwistStamped  robot i's motor command for a tick; its
+                                                    header.stamp is the simulated time of that
+                                                    tick's start (step * step_s), so it names the tick
+  /kilobot/poses            geometry_msgs/PoseArray  all robots' reference points, frame "arena"
+  /kilobot/target           geometry_msgs/PoseStamped  the target's centre, frame "arena"
+  /kilobot/hits             std_msgs/Float64MultiArray  a first passage: [trial, robot, time_s, x, y]
+  /kilobot/trial_events     std_msgs/String          JSON, schema kilobot-trial-event/1
+  /kilobot/summary          std_msgs/String          JSON, schema kilobot-summary/1
+
+Motor commands on cmd_vel (the simulator maps them to wheels and adds the robot's bias):
+  stop      linear.x = 0,            angular.z = 0
+  straight  linear.x = v,            angular.z = 0
+  left      linear.x = w * L / 2,    angular.z = +w     (pivot on the left wheel)
+  right     linear.x = w * L / 2,    angular.z = -w     (pivot on the right wheel)
+with v = 0.01 m/s, w = pi/4 rad/s and wheel base L = 0.025 m (the profile's values).
+
+Services:
+  /<worker>/evaluate        std_srvs/Trigger   runs the request held in the worker's parameter
+                                               `evaluate_request` (JSON, kilobot-evaluate-request/1,
+                                               set through the standard parameter services and
+                                               validated there); answers JSON
+                                               kilobot-evaluate-result/1 in `message`
+  /kilobot_evaluator/summary std_srvs/Trigger  the evaluator's current summary as JSON
+"""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Pose, PoseArray, PoseStamped, Quaternion, TwistStamped
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64MultiArray, Int64MultiArray, String
+from std_srvs.srv import Trigger
+
+from kilobot_controllers.kernels import LEFT, RIGHT, STOP, STRAIGHT
+
+# message and service types of each topic and service below
+TickMsg = Int64MultiArray
+CmdMsg = TwistStamped
+PosesMsg = PoseArray
+TargetMsg = PoseStamped
+HitMsg = Float64MultiArray
+EventMsg = String
+SummaryMsg = String
+ClockMsg = Clock
+EvaluateSrv = Trigger
+SummarySrv = Trigger
+
+FRAME = "arena"
+TOPIC_CLOCK = "/clock"
+TOPIC_TICK = "/kilobot/tick"
+TOPIC_POSES = "/kilobot/poses"
+TOPIC_TARGET = "/kilobot/target"
+TOPIC_HITS = "/kilobot/hits"
+TOPIC_TRIAL_EVENTS = "/kilobot/trial_events"
+TOPIC_SUMMARY = "/kilobot/summary"
+SERVICE_EVALUATE = "evaluate"  # relative: each worker serves its own
+SERVICE_SUMMARY = "/kilobot_evaluator/summary"
+EVALUATOR_NODE = "kilobot_evaluator"
+PARAM_EVALUATE_REQUEST = "evaluate_request"
+
+SCHEMA_TRIAL_EVENT = "kilobot-trial-event/1"
+SCHEMA_SUMMARY = "kilobot-summary/1"
+SCHEMA_EVALUATE_REQUEST = "kilobot-evaluate-request/1"
+SCHEMA_EVALUATE_RESULT = "kilobot-evaluate-result/1"
+
+TICK_FIELDS = ("seed", "evaluation", "trial", "step")
+HIT_FIELDS = ("trial", "robot", "time_s", "x_m", "y_m")
+
+#: depth of reliable queues: a burst of 20+ robots answering one tick must never be dropped
+QUEUE_DEPTH = 1000
+
+
+def robot_name(robot: int) -> str:
+    return f"kilobot_{robot}"
+
+
+def cmd_vel_topic(robot: int) -> str:
+    return f"/{robot_name(robot)}/cmd_vel"
+
+
+def reliable_qos(depth: int = QUEUE_DEPTH):
+    return QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE,
+                      history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
+
+
+def latched_qos():
+    """Reliable and transient-local: a late subscriber still gets the last message."""
+    return QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                      history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+# ---- time ---------------------------------------------------------------------------------------
+def step_to_time(step: int, step_s: float):
+    """builtin_interfaces/Time of a step's start (exact for steps of whole nanoseconds)."""
+    ns = step * int(round(step_s * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def time_to_step(stamp, step_s: float) -> int:
+    ns = stamp.sec * 1_000_000_000 + stamp.nanosec
+    return int(round(ns / round(step_s * 1e9)))
+
+
+# ---- ticks --------------------------------------------------------------------------------------
+def tick_msg(seed: int, evaluation: int, trial: int, step: int):
+    return TickMsg(data=[seed, evaluation, trial, step])
+
+
+def tick_fields(msg) -> tuple[int, int, int, int]:
+    seed, evaluation, trial, step = (int(v) for v in msg.data)
+    return seed, evaluation, trial, step
+
+
+# ---- motor commands -----------------------------------------------------------------------------
+def mode_to_twist(mode: int, step: int, cfg):
+    msg = CmdMsg()
+    msg.header.stamp = step_to_time(step, cfg.step_s)
+    msg.header.frame_id = FRAME
+    w = cfg.turn_rate_rad_per_s
+    if mode == STRAIGHT:
+        msg.twist.linear.x = cfg.straight_speed_m_per_s
+    elif mode in (LEFT, RIGHT):
+        msg.twist.linear.x = w * cfg.wheel_base_m / 2
+        msg.twist.angular.z = w if mode == LEFT else -w
+    return msg
+
+
+def twist_to_mode(msg) -> int:
+    """The motor mode a Twist asks for: any rotation is a pivot, else any motion is straight."""
+    z, x = msg.twist.angular.z, msg.twist.linear.x
+    if z > 1e-9:
+        return LEFT
+    if z < -1e-9:
+        return RIGHT
+    return STRAIGHT if x > 1e-9 else STOP
+
+
+# ---- poses, target, hits ------------------------------------------------------------------------
+def _quaternion_z(yaw: float):
+    return Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))
+
+
+def poses_msg(poses: np.ndarray, stamp):
+    msg = PosesMsg()
+    msg.header.stamp = stamp
+    msg.header.frame_id = FRAME
+    for x, y, yaw in poses:
+        p = Pose()
+        p.position.x, p.position.y = float(x), float(y)
+        p.orientation = _quaternion_z(float(yaw))
+        msg.poses.append(p)
+    return msg
+
+
+def poses_from_msg(msg) -> np.ndarray:
+    return np.array([[p.position.x, p.position.y,
+                      2 * math.atan2(p.orientation.z, p.orientation.w)] for p in msg.poses])
+
+
+def target_msg(target, stamp):
+    msg = TargetMsg()
+    msg.header.stamp = stamp
+    msg.header.frame_id = FRAME
+    msg.pose.position.x, msg.pose.position.y = float(target[0]), float(target[1])
+    msg.pose.orientation.w = 1.0
+    return msg
+
+
+def hit_msg(trial: int, robot: int, time_s: float, x: float, y: float):
+    return HitMsg(data=[float(trial), float(robot), float(time_s), float(x), float(y)])
+
+
+def hit_fields(msg) -> dict:
+    trial, robot, time_s, x, y = msg.data
+    return {"trial": int(trial), "robot": int(robot), "time_s": float(time_s), "x_m": x, "y_m": y}
+
+
+# ---- JSON payloads ------------------------------------------------------------------------------
+def json_msg(payload: dict):
+    return String(data=json.dumps(payload))
+
+
+def trial_event(event: str, **fields) -> dict:
+    return {"schema": SCHEMA_TRIAL_EVENT, "event": event, **fields}
+
+
+def parse_json(text: str, schema: str) -> dict:
+    """Parse a payload and check its schema; raise ValueError with a one-line reason."""
+    try:
+        data = json.loads(text)
+    except (json.JSONDecodeError, TypeError) as exc:
+        raise ValueError(f"not valid JSON ({exc})") from None
+    if not isinstance(data, dict) or data.get("schema") != schema:
+        raise ValueError(f"expected a JSON object with schema {schema!r}")
+    return data

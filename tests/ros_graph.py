@@ -1,0 +1,103 @@
+"""Helpers for DDS tests: an isolated domain, node processes that always end, a listener node."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from contextlib import contextmanager
+
+_next_domain = [100 + os.getpid() % 60]
+
+
+def fresh_domain() -> int:
+    """A ROS domain of its own for each test of this run (100..229)."""
+    _next_domain[0] = 100 + (_next_domain[0] - 100 + 1) % 130
+    return _next_domain[0]
+
+
+def ros_env(domain: int) -> dict:
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(domain)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env.setdefault("FASTDDS_BUILTIN_TRANSPORTS", "UDPv4")
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+class NodeProcesses:
+    def __init__(self, domain: int, log_dir):
+        self.domain, self.log_dir, self.procs = domain, log_dir, []
+
+    def start(self, name: str, module: str, *args: str) -> subprocess.Popen:
+        log = open(self.log_dir / f"{name}.log", "w")
+        proc = subprocess.Popen([sys.executable, "-m", module, *args], env=ros_env(self.domain),
+                                stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        proc.log_path = self.log_dir / f"{name}.log"
+        self.procs.append(proc)
+        return proc
+
+    def stop(self, proc, sig=signal.SIGINT, timeout=10.0):
+        if proc.poll() is None:
+            os.killpg(proc.pid, sig)
+            try:
+                proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(5)
+
+    def stop_all(self):
+        for proc in self.procs:
+            self.stop(proc)
+
+
+@contextmanager
+def node_processes(tmp_path):
+    domain = fresh_domain()
+    group = NodeProcesses(domain, tmp_path)
+    try:
+        yield group
+    finally:
+        group.stop_all()
+        assert all(p.poll() is not None for p in group.procs)
+
+
+@contextmanager
+def listener(domain: int):
+    """An rclpy context on the test's domain with one node; yields (node, executor)."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node("test_listener", context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    try:
+        yield node, executor
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+
+
+def spin_until(executor, predicate, timeout: float, procs=()):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        for p in procs:
+            if p.poll() is not None and p.returncode not in (0, None):
+                raise AssertionError(f"{p.args} exited with {p.returncode}: "
+                                     + p.log_path.read_text()[-2000:])
+        executor.spin_once(timeout_sec=0.05)
+    return predicate()
+
+
+def collect_events(node):
+    from msg_tools import contract as C
+
+    events = []
+    node.create_subscription(C.EventMsg, C.TOPIC_TRIAL_EVENTS,
+                             lambda m: events.append(json.loads(m.data)), C.latched_qos())
+    return events
