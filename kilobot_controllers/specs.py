@@ -118,13 +118,18 @@ class RobotController:
         self.bn_next = np.zeros(n, np.uint8)
         self.scratch = np.zeros(2 * n, np.uint8)
         self.next_step = 0
+        self.mode = K.STOP
 
     def mode_at(self, step: int) -> int:
         if step != self.next_step:
             raise ValueError(f"expected step {self.next_step}, got {step}")
         self.next_step += 1
-        return int(K.controller_tick(0, self.cfg.kilo_ticks_at(step), self.spec.kind, self.cf,
-                                     self.ct, self.cs, self.crng, self.bn_state, self.bn_next,
-                                     self.inputs, self.neg, self.k, self.gates, self.left_fold,
-                                     self.scratch))
+        kt = self.cfg.kilo_ticks_at(step)
+        if kt < self.cs[0, K.CS_DUE]:
+            return self.mode  # mid-segment: the kernel would return the same mode
+        self.mode = int(K.controller_tick(0, kt, self.spec.kind, self.cf, self.ct, self.cs,
+                                          self.crng, self.bn_state, self.bn_next, self.inputs,
+                                          self.neg, self.k, self.gates, self.left_fold,
+                                          self.scratch))
+        return self.mode
 

@@ -101,3 +101,22 @@ def collect_events(node):
     node.create_subscription(C.EventMsg, C.TOPIC_TRIAL_EVENTS,
                              lambda m: events.append(json.loads(m.data)), C.latched_qos())
     return events
+
+
+def call(node, executor, srv_type, name, request, timeout=60.0):
+    client = node.create_client(srv_type, name)
+    assert spin_until(executor, client.service_is_ready, 60), f"service {name} not discovered"
+    future = client.call_async(request)
+    assert spin_until(executor, future.done, timeout), f"no answer from {name}"
+    node.destroy_client(client)
+    return future.result()
+
+
+def set_string_parameter(node, executor, target_node: str, name: str, value: str):
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+
+    req = SetParameters.Request()
+    req.parameters = [Parameter(name=name, value=ParameterValue(type=ParameterType.PARAMETER_STRING,
+                                                                string_value=value))]
+    return call(node, executor, SetParameters, f"/{target_node}/set_parameters", req).results[0]

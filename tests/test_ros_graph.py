@@ -2,6 +2,8 @@
 are refused, the evaluator's log survives a restart. Each test has its own ROS domain and
 localhost-only discovery, and ends every process it starts."""
 import json
+import signal
+import time
 
 import numpy as np
 import pytest
@@ -9,7 +11,8 @@ import pytest
 from kilobot_controllers.specs import LMCRWSpec, rbn_spec
 from kilobot_sim.config import load_profile
 from kilobot_sim.engine import simulate
-from tests.ros_graph import collect_events, listener, node_processes, spin_until
+from tests.ros_graph import (call, collect_events, listener, node_processes,
+                              set_string_parameter, spin_until)
 
 SIM = "kilobot_sim.simulator_node"
 CTRL = "kilobot_controllers.controller_node"
@@ -43,3 +46,100 @@ def test_lockstep_trial_with_20_controller_nodes_equals_the_batch_engine(tmp_pat
     assert np.array_equal(end["first_passage_steps"], batch.first_passage_steps[0])
     assert (batch.first_passage_steps[0] >= 0).any()  # the short trial still records hits
     assert np.array_equal(np.array(end["final_poses"]), batch.final_poses[0])
+
+
+def test_a_killed_controller_fails_the_trial_and_is_named(tmp_path):
+    with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
+        events = collect_events(node)
+        ctrl = ros_args(controller="lmcrw", profile="paper")
+        keep = nodes.start("ctrl_a", CTRL, "--robots", "0-9,11-19", *ctrl)
+        doomed = nodes.start("ctrl_b", CTRL, "--robots", "10", *ctrl)
+        sim = nodes.start("sim", SIM, *ros_args(profile="paper", seed=1, trials=1,
+                                                reply_timeout_s=1.5))
+        assert spin_until(ex, lambda: any(e["event"] == "start" for e in events), 120,
+                          [keep, doomed, sim])
+        nodes.stop(doomed, signal.SIGKILL)
+        t0 = time.monotonic()
+        assert spin_until(ex, lambda: any(e["event"] == "end" for e in events), 30)
+        waited = time.monotonic() - t0
+    end = next(e for e in events if e["event"] == "end")
+    assert end["status"] == "failed" and end["failed_robots"] == ["kilobot_10"]
+    assert waited < 1.5 + 10
+    assert "kilobot_10" in sim.log_path.read_text()
+
+
+def test_stop_robot_option_continues_without_the_dead_robot(tmp_path):
+    with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
+        events = collect_events(node)
+        ctrl = ros_args(controller="lmcrw", profile="argos")
+        keep = nodes.start("ctrl_a", CTRL, "--robots", "1-19", *ctrl)
+        doomed = nodes.start("ctrl_b", CTRL, "--robots", "0", *ctrl)
+        sim = nodes.start("sim", SIM, *ros_args(profile="argos", trial_length_s=60.0, trials=1,
+                                                reply_timeout_s=1.0, on_timeout="stop_robot"))
+        assert spin_until(ex, lambda: any(e["event"] == "start" for e in events), 120,
+                          [keep, doomed, sim])
+        nodes.stop(doomed, signal.SIGKILL)
+        assert spin_until(ex, lambda: any(e["event"] == "end" for e in events), 120)
+    end = next(e for e in events if e["event"] == "end")
+    assert end["status"] == "completed" and end["stopped_robots"] == ["kilobot_0"]
+    assert end["steps_done"] == 600
+
+
+def test_bad_evaluate_requests_are_refused_and_the_worker_keeps_serving(tmp_path):
+    from msg_tools import contract as C
+    from msg_tools.evaluate import parse_result, request_text
+
+    with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
+        nodes.start("worker", SIM, *ros_args(lockstep=False), "-r", "__node:=worker_1")
+        bad = [
+            (request_text("a", {"name": "ppo"}, seed=1, trials=5), "controller.name"),
+            (request_text("b", {"name": "bn", "genome": [0] * 779}, seed=1, trials=5), "genome"),
+            (request_text("c", {"name": "lmcrw", "rho": 0.5, "alpha": 1.5}, seed=1,
+                          trials=10**9), "trials"),
+            ("{not json", "JSON"),
+        ]
+        for text, word in bad:
+            result = set_string_parameter(node, ex, "worker_1", C.PARAM_EVALUATE_REQUEST, text)
+            assert not result.successful and word in result.reason
+        good = request_text("d", {"name": "lmcrw", "rho": 0.75, "alpha": 1.8}, seed=4, trials=3,
+                            overrides={"trial_length_s": 60.0})
+        assert set_string_parameter(node, ex, "worker_1", C.PARAM_EVALUATE_REQUEST, good).successful
+        reply = call(node, ex, C.EvaluateSrv, "/worker_1/evaluate", C.EvaluateSrv.Request(), 300)
+    assert reply.success
+    result = parse_result(reply.message)
+    batch = simulate(load_profile("paper", trial_length_s=60.0), LMCRWSpec(0.75, 1.8), 4, 3)
+    assert result["job"] == "d"
+    assert np.array_equal(result["first_passage_steps"], batch.first_passage_steps)
+
+
+def test_evaluator_log_survives_a_restart(tmp_path):
+    from msg_tools import contract as C
+
+    log = tmp_path / "log.jsonl"
+    ends = [C.trial_event("end", trial=t, seed=1, evaluation=0, status="completed", robots=2,
+                          n_steps=100, step_s=1.0, first_passage_steps=[10 * (t + 1), -1])
+            for t in range(3)]
+    with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
+        events_pub = node.create_publisher(C.EventMsg, C.TOPIC_TRIAL_EVENTS, C.latched_qos())
+        summaries = []
+        node.create_subscription(C.SummaryMsg, C.TOPIC_SUMMARY,
+                                 lambda m: summaries.append(json.loads(m.data)), C.latched_qos())
+        ev = nodes.start("evaluator", "kilobot_sim.evaluator_node", *ros_args(log_path=str(log)))
+        assert spin_until(ex, lambda: events_pub.get_subscription_count() > 0, 60, [ev])
+        for end in ends[:2]:
+            events_pub.publish(C.json_msg(end))
+        assert spin_until(ex, lambda: summaries and summaries[-1]["trials"] == 2, 60, [ev])
+        nodes.stop(ev, signal.SIGKILL)  # a crash
+        node.destroy_publisher(events_pub)
+        summaries.clear()
+        ev2 = nodes.start("evaluator2", "kilobot_sim.evaluator_node", *ros_args(log_path=str(log)))
+        # the restarted evaluator announces what it read back from its log
+        assert spin_until(ex, lambda: summaries and summaries[-1]["trials"] == 2, 60, [ev2])
+        reply = call(node, ex, C.SummarySrv, C.SERVICE_SUMMARY, C.SummarySrv.Request())
+        assert json.loads(reply.message)["trials"] == 2
+        events_pub = node.create_publisher(C.EventMsg, C.TOPIC_TRIAL_EVENTS, C.latched_qos())
+        assert spin_until(ex, lambda: events_pub.get_subscription_count() > 0, 60, [ev2])
+        events_pub.publish(C.json_msg(ends[2]))
+        summaries.clear()
+        assert spin_until(ex, lambda: summaries and summaries[-1]["trials"] == 3, 60, [ev2])
+    assert summaries[-1]["n"] == 6 and summaries[-1]["fraction_found"] == 0.5
