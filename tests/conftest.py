@@ -5,8 +5,7 @@ import pytest
 
 # Tests that start ROS nodes keep discovery on this host and use their own domain.
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-# UDP on loopback only: no Fast DDS shared-memory files are left behind by killed processes
-os.environ.setdefault("FASTDDS_BUILTIN_TRANSPORTS", "UDPv4")
+
 
 
 def pytest_collection_modifyitems(config, items):

@@ -17,10 +17,10 @@ def fresh_domain() -> int:
 
 
 def ros_env(domain: int) -> dict:
-    env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(domain)
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    env.setdefault("FASTDDS_BUILTIN_TRANSPORTS", "UDPv4")
+    from msg_tools.contract import dds_environment
+
+    env = dds_environment(os.environ)
+    env["ROS_DOMAIN_ID"] = str(domain)  # always the test's own domain
     env["PYTHONUNBUFFERED"] = "1"
     return env
 
@@ -53,13 +53,17 @@ class NodeProcesses:
 
 @contextmanager
 def node_processes(tmp_path):
+    from msg_tools.contract import clean_fastdds_shm, fastdds_shm_files
+
     domain = fresh_domain()
     group = NodeProcesses(domain, tmp_path)
+    before = fastdds_shm_files()
     try:
         yield group
     finally:
         group.stop_all()
         assert all(p.poll() is not None for p in group.procs)
+        clean_fastdds_shm(before)
 
 
 @contextmanager
