@@ -75,6 +75,10 @@ def build_parser() -> argparse.ArgumentParser:
     nw.add_argument("--network-seed", type=_int, default=0)
     nw.add_argument("--fold", choices=("pairwise", "left"), default="pairwise")
     nw.add_argument("--out", required=True)
+
+    from kilobot_sim.launcher import add_launch_parser
+
+    add_launch_parser(sub, _Parser)
     return p
 
 
@@ -230,7 +234,14 @@ def cmd_network(args) -> int:
     return 0
 
 
-COMMANDS = {"evaluate": cmd_evaluate, "chaos": cmd_chaos, "network": cmd_network}
+def cmd_launch(args) -> int:
+    from kilobot_sim.launcher import run_swarm
+
+    return {"swarm": run_swarm}[args.group](args)
+
+
+COMMANDS = {"evaluate": cmd_evaluate, "chaos": cmd_chaos, "network": cmd_network,
+            "launch": cmd_launch}
 
 
 def main(argv=None) -> int:

@@ -31,6 +31,7 @@ class SimulatorNode(Node):
         p = self.declare_parameter
         self.profile = p("profile", "paper").value
         self.trial_length_s = p("trial_length_s", 0.0).value
+        self.robots = p("robots", 0).value
         self.seed = p("seed", 1).value
         self.evaluation = p("evaluation", 0).value
         self.first_trial = p("first_trial", 0).value
@@ -44,6 +45,8 @@ class SimulatorNode(Node):
         if self.on_timeout not in ("fail", "stop_robot"):
             raise ConfigError("on_timeout", self.on_timeout, "fail or stop_robot")
         overrides = {"trial_length_s": self.trial_length_s} if self.trial_length_s > 0 else {}
+        if self.robots > 0:
+            overrides["robots"] = self.robots
         self.cfg = load_profile(self.profile, **overrides)
         self.get_logger().info(f"profile {self.profile}: {self.cfg.robots} robots, "
                                f"{self.cfg.trial_length_s:g} s trials, step {self.cfg.step_s:g} s")

@@ -1,0 +1,187 @@
+"""Node-group launcher: starts node processes, waits for them through discovery, shows progress,
+and ends every process it started (also on Ctrl-C), leaving no Fast DDS shared-memory files.
+
+  kilobot-swarm launch swarm --robots 20 --controller lmcrw --processes 2
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from kilobot_sim.config import ConfigError
+
+
+def add_launch_parser(sub, parser_class):
+    la = sub.add_parser("launch", help="start a group of ROS nodes")
+    groups = la.add_subparsers(dest="group", required=True, parser_class=parser_class)
+    sw = groups.add_parser("swarm", help="lockstep trials: simulator, controller nodes, evaluator")
+    sw.add_argument("--robots", type=int, default=20)
+    sw.add_argument("--controller", choices=("lmcrw", "bn", "rbn"), default="lmcrw")
+    sw.add_argument("--rho", type=float, default=0.75)
+    sw.add_argument("--alpha", type=float, default=1.8)
+    sw.add_argument("--network", help="network JSON file (controller bn)")
+    sw.add_argument("--nodes", type=int, default=20)
+    sw.add_argument("--network-seed", type=int, default=0)
+    sw.add_argument("--processes", type=int, default=2, help="controller processes (default 2)")
+    sw.add_argument("--trials", type=int, default=1)
+    sw.add_argument("--seed", type=int, default=1)
+    sw.add_argument("--profile", choices=("paper", "argos"), default="paper")
+    sw.add_argument("--trial-length-s", type=float, default=0.0,
+                    help="override the profile's trial length")
+    sw.add_argument("--reply-timeout-s", type=float, default=5.0)
+    sw.add_argument("--log", default="runs/swarm/evaluator.jsonl", help="the evaluator's log")
+    sw.add_argument("--no-progress", action="store_true")
+    return la
+
+
+class ProcessGroup:
+    """Child processes in their own sessions; stop() ends every one of them."""
+
+    def __init__(self, env: dict, log_dir: Path):
+        self.env, self.log_dir, self.procs = env, log_dir, []
+
+    def start(self, name: str, module: str, args: list[str]) -> subprocess.Popen:
+        log = open(self.log_dir / f"{name}.log", "w")
+        proc = subprocess.Popen([sys.executable, "-m", module, *args], env=self.env, stdout=log,
+                                stderr=subprocess.STDOUT, start_new_session=True)
+        proc.name, proc.log_path = name, self.log_dir / f"{name}.log"
+        self.procs.append(proc)
+        return proc
+
+    def failed(self):
+        return [p for p in self.procs if p.poll() not in (None, 0)]
+
+    def stop(self, grace_s: float = 5.0) -> None:
+        for p in self.procs:
+            if p.poll() is None:
+                try:
+                    os.killpg(p.pid, signal.SIGINT)
+                except ProcessLookupError:
+                    pass
+        deadline = time.monotonic() + grace_s
+        for p in self.procs:
+            try:
+                p.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                try:
+                    os.killpg(p.pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+                p.wait(5)
+
+
+def _params(**params) -> list[str]:
+    out = ["--ros-args"]
+    for key, value in params.items():
+        out += ["-p", f"{key}:={value}"]
+    return out
+
+
+def run_swarm(args) -> int:
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from tqdm import tqdm
+
+    from kilobot_sim.config import load_profile
+    from msg_tools import contract as C
+
+    if args.processes < 1 or args.processes > args.robots:
+        raise ConfigError("processes", args.processes, f"an integer from 1 to --robots ({args.robots})")
+    if args.trials < 1:
+        raise ConfigError("trials", args.trials, "an integer >= 1")
+    if args.controller == "bn" and not (args.network and Path(args.network).is_file()):
+        raise ConfigError("network", args.network, "an existing network JSON file for controller bn")
+    overrides = {"robots": args.robots}
+    if args.trial_length_s > 0:
+        overrides["trial_length_s"] = args.trial_length_s
+    cfg = load_profile(args.profile, **overrides)  # validates before anything starts
+
+    domain = int(os.environ.get("ROS_DOMAIN_ID", 1 + os.getpid() % 100))
+    env = C.dds_environment(os.environ, domain)
+    env["PYTHONUNBUFFERED"] = "1"
+    log_dir = Path(tempfile.mkdtemp(prefix="kilobot-launch-"))
+    group = ProcessGroup(env, log_dir)
+    shm_before = C.fastdds_shm_files()
+    ctrl = dict(controller=args.controller, profile=args.profile, rho=args.rho, alpha=args.alpha,
+                nodes=args.nodes, network_seed=args.network_seed)
+    if args.network:
+        ctrl["network_file"] = str(Path(args.network).resolve())
+    rclpy.init(domain_id=domain)
+    node = rclpy.create_node("kilobot_launcher")
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    summaries, events, latest_step = [], [], [0]
+    node.create_subscription(C.SummaryMsg, C.TOPIC_SUMMARY,
+                             lambda m: summaries.append(json.loads(m.data)), C.latched_qos())
+    node.create_subscription(C.EventMsg, C.TOPIC_TRIAL_EVENTS,
+                             lambda m: events.append(json.loads(m.data)), C.latched_qos())
+    node.create_subscription(C.PosesMsg, C.TOPIC_POSES,
+                             lambda m: latest_step.__setitem__(0, C.time_to_step(m.header.stamp, cfg.step_s)),
+                             C.reliable_qos())
+    rc = 0
+    try:
+        print(f"domain {domain}, logs in {log_dir}", file=sys.stderr)
+        group.start("evaluator", "kilobot_sim.evaluator_node", _params(log_path=Path(args.log).resolve()))
+        _wait(executor, lambda: summaries, 120, group, "the evaluator")
+        chunks = [list(range(args.robots))[i::args.processes] for i in range(args.processes)]
+        for i, robots in enumerate(chunks):
+            group.start(f"controllers_{i}", "kilobot_controllers.controller_node",
+                        ["--robots", ",".join(map(str, robots)), *_params(**ctrl)])
+        sim = group.start("simulator", "kilobot_sim.simulator_node", _params(
+            profile=args.profile, robots=args.robots, seed=args.seed, trials=args.trials,
+            trial_length_s=args.trial_length_s, reply_timeout_s=args.reply_timeout_s))
+        total = args.trials * cfg.n_steps
+        with tqdm(total=total, unit="tick", desc="lockstep", disable=True if args.no_progress else None,
+                  file=sys.stderr) as bar:
+            while sim.poll() is None:
+                executor.spin_once(timeout_sec=0.1)
+                ended = sum(e["event"] == "end" for e in events)
+                done = min(total, ended * cfg.n_steps + (latest_step[0] if ended < args.trials else 0))
+                bar.update(max(0, done - bar.n))
+                if group.failed():
+                    break
+        ends = [e for e in events if e["event"] == "end"]
+        _wait(executor, lambda: summaries and summaries[-1].get("trials", 0) >= sum(
+            e["status"] == "completed" for e in ends), 30, group, "the evaluator's summary")
+        for end in ends:
+            extra = f" (failed: {', '.join(end['failed_robots'])})" if end["failed_robots"] else ""
+            print(f"trial {end['trial']}: {end['status']}{extra}, "
+                  f"{sum(s >= 0 for s in end['first_passage_steps'])}/{end['robots']} robots found the target")
+        s = summaries[-1] if summaries else {}
+        if s.get("t_f") is not None:
+            print(f"evaluator summary over {s['trials']} trials: t_f = {s['t_f']:.1f} s "
+                  f"(lambda = {s['lambda']:.1f}, k = {s['k']:.3f}), found {100 * s['fraction_found']:.1f}%")
+        else:
+            print(f"evaluator summary: {json.dumps(s)}")
+        if sim.returncode not in (0, None) or any(e["status"] != "completed" for e in ends):
+            rc = 1
+    except KeyboardInterrupt:
+        print("interrupted: stopping every node", file=sys.stderr)
+        rc = 130
+    except RuntimeError as exc:
+        print(f"kilobot-swarm: error: {exc}", file=sys.stderr)
+        rc = 1
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown()
+        group.stop()
+        C.clean_fastdds_shm(shm_before)
+    return rc
+
+
+def _wait(executor, predicate, timeout_s, group, what):
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        dead = group.failed()
+        if dead:
+            raise RuntimeError(f"{dead[0].name} exited with {dead[0].returncode}; see {dead[0].log_path}")
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"{what} did not appear within {timeout_s} s")
+        executor.spin_once(timeout_sec=0.1)
