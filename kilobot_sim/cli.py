@@ -235,9 +235,9 @@ def cmd_network(args) -> int:
 
 
 def cmd_launch(args) -> int:
-    from kilobot_sim.launcher import run_swarm
+    from kilobot_sim.launcher import run_evolve, run_swarm
 
-    return {"swarm": run_swarm}[args.group](args)
+    return {"swarm": run_swarm, "evolve": run_evolve}[args.group](args)
 
 
 COMMANDS = {"evaluate": cmd_evaluate, "chaos": cmd_chaos, "network": cmd_network,

@@ -37,6 +37,21 @@ def add_launch_parser(sub, parser_class):
     sw.add_argument("--reply-timeout-s", type=float, default=5.0)
     sw.add_argument("--log", default="runs/swarm/evaluator.jsonl", help="the evaluator's log")
     sw.add_argument("--no-progress", action="store_true")
+
+    ev = groups.add_parser("evolve", help="evolve Boolean networks on simulator workers")
+    ev.add_argument("--nodes", type=int, default=20, help="network size N")
+    ev.add_argument("--workers", type=int, default=2, help="simulator worker processes")
+    ev.add_argument("--generations", type=int, default=5)
+    ev.add_argument("--population", type=int, default=40)
+    ev.add_argument("--trials-per-individual", type=int, default=8)
+    ev.add_argument("--seed", type=int, default=1)
+    ev.add_argument("--profile", choices=("paper", "argos"), default="paper")
+    ev.add_argument("--trial-length-s", type=float, default=0.0)
+    ev.add_argument("--fixed-trials", action="store_true",
+                    help="one set of trials for the whole run (default: a new set each generation)")
+    ev.add_argument("--checkpoint", default="runs/evolve/checkpoint.jsonl",
+                    help="checkpoint file; an existing one of the same settings is resumed")
+    ev.add_argument("--job-timeout-s", type=float, default=120.0)
     return la
 
 
@@ -171,6 +186,57 @@ def run_swarm(args) -> int:
         executor.shutdown()
         node.destroy_node()
         rclpy.shutdown()
+        group.stop()
+        C.clean_fastdds_shm(shm_before)
+    return rc
+
+
+def run_evolve(args) -> int:
+    from kilobot_sim.evolution import EvolutionSettings
+    from msg_tools import contract as C
+
+    EvolutionSettings(nodes=args.nodes, population=args.population,
+                      trials_per_individual=args.trials_per_individual, seed=args.seed)
+    if args.workers < 1 or args.workers > 64:
+        raise ConfigError("workers", args.workers, "an integer from 1 to 64")
+    if args.generations < 1:
+        raise ConfigError("generations", args.generations, "an integer >= 1")
+    domain = int(os.environ.get("ROS_DOMAIN_ID", 1 + os.getpid() % 100))
+    env = C.dds_environment(os.environ, domain)
+    env["PYTHONUNBUFFERED"] = "1"
+    log_dir = Path(tempfile.mkdtemp(prefix="kilobot-launch-"))
+    group = ProcessGroup(env, log_dir)
+    shm_before = C.fastdds_shm_files()
+    print(f"domain {domain}, logs in {log_dir}", file=sys.stderr)
+    rc = 0
+    try:
+        for w in range(args.workers):
+            group.start(f"worker_{w}", "kilobot_sim.simulator_node",
+                        [*_params(lockstep="false", profile=args.profile), "-r", f"__node:=worker_{w}"])
+        Path(args.checkpoint).parent.mkdir(parents=True, exist_ok=True)
+        driver_args = _params(nodes=args.nodes, population=args.population,
+                              trials_per_individual=args.trials_per_individual, seed=args.seed,
+                              generations=args.generations, profile=args.profile,
+                              trial_length_s=args.trial_length_s,
+                              fixed_trials=str(args.fixed_trials).lower(),
+                              checkpoint=Path(args.checkpoint).resolve(),
+                              job_timeout_s=args.job_timeout_s)
+        driver = subprocess.Popen([sys.executable, "-m", "kilobot_sim.ga_driver_node", *driver_args],
+                                  env=env, start_new_session=True)
+        driver.name, driver.log_path = "ga_driver", "(this terminal)"
+        group.procs.append(driver)
+        while driver.poll() is None:
+            dead = [p for p in group.failed() if p is not driver]
+            if dead:
+                print(f"{dead[0].name} exited with {dead[0].returncode}; see {dead[0].log_path}",
+                      file=sys.stderr)
+            time.sleep(0.2)  # the driver does the ROS work; this only watches its process
+        rc = driver.returncode
+    except KeyboardInterrupt:
+        print("interrupted: stopping every node; run again to resume from the checkpoint",
+              file=sys.stderr)
+        rc = 130
+    finally:
         group.stop()
         C.clean_fastdds_shm(shm_before)
     return rc

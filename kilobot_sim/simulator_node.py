@@ -191,7 +191,7 @@ class SimulatorNode(Node):
                            job.initial_states)
         engine_s = time.perf_counter() - t0
         response.success = True
-        response.message = result_text(job.job, records, fit_records(records), engine_s)
+        response.message = result_text(job.job, records, fit_records(records, mle=False), engine_s)
         return response
 
 

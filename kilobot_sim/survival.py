@@ -27,7 +27,12 @@ class FirstPassageFit:
 
     >>> fit = FirstPassageFit().fit(times_s, found, horizon_s)
     >>> fit.t_f_, fit.lambda_, fit.k_
+
+    mle=False skips the censored maximum-likelihood fit (about 80 ms), for the GA's fitness.
     """
+
+    def __init__(self, mle: bool = True):
+        self.mle = mle
 
     def fit(self, times, found, horizon: float) -> "FirstPassageFit":
         times = np.asarray(times, dtype=float).ravel()
@@ -43,7 +48,9 @@ class FirstPassageFit:
         self.horizon_ = float(horizon)
         self._fit_km(durations, found)
         self._fit_least_squares()
-        self._fit_mle(durations, found)
+        self.mle_lambda_ = self.mle_k_ = self.mle_t_f_ = math.nan
+        if self.mle:
+            self._fit_mle(durations, found)
         return self
 
     def _fit_km(self, durations, found):
@@ -88,7 +95,6 @@ class FirstPassageFit:
         self.t_f_ = weibull_mean(lam, k)
 
     def _fit_mle(self, durations, found):
-        self.mle_lambda_ = self.mle_k_ = self.mle_t_f_ = math.nan
         if self.n_found_ == 0:
             self.mle_t_f_ = math.inf
             return
@@ -112,14 +118,14 @@ class FirstPassageFit:
         }
 
 
-def fit_records(records, unit: str = "s") -> FirstPassageFit:
+def fit_records(records, unit: str = "s", mle: bool = True) -> FirstPassageFit:
     """Fit a TrialRecords in simulated seconds ('s') or the paper's unit ('paper_s' = kilo-ticks/32)."""
     if unit == "s":
-        return FirstPassageFit().fit(records.first_passage_s(), records.found,
-                                     records.trial_length_s)
+        return FirstPassageFit(mle).fit(records.first_passage_s(), records.found,
+                                        records.trial_length_s)
     if unit == "paper_s":
         num, den = records.kilo_ticks_per_step
         horizon = (records.n_steps * num // den) / 32.0
-        return FirstPassageFit().fit(records.first_passage_kilo_ticks() / 32.0, records.found,
-                                     horizon)
+        return FirstPassageFit(mle).fit(records.first_passage_kilo_ticks() / 32.0, records.found,
+                                        horizon)
     raise ValueError(f"expected unit 's' or 'paper_s', got {unit!r}")

@@ -143,3 +143,53 @@ def test_evaluator_log_survives_a_restart(tmp_path):
         summaries.clear()
         assert spin_until(ex, lambda: summaries and summaries[-1]["trials"] == 3, 60, [ev2])
     assert summaries[-1]["n"] == 6 and summaries[-1]["fraction_found"] == 0.5
+
+
+GA = dict(nodes=6, population=6, trials_per_individual=2, seed=3, generations=2,
+          profile="argos", trial_length_s=120.0)
+
+
+def run_driver(nodes, tmp_path, name, workers, kill_one=False, **extra):
+    started = [nodes.start(f"{name}_worker{w}", SIM, *ros_args(lockstep=False), "-r",
+                           f"__node:={name}_worker_{w}") for w in range(workers)]
+    checkpoint = tmp_path / f"{name}.jsonl"
+    driver = nodes.start(f"{name}_driver", "kilobot_sim.ga_driver_node",
+                         *ros_args(checkpoint=str(checkpoint), **{**GA, **extra}))
+    if kill_one:
+        # once generation 0 is done both workers are busy with generation 1's jobs
+        deadline = time.monotonic() + 120
+        while "generation 0:" not in driver.log_path.read_text() and time.monotonic() < deadline:
+            time.sleep(0.02)  # polling the driver's own log, not waiting for DDS
+        nodes.stop(started[-1], signal.SIGKILL)
+    driver.wait(300)
+    for w in started:
+        nodes.stop(w)
+    assert driver.returncode == 0, driver.log_path.read_text()[-3000:]
+    lines = checkpoint.read_text().splitlines()[1:]
+    return [json.loads(line) for line in lines], driver.log_path.read_text()
+
+
+def test_ga_driver_gives_the_same_generations_with_one_or_two_workers(tmp_path):
+    from kilobot_sim.evolution import Evolution, EvolutionSettings, evaluate_locally
+
+    with node_processes(tmp_path) as nodes:
+        one, _ = run_driver(nodes, tmp_path, "one", 1)
+        two, out = run_driver(nodes, tmp_path, "two", 2)
+    assert [g["t_f"] for g in one] == [g["t_f"] for g in two]
+    assert "generation 1: best t_f" in out
+    # and the same as evolving without DDS on the batch engine
+    settings = EvolutionSettings(nodes=6, population=6, trials_per_individual=2, seed=3)
+    ev = Evolution(settings)
+    cfg = load_profile("argos", trial_length_s=120.0)
+    for _ in range(2):
+        ev.tell(*evaluate_locally(cfg, ev.ask()))
+    assert [h["t_f"] for h in ev.history] == [g["t_f"] for g in one]
+
+
+def test_ga_driver_survives_a_killed_worker(tmp_path):
+    slow = dict(profile="paper", trial_length_s=3000.0, trials_per_individual=8)
+    with node_processes(tmp_path) as nodes:
+        ref, _ = run_driver(nodes, tmp_path, "ref", 1, **slow)
+        got, out = run_driver(nodes, tmp_path, "kill", 2, kill_one=True, job_timeout_s=5.0, **slow)
+    assert [g["t_f"] for g in got] == [g["t_f"] for g in ref]
+    assert "did not answer job" in out and "re-sending" in out

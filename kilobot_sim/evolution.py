@@ -1,0 +1,209 @@
+"""Evolving Boolean networks (EBN) with pymoo's GA, ask/tell, no ROS.
+
+`Evolution.ask()` proposes genomes with the batch of trials every one of them is to be evaluated
+on; whoever evaluates (the batch engine in `evaluate_locally`, or simulator workers over ROS
+services) stands between ask and tell; `tell()` takes back each genome's t_f and found fraction.
+
+The model (MODEL.md): P = 40, S_e = 8 trials per individual, the same trials for every individual
+of a generation (a new set each generation by default, or one fixed set), the robots' initial
+network states fixed for the whole run, binary tournament, SBX (p = 0.5, eta = 10, 0.5 per
+variable) and polynomial mutation (p = 0.05, eta = 25) rounded to {0, 1, 2}, duplicate
+elimination, elitist survival, and the constraint that at least 20% of the robots find the target.
+
+A checkpoint is the list of what each generation's evaluation returned: since the GA is seeded,
+replaying those answers restores it exactly, so a restarted run ends where an uninterrupted one
+would.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+
+from kilobot_controllers.boolean_network import check_nodes, genome_length
+from kilobot_sim.config import ConfigError
+from kilobot_sim.runs import atomic_write_text
+from kilobot_sim.rng import new_stream, uniform
+
+INIT_STATE_PURPOSE = 7  # the random stream of the run's fixed initial network states
+
+
+@dataclasses.dataclass(frozen=True)
+class EvolutionSettings:
+    nodes: int = 20
+    population: int = 40
+    trials_per_individual: int = 8
+    seed: int = 1
+    new_trials_each_generation: bool = True
+    crossover_prob: float = 0.5
+    crossover_eta: float = 10.0
+    crossover_var_prob: float = 0.5
+    mutation_prob: float = 0.05
+    mutation_eta: float = 25.0
+    min_found_fraction: float = 0.2
+    robots: int = 20
+
+    def __post_init__(self):
+        check_nodes(self.nodes)
+        for key, lo in (("population", 2), ("trials_per_individual", 1), ("robots", 1)):
+            value = getattr(self, key)
+            if isinstance(value, bool) or not isinstance(value, int) or value < lo:
+                raise ConfigError(key, value, f"an integer >= {lo}")
+        if not 0 <= self.min_found_fraction <= 1:
+            raise ConfigError("min_found_fraction", self.min_found_fraction, "a number in [0, 1]")
+
+
+@dataclasses.dataclass
+class Batch:
+    """What to evaluate: genomes, on which trials, with which initial states."""
+
+    generation: int
+    genomes: np.ndarray  # (P, L) ints in {0, 1, 2}
+    seed: int
+    evaluation: int  # the world seed key: every individual sees the same trials
+    trials: np.ndarray
+    initial_states: np.ndarray  # (robots, N), fixed for the whole run
+
+    @property
+    def digest(self) -> str:
+        return hashlib.sha256(self.genomes.astype(np.int8).tobytes()).hexdigest()[:16]
+
+
+def initial_states(settings: EvolutionSettings) -> np.ndarray:
+    st = new_stream(settings.seed, 0, 0, -1, INIT_STATE_PURPOSE)
+    return np.array([[uniform(st, 0) < 0.5 for _ in range(settings.nodes)]
+                     for _ in range(settings.robots)], np.uint8)
+
+
+class Evolution:
+    def __init__(self, settings: EvolutionSettings):
+        from pymoo.algorithms.soo.nonconvex.ga import GA
+        from pymoo.core.problem import Problem
+        from pymoo.core.termination import NoTermination
+        from pymoo.operators.crossover.sbx import SBX
+        from pymoo.operators.mutation.pm import PM
+        from pymoo.operators.repair.rounding import RoundingRepair
+        from pymoo.operators.sampling.rnd import IntegerRandomSampling
+
+        self.settings = s = settings
+        self.problem = Problem(n_var=genome_length(s.nodes), n_obj=1, n_ieq_constr=1, xl=0, xu=2,
+                               vtype=int)
+        self.algorithm = GA(
+            pop_size=s.population, sampling=IntegerRandomSampling(),
+            crossover=SBX(prob=s.crossover_prob, prob_var=s.crossover_var_prob,
+                          eta=s.crossover_eta, vtype=float, repair=RoundingRepair()),
+            mutation=PM(prob=s.mutation_prob, eta=s.mutation_eta, vtype=float,
+                        repair=RoundingRepair()),
+            eliminate_duplicates=True)
+        self.algorithm.setup(self.problem, termination=NoTermination(), seed=s.seed, verbose=False)
+        self.states = initial_states(s)
+        self.generation = 0
+        self.history: list[dict] = []
+        self._pending = None
+
+    def ask(self) -> Batch:
+        if self._pending is not None:
+            raise RuntimeError("tell() the last batch before asking for another")
+        pop = self.algorithm.ask()
+        self._pending = pop
+        s = self.settings
+        evaluation = self.generation if s.new_trials_each_generation else 0
+        return Batch(self.generation, pop.get("X").astype(np.int64), s.seed, evaluation,
+                     np.arange(s.trials_per_individual), self.states)
+
+    def tell(self, t_f, found_fraction) -> dict:
+        from pymoo.core.evaluator import Evaluator
+        from pymoo.problems.static import StaticProblem
+
+        pop, self._pending = self._pending, None
+        t_f = np.asarray(t_f, float).reshape(-1, 1)
+        found = np.asarray(found_fraction, float).reshape(-1, 1)
+        if t_f.shape[0] != len(pop) or found.shape != t_f.shape:
+            raise ValueError(f"expected {len(pop)} fitness values, got {t_f.shape[0]}")
+        t_f = np.where(np.isfinite(t_f), t_f, 1e12)  # a network that never finds the target
+        G = self.settings.min_found_fraction - found
+        Evaluator().eval(StaticProblem(self.problem, F=t_f, G=G), pop)
+        self.algorithm.tell(infills=pop)
+        best = self.algorithm.opt[0]
+        record = {"generation": self.generation, "t_f": t_f.ravel().tolist(),
+                  "found": found.ravel().tolist(), "best_t_f": float(best.F[0]),
+                  "best_feasible": bool(best.CV[0] <= 0),
+                  "best_genome": best.X.astype(int).tolist()}
+        self.history.append(record)
+        self.generation += 1
+        return record
+
+    @property
+    def best_genome(self) -> np.ndarray:
+        return self.algorithm.opt[0].X.astype(np.int64)
+
+
+class Checkpoint:
+    """JSON lines, one per finished generation; written atomically each generation."""
+
+    def __init__(self, path: Path, settings: EvolutionSettings):
+        self.path = Path(path)
+        self.settings = settings
+
+    def load(self) -> list[dict]:
+        if not self.path.is_file():
+            return []
+        lines = self.path.read_text().splitlines()
+        if not lines:
+            return []
+        head = json.loads(lines[0])
+        if head.get("settings") != dataclasses.asdict(self.settings):
+            raise ConfigError("checkpoint", str(self.path),
+                              "a checkpoint of a run with these same settings (or a new path)")
+        return [json.loads(line) for line in lines[1:]]
+
+    def save(self, evolution: Evolution, digests: list[str]) -> None:
+        head = json.dumps({"settings": dataclasses.asdict(self.settings)})
+        body = [json.dumps({**rec, "digest": d}) for rec, d in zip(evolution.history, digests)]
+        atomic_write_text(self.path, "\n".join([head, *body]) + "\n")
+
+
+def resume(evolution: Evolution, done: list[dict]) -> list[str]:
+    """Replay recorded generations into a fresh Evolution; return their digests."""
+    digests = []
+    for rec in done:
+        batch = evolution.ask()
+        if batch.digest != rec["digest"]:
+            raise ConfigError("checkpoint", f"generation {rec['generation']}",
+                              "the genomes this seed proposes (the code or settings changed)")
+        evolution.tell(rec["t_f"], rec["found"])
+        digests.append(batch.digest)
+    return digests
+
+
+def evaluate_locally(cfg, batch: Batch):
+    """Evaluate a batch on this machine's engine: (t_f, found fraction) per genome."""
+    from kilobot_controllers.boolean_network import BooleanNetwork
+    from kilobot_controllers.specs import BNSpec
+    from kilobot_sim.engine import simulate
+    from kilobot_sim.survival import fit_records
+
+    t_f, found = [], []
+    for genome in batch.genomes:
+        spec = BNSpec(BooleanNetwork.from_genome(genome))
+        rec = simulate(cfg, spec, batch.seed, batch.trials, batch.evaluation, batch.initial_states)
+        fit = fit_records(rec, mle=False)
+        t_f.append(fit.t_f_)
+        found.append(fit.fraction_found_)
+    return np.array(t_f), np.array(found)
+
+
+def fitness_from_steps(first_passage_steps, step_s: float, n_steps: int):
+    """(t_f, found fraction) from a worker's first passage steps, as evaluate_locally fits them."""
+    from kilobot_sim.survival import FirstPassageFit
+
+    steps = np.asarray(first_passage_steps)
+    found = steps >= 0
+    fit = FirstPassageFit(mle=False).fit(np.where(found, steps, n_steps) * step_s, found,
+                                         n_steps * step_s)
+    return fit.t_f_, fit.fraction_found_
+
+

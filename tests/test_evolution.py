@@ -1,0 +1,76 @@
+"""The GA core: seeded, ask/tell, operators within {0,1,2}, resume equals an uninterrupted run."""
+import numpy as np
+import pytest
+
+from kilobot_sim.config import ConfigError, load_profile
+from kilobot_sim.evolution import (Checkpoint, Evolution, EvolutionSettings, evaluate_locally,
+                                   resume)
+
+SETTINGS = EvolutionSettings(nodes=6, population=6, trials_per_individual=2, seed=3)
+CFG = load_profile("argos", trial_length_s=120.0)
+
+
+def run(generations, settings=SETTINGS):
+    ev = Evolution(settings)
+    batches = []
+    for _ in range(generations):
+        batch = ev.ask()
+        batches.append(batch)
+        ev.tell(*evaluate_locally(CFG, batch))
+    return ev, batches
+
+
+def test_genomes_valid_and_trials_shared_within_a_generation():
+    ev, batches = run(3)
+    for g, b in enumerate(batches):
+        assert b.genomes.shape == (6, 6 * 6 + 6 * 5)
+        assert set(np.unique(b.genomes)) <= {0, 1, 2}
+        assert b.evaluation == g  # a new set of trials each generation, the same for everyone
+        assert np.array_equal(b.initial_states, batches[0].initial_states)
+    fixed = EvolutionSettings(nodes=6, population=6, trials_per_individual=2, seed=3,
+                              new_trials_each_generation=False)
+    _, fb = run(2, fixed)
+    assert fb[0].evaluation == fb[1].evaluation == 0
+
+
+def test_elitism_keeps_the_best_found_so_far():
+    ev, _ = run(4)
+    best = [h["best_t_f"] for h in ev.history]
+    assert all(b2 <= b1 for b1, b2 in zip(best, best[1:]))
+
+
+def test_same_seed_same_run():
+    a, _ = run(3)
+    b, _ = run(3)
+    assert [h["t_f"] for h in a.history] == [h["t_f"] for h in b.history]
+
+
+def test_resume_from_checkpoint_ends_like_an_uninterrupted_run(tmp_path):
+    whole, _ = run(4)
+    ck = Checkpoint(tmp_path / "ck.jsonl", SETTINGS)
+    part, batches = run(2)
+    ck.save(part, [b.digest for b in batches])
+    resumed = Evolution(SETTINGS)
+    digests = resume(resumed, ck.load())
+    while resumed.generation < 4:
+        batch = resumed.ask()
+        resumed.tell(*evaluate_locally(CFG, batch))
+        digests.append(batch.digest)
+    assert [h["t_f"] for h in resumed.history] == [h["t_f"] for h in whole.history]
+    assert np.array_equal(resumed.best_genome, whole.best_genome)
+
+
+def test_checkpoint_of_other_settings_refused(tmp_path):
+    ck = Checkpoint(tmp_path / "ck.jsonl", SETTINGS)
+    part, batches = run(1)
+    ck.save(part, [b.digest for b in batches])
+    other = Checkpoint(tmp_path / "ck.jsonl", EvolutionSettings(nodes=6, population=8, seed=3))
+    with pytest.raises(ConfigError):
+        other.load()
+
+
+def test_bad_settings():
+    with pytest.raises(ConfigError):
+        EvolutionSettings(nodes=7)
+    with pytest.raises(ConfigError):
+        EvolutionSettings(population=1)
