@@ -24,6 +24,10 @@ setup(
     entry_points={
         "console_scripts": [
             "kilobot-swarm = kilobot_sim.cli:main",
+            "simulator = kilobot_sim.simulator_node:main",
+            "controller = kilobot_controllers.controller_node:main",
+            "evaluator = kilobot_sim.evaluator_node:main",
+            "ga_driver = kilobot_sim.ga_driver_node:main",
         ],
     },
 )

@@ -18,8 +18,8 @@ def test_install_into_a_prefix_gives_the_ros2_run_layout(tmp_path):
     assert (prefix / "share/kilobot_swarm/package.xml").is_file()
     assert (prefix / "share/kilobot_swarm/config/paper.yaml").is_file()
     assert (prefix / "share/kilobot_swarm/config/argos.yaml").is_file()
-    exe = prefix / "lib/kilobot_swarm/kilobot-swarm"
-    assert exe.is_file()
+    for exe in ("kilobot-swarm", "simulator", "controller", "evaluator", "ga_driver"):
+        assert (prefix / "lib/kilobot_swarm" / exe).is_file(), exe
     site = next((prefix / "lib").glob("python3*/site-packages"))
     for pkg in ("kilobot_sim", "kilobot_controllers", "msg_tools"):
         assert (site / pkg / "__init__.py").is_file()
