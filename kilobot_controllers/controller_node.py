@@ -19,6 +19,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from kilobot_controllers.boolean_network import BooleanNetwork
+from kilobot_controllers.kernels import STOP
 from kilobot_controllers.specs import BNSpec, LMCRWSpec, RobotController, rbn_spec
 from kilobot_sim.config import ConfigError, load_profile
 from msg_tools import contract as C
@@ -47,8 +48,12 @@ def spec_from_parameters(node: Node):
 
 
 class ControllerNode(Node):
-    def __init__(self, robot_id: int | None = None, **kwargs):
+    """One robot. With subscribe_ticks=False the ticks come from a TickFanOut of its process."""
+
+    def __init__(self, robot_id: int | None = None, subscribe_ticks: bool = True, **kwargs):
         name = C.robot_name(robot_id) if robot_id is not None else "kilobot_controller"
+        # parameters come from --ros-args at start; no parameter services to join the wait set
+        kwargs.setdefault("start_parameter_services", False)
         super().__init__(name, **kwargs)
         declared = self.declare_parameter("robot_id", -1 if robot_id is None else robot_id).value
         self.robot = robot_id if robot_id is not None else declared
@@ -60,11 +65,21 @@ class ControllerNode(Node):
         self.key = None
         self.controller = None
         qos = C.reliable_qos()
-        self.cmd_pub = self.create_publisher(C.CmdMsg, C.cmd_vel_topic(self.robot), qos)
-        self.create_subscription(C.TickMsg, C.TOPIC_TICK, self.on_tick, qos)
+        self.cmd_pub = self.create_publisher(C.CmdMsg, C.cmd_vel_topic(self.robot), qos,
+                                             event_callbacks=C.quiet_publisher())
+        if subscribe_ticks:
+            self.create_subscription(C.TickMsg, C.TOPIC_TICK, self.on_tick, qos,
+                                     event_callbacks=C.quiet_subscription())
+        # load the kernels now, not on the first tick (which has a reply deadline)
+        RobotController(self.spec, self.cfg, 0, 0, 0, self.robot).mode_at(0)
 
     def on_tick(self, msg):
         seed, evaluation, trial, step = C.tick_fields(msg)
+        if trial == C.PING_TRIAL:
+            answer = C.mode_to_twist(STOP, 0, self.cfg)
+            answer.header.frame_id = C.PING_FRAME
+            self.cmd_pub.publish(answer)
+            return
         key = (seed, evaluation, trial)
         if key != self.key or step == 0:
             if step != 0:
@@ -77,6 +92,20 @@ class ControllerNode(Node):
             self.get_logger().error(f"tick {step} out of order (expected {self.controller.next_step})")
             return
         self.cmd_pub.publish(C.mode_to_twist(self.controller.mode_at(step), step, self.cfg))
+
+
+class TickFanOut:
+    """One tick subscription for all the robots of a process: each tick reaches every robot node
+    of the process in turn, as their own subscriptions would deliver it, with one DDS reader."""
+
+    def __init__(self, host: Node, robots: list[ControllerNode]):
+        self.robots = robots
+        host.create_subscription(C.TickMsg, C.TOPIC_TICK, self.on_tick, C.reliable_qos(),
+                                 event_callbacks=C.quiet_subscription())
+
+    def on_tick(self, msg):
+        for robot in self.robots:
+            robot.on_tick(msg)
 
 
 def parse_robots(text: str) -> list[int]:
@@ -103,8 +132,11 @@ def main(args=None):
     rclpy.init(args=argv)
     nodes = []
     try:
-        ids = parse_robots(opts.robots) if opts.robots else [None]
-        nodes = [ControllerNode(i) for i in ids]
+        if opts.robots:
+            nodes = [ControllerNode(i, subscribe_ticks=False) for i in parse_robots(opts.robots)]
+            TickFanOut(nodes[0], nodes)
+        else:
+            nodes = [ControllerNode()]
         executor = SingleThreadedExecutor()
         for n in nodes:
             executor.add_node(n)

@@ -6,6 +6,7 @@ sentence naming the key, the value and what is allowed.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import os
 import sys
@@ -154,8 +155,13 @@ class WorldConfig:
 
     def kilo_ticks_at(self, step: int) -> int:
         """Kilo-tick counter after `step` steps (fraction carried)."""
+        num, den = self._kilo_ticks_ratio
+        return (step * num) // den
+
+    @functools.cached_property
+    def _kilo_ticks_ratio(self) -> tuple[int, int]:
         f = self.kilo_ticks_per_step
-        return (step * f.numerator) // f.denominator
+        return f.numerator, f.denominator
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

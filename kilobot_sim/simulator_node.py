@@ -52,18 +52,22 @@ class SimulatorNode(Node):
                                f"{self.cfg.trial_length_s:g} s trials, step {self.cfg.step_s:g} s")
 
         qos = C.reliable_qos()
-        self.tick_pub = self.create_publisher(C.TickMsg, C.TOPIC_TICK, qos)
-        self.clock_pub = self.create_publisher(C.ClockMsg, C.TOPIC_CLOCK, 10)
-        self.poses_pub = self.create_publisher(C.PosesMsg, C.TOPIC_POSES, qos)
-        self.target_pub = self.create_publisher(C.TargetMsg, C.TOPIC_TARGET, C.latched_qos())
-        self.hits_pub = self.create_publisher(C.HitMsg, C.TOPIC_HITS, qos)
-        self.events_pub = self.create_publisher(C.EventMsg, C.TOPIC_TRIAL_EVENTS, C.latched_qos())
+        self.tick_pub = self.create_publisher(C.TickMsg, C.TOPIC_TICK, qos,
+                                              event_callbacks=C.quiet_publisher())
+        quiet = {"event_callbacks": C.quiet_publisher()}
+        self.clock_pub = self.create_publisher(C.ClockMsg, C.TOPIC_CLOCK, 10, **quiet)
+        self.poses_pub = self.create_publisher(C.PosesMsg, C.TOPIC_POSES, qos, **quiet)
+        self.target_pub = self.create_publisher(C.TargetMsg, C.TOPIC_TARGET, C.latched_qos(), **quiet)
+        self.hits_pub = self.create_publisher(C.HitMsg, C.TOPIC_HITS, qos, **quiet)
+        self.events_pub = self.create_publisher(C.EventMsg, C.TOPIC_TRIAL_EVENTS, C.latched_qos(),
+                                                **quiet)
         self.replies = np.full(self.cfg.robots, -1, np.int64)  # step of each robot's last answer
         self.modes = np.zeros(self.cfg.robots, np.int64)
+        self.pinged = np.zeros(self.cfg.robots, bool)
         if self.lockstep:
             for r in range(self.cfg.robots):
-                self.create_subscription(C.CmdMsg, C.cmd_vel_topic(r),
-                                         self._cmd_callback(r), qos)
+                self.create_subscription(C.CmdMsg, C.cmd_vel_topic(r), self._cmd_callback(r), qos,
+                                         event_callbacks=C.quiet_subscription())
         self.create_service(C.EvaluateSrv, C.SERVICE_EVALUATE, self._evaluate)
         self.add_on_set_parameters_callback(self._check_parameters)
         self.pending_job = None
@@ -73,18 +77,26 @@ class SimulatorNode(Node):
         step_s = self.cfg.step_s
 
         def on_cmd(msg):
+            if msg.header.frame_id == C.PING_FRAME:
+                self.pinged[robot] = True
+                return
             self.modes[robot] = C.twist_to_mode(msg)
             self.replies[robot] = C.time_to_step(msg.header.stamp, step_s)
 
         return on_cmd
 
     def wait_for_robots(self, executor) -> bool:
+        """Ping until every robot has answered: then each one hears the ticks."""
         deadline = time.monotonic() + self.discovery_timeout_s
+        last_ping = 0.0
+        missing = list(range(self.cfg.robots))
         while time.monotonic() < deadline:
-            missing = [r for r in range(self.cfg.robots)
-                       if self.count_publishers(C.cmd_vel_topic(r)) == 0]
-            if not missing and self.tick_pub.get_subscription_count() >= self.cfg.robots:
+            missing = np.nonzero(~self.pinged)[0].tolist()
+            if not missing:
                 return True
+            if self.tick_pub.get_subscription_count() > 0 and time.monotonic() - last_ping > 0.25:
+                self.tick_pub.publish(C.tick_msg(self.seed, self.evaluation, C.PING_TRIAL, 0))
+                last_ping = time.monotonic()
             executor.spin_once(timeout_sec=0.05)
         self.get_logger().error("robots not discovered within "
                                 f"{self.discovery_timeout_s:g} s: "

@@ -78,6 +78,10 @@ SCHEMA_EVALUATE_REQUEST = "kilobot-evaluate-request/1"
 SCHEMA_EVALUATE_RESULT = "kilobot-evaluate-result/1"
 
 TICK_FIELDS = ("seed", "evaluation", "trial", "step")
+#: a tick whose trial is PING_TRIAL asks every robot to answer once, with frame_id PING_FRAME;
+#: the simulator repeats it until all have answered, so it starts only when every robot hears it
+PING_TRIAL = -1
+PING_FRAME = "ping"
 HIT_FIELDS = ("trial", "robot", "time_s", "x_m", "y_m")
 
 #: depth of reliable queues: a burst of 20+ robots answering one tick must never be dropped
@@ -155,6 +159,19 @@ def cmd_vel_topic(robot: int) -> str:
 def reliable_qos(depth: int = QUEUE_DEPTH):
     return QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE,
                       history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
+
+
+def quiet_publisher():
+    """No QoS-event handlers: each would join every wait set of the lockstep's hot loop."""
+    from rclpy.event_handler import PublisherEventCallbacks
+
+    return PublisherEventCallbacks(use_default_callbacks=False)
+
+
+def quiet_subscription():
+    from rclpy.event_handler import SubscriptionEventCallbacks
+
+    return SubscriptionEventCallbacks(use_default_callbacks=False)
 
 
 def latched_qos():

@@ -1,0 +1,122 @@
+"""ROS node-graph benchmarks, printed as JSON:
+  lockstep   ticks/s of a lockstep trial with 20 controller nodes in --processes processes
+  evaluate   the evaluate service's overhead beyond the engine's own time, per call
+  ga         wall time of GA generations (P = 40 x S_e = 8, paper scale) on --workers workers
+Usage: python bench/ros_bench.py [--what lockstep,evaluate,ga] [--processes 2] [--ticks 1920]
+"""
+import argparse
+import json
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from kilobot_sim.launcher import ProcessGroup, _params  # noqa: E402
+from msg_tools import contract as C  # noqa: E402
+
+
+def group(domain):
+    env = C.dds_environment(os.environ)
+    env["ROS_DOMAIN_ID"] = str(domain)
+    return ProcessGroup(env, Path(tempfile.mkdtemp(prefix="kilobot-bench-")))
+
+
+def lockstep(processes: int, seconds: float, domain: int) -> dict:
+    g = group(domain)
+    try:
+        per = [list(range(20))[i::processes] for i in range(processes)]
+        for i, robots in enumerate(per):
+            g.start(f"ctrl{i}", "kilobot_controllers.controller_node",
+                    ["--robots", ",".join(map(str, robots)), *_params(controller="lmcrw")])
+        sim = g.start("sim", "kilobot_sim.simulator_node", _params(trial_length_s=seconds, trials=1))
+        sim.wait(1200)
+        text = sim.log_path.read_text()
+        line = [ln for ln in text.splitlines() if "ticks/s" in ln][-1]
+        rate = float(line.split(" at ")[1].split(" ticks/s")[0])
+        return {"controller_processes": processes, "ticks": int(seconds * 32), "ticks_per_s": rate}
+    finally:
+        g.stop()
+
+
+def evaluate_overhead(domain: int, calls: int = 20) -> dict:
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from msg_tools.evaluate import parse_result, request_text
+    from tests.ros_graph import call, set_string_parameter
+
+    g = group(domain)
+    g.start("worker", "kilobot_sim.simulator_node", [*_params(lockstep="false"), "-r", "__node:=bench_worker"])
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node("bench_client", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    overheads, engine = [], []
+    try:
+        text = request_text("bench", {"name": "lmcrw", "rho": 0.75, "alpha": 1.8}, seed=1, trials=8)
+        for i in range(calls + 2):
+            t0 = time.perf_counter()
+            assert set_string_parameter(node, ex, "bench_worker", C.PARAM_EVALUATE_REQUEST, text).successful
+            reply = call(node, ex, C.EvaluateSrv, "/bench_worker/evaluate", C.EvaluateSrv.Request(), 300)
+            wall = time.perf_counter() - t0
+            res = parse_result(reply.message)
+            if i >= 2:  # the first calls compile or load the engine
+                overheads.append(wall - res["engine_s"])
+                engine.append(res["engine_s"])
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+        g.stop()
+    return {"calls": calls, "trials_per_call": 8, "engine_s_median": statistics.median(engine),
+            "overhead_ms_median": 1000 * statistics.median(overheads),
+            "overhead_ms_max": 1000 * max(overheads)}
+
+
+def ga(workers: int, generations: int, domain: int) -> dict:
+    g = group(domain)
+    try:
+        for w in range(workers):
+            g.start(f"w{w}", "kilobot_sim.simulator_node", [*_params(lockstep="false"), "-r", f"__node:=w{w}"])
+        ck = g.log_dir / "ck.jsonl"
+        driver = g.start("driver", "kilobot_sim.ga_driver_node", _params(
+            generations=generations, checkpoint=ck))
+        driver.wait(1800)
+        text = driver.log_path.read_text()
+        walls = [float(ln.split(" s wall")[0].rsplit(", ", 1)[1]) for ln in text.splitlines()
+                 if " s wall" in ln]
+        return {"workers": workers, "population": 40, "trials_per_individual": 8,
+                "generation_wall_s": walls, "first_generation_includes_compile": True}
+    finally:
+        g.stop()
+
+
+def main():
+    p = argparse.ArgumentParser()
+    p.add_argument("--what", default="lockstep,evaluate,ga")
+    p.add_argument("--seconds", type=float, default=60.0, help="simulated seconds of the lockstep trial")
+    p.add_argument("--generations", type=int, default=3)
+    args = p.parse_args()
+    before = C.fastdds_shm_files()
+    out = {"benchmark": "ros", "cpus": os.cpu_count()}
+    domain = 150 + os.getpid() % 50
+    try:
+        for what in args.what.split(","):
+            if what == "lockstep":
+                out["lockstep"] = [lockstep(n, args.seconds, domain + i) for i, n in enumerate((2, 20))]
+            elif what == "evaluate":
+                out["evaluate"] = evaluate_overhead(domain + 5)
+            elif what == "ga":
+                out["ga"] = ga(2, args.generations, domain + 6)
+    finally:
+        C.clean_fastdds_shm(before)
+    print(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()
