@@ -46,8 +46,10 @@ def evaluate_overhead(domain: int, calls: int = 20) -> dict:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+
     from msg_tools.evaluate import parse_result, request_text
-    from tests.ros_graph import call, set_string_parameter
 
     g = group(domain)
     g.start("worker", "kilobot_sim.simulator_node", [*_params(lockstep="false"), "-r", "__node:=bench_worker"])
@@ -57,12 +59,25 @@ def evaluate_overhead(domain: int, calls: int = 20) -> dict:
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     overheads, engine = [], []
+
+    def wait(future):
+        while not future.done():
+            ex.spin_once(timeout_sec=0.01)
+        return future.result()
+
     try:
         text = request_text("bench", {"name": "lmcrw", "rho": 0.75, "alpha": 1.8}, seed=1, trials=8)
+        setter = node.create_client(SetParameters, "/bench_worker/set_parameters")
+        trigger = node.create_client(C.EvaluateSrv, "/bench_worker/evaluate")
+        while not (setter.service_is_ready() and trigger.service_is_ready()):
+            ex.spin_once(timeout_sec=0.05)
+        req = SetParameters.Request()
+        req.parameters = [Parameter(name=C.PARAM_EVALUATE_REQUEST, value=ParameterValue(
+            type=ParameterType.PARAMETER_STRING, string_value=text))]
         for i in range(calls + 2):
             t0 = time.perf_counter()
-            assert set_string_parameter(node, ex, "bench_worker", C.PARAM_EVALUATE_REQUEST, text).successful
-            reply = call(node, ex, C.EvaluateSrv, "/bench_worker/evaluate", C.EvaluateSrv.Request(), 300)
+            assert wait(setter.call_async(req)).results[0].successful
+            reply = wait(trigger.call_async(C.EvaluateSrv.Request()))
             wall = time.perf_counter() - t0
             res = parse_result(reply.message)
             if i >= 2:  # the first calls compile or load the engine

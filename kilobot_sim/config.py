@@ -238,6 +238,18 @@ def read_yaml(path: Path, key: str = "config file") -> Any:
 
 def load_profile(name_or_path: str = DEFAULT_PROFILE, **overrides: Any) -> WorldConfig:
     """Load a shipped profile by name (`paper`, `argos`) or a YAML file by path."""
+    if name_or_path in PROFILES:  # parsed once per process
+        base = _shipped_profile(name_or_path)
+        return base.replace(**overrides) if overrides else base
+    return _load_profile(name_or_path, **overrides)
+
+
+@functools.lru_cache(maxsize=8)
+def _shipped_profile(name: str) -> WorldConfig:
+    return _load_profile(name)
+
+
+def _load_profile(name_or_path: str, **overrides: Any) -> WorldConfig:
     if name_or_path in PROFILES:
         for d in config_dirs():
             path = d / f"{name_or_path}.yaml"
