@@ -1,0 +1,90 @@
+"""The results store: one SQLite row per unit of work (one evaluation of one strategy).
+
+Each unit keeps its full config, seed and code version, and is written in one transaction as soon
+as it finishes, so an interrupted study loses at most the units in flight and a re-run skips what
+is done. SQLite's WAL mode with a busy timeout lets several workers write at once safely.
+"""
+from __future__ import annotations
+
+import json
+import sqlite3
+import time
+from pathlib import Path
+
+SCHEMA_VERSION = 1
+
+_DDL = """
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS units (
+    key TEXT PRIMARY KEY,
+    study TEXT NOT NULL,
+    strategy TEXT NOT NULL,
+    evaluation INTEGER NOT NULL,
+    seed INTEGER NOT NULL,
+    t_f REAL, lambda REAL, k REAL, fraction_found REAL,
+    result TEXT NOT NULL,
+    config TEXT NOT NULL,
+    code_version TEXT NOT NULL,
+    finished REAL NOT NULL
+);
+CREATE INDEX IF NOT EXISTS units_study ON units (study, strategy);
+"""
+
+
+class ResultsStore:
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.db = sqlite3.connect(self.path, timeout=60.0, isolation_level=None)
+        self.db.execute("PRAGMA journal_mode=WAL")
+        self.db.execute("PRAGMA busy_timeout=60000")
+        self.db.executescript(_DDL)
+        self.db.execute("INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)",
+                        (str(SCHEMA_VERSION),))
+
+    # ---- identity of the study folder ----------------------------------------------------------
+    def meta(self, key: str):
+        row = self.db.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
+        return None if row is None else json.loads(row[0])
+
+    def claim(self, key: str, value) -> bool:
+        """Record value under key if absent; True if what is recorded equals value."""
+        text = json.dumps(value, sort_keys=True)
+        self.db.execute("INSERT OR IGNORE INTO meta VALUES (?, ?)", (key, text))
+        return self.db.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()[0] == text
+
+    # ---- units ---------------------------------------------------------------------------------
+    def done_keys(self, study: str | None = None) -> set[str]:
+        q = "SELECT key FROM units" + (" WHERE study = ?" if study else "")
+        return {r[0] for r in self.db.execute(q, (study,) if study else ())}
+
+    def put(self, key: str, study: str, strategy: str, evaluation: int, seed: int, fit: dict,
+            result: dict, config: dict, code_version: str) -> None:
+        self.db.execute(
+            "INSERT OR REPLACE INTO units VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            (key, study, strategy, evaluation, seed, fit.get("t_f"), fit.get("lambda"),
+             fit.get("k"), fit.get("fraction_found"), json.dumps(result),
+             json.dumps(config, sort_keys=True), code_version, time.time()))
+
+    def units(self, study: str, strategy: str | None = None) -> list[dict]:
+        q = ("SELECT key, strategy, evaluation, seed, t_f, lambda, k, fraction_found, result "
+             "FROM units WHERE study = ?")
+        args = [study]
+        if strategy is not None:
+            q += " AND strategy = ?"
+            args.append(strategy)
+        q += " ORDER BY strategy, evaluation"
+        cols = ("key", "strategy", "evaluation", "seed", "t_f", "lambda", "k", "fraction_found",
+                "result")
+        out = []
+        for row in self.db.execute(q, args):
+            d = dict(zip(cols, row))
+            d["result"] = json.loads(d["result"])
+            out.append(d)
+        return out
+
+    def counts(self) -> dict[str, int]:
+        return dict(self.db.execute("SELECT study, COUNT(*) FROM units GROUP BY study").fetchall())
+
+    def close(self) -> None:
+        self.db.close()
