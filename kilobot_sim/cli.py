@@ -79,6 +79,9 @@ def build_parser() -> argparse.ArgumentParser:
     from kilobot_sim.launcher import add_launch_parser
 
     add_launch_parser(sub, _Parser)
+    from kilobot_sim.study_cli import add_study_parser
+
+    add_study_parser(sub)
     return p
 
 
@@ -240,8 +243,14 @@ def cmd_launch(args) -> int:
     return {"swarm": run_swarm, "evolve": run_evolve}[args.group](args)
 
 
+def cmd_study(args) -> int:
+    from kilobot_sim.study_cli import run_study
+
+    return run_study(args)
+
+
 COMMANDS = {"evaluate": cmd_evaluate, "chaos": cmd_chaos, "network": cmd_network,
-            "launch": cmd_launch}
+            "launch": cmd_launch, "study": cmd_study}
 
 
 def main(argv=None) -> int:

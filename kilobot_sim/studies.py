@@ -48,9 +48,9 @@ class Scale:
 SCALES = {
     "paper": Scale(evaluations=20, trials=100),
     # the same shape, shrunk to minutes on two cores
-    "quick": Scale(evaluations=3, trials=20, rho=(0.0, 0.45, 0.75, 0.9), alpha=(1.4, 1.8, 2.0),
-                   sizes=(20, 24), networks=4, ga_runs=1, generations=3, population=10,
-                   ga_trials=4, post_trials=20, chaos_samples=20, chaos_steps=2000),
+    "quick": Scale(evaluations=5, trials=20, rho=(0.0, 0.45, 0.75, 0.9), alpha=(1.4, 1.8, 2.0),
+                   sizes=(20, 24), networks=8, ga_runs=1, generations=5, population=20,
+                   ga_trials=4, post_trials=20, chaos_samples=50, chaos_steps=2000),
     # for tests
     "tiny": Scale(evaluations=3, trials=2, rho=(0.45, 0.75), alpha=(1.8,), sizes=(20,), networks=2,
                   ga_runs=1, generations=2, population=4, ga_trials=2, post_trials=2,

@@ -1,0 +1,127 @@
+"""Studies at a tiny scale: their files and shapes, resume after a forced kill, the report, bad
+input, and the headline study through ROS workers."""
+import json
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+
+import pytest
+
+from kilobot_sim.cli import main
+from kilobot_sim.studies import Local, StudyRunner, make_scale
+
+WORLD = {"trial_length_s": 120.0}
+
+
+def runner(path, **kw):
+    return StudyRunner(path, make_scale("tiny", {}), "tiny", "argos", 1, Local(), progress=False,
+                       overrides=WORLD, **kw)
+
+
+def test_every_study_stores_units_of_the_right_shape_and_the_report_has_every_figure(tmp_path):
+    r = runner(tmp_path)
+    r.lmcrw_sweep()
+    r.rbn()
+    r.evolve()
+    r.behaviour()
+    s = make_scale("tiny", {})
+    assert r.status()["lmcrw-sweep"] == {"done": len(s.rho) * len(s.alpha) * s.evaluations,
+                                         "of": len(s.rho) * len(s.alpha) * s.evaluations}
+    assert r.status()["rbn"]["done"] == len(s.sizes) * s.networks * s.evaluations
+    assert r.status()["evolve"]["done"] == s.ga_runs * s.evaluations
+    for unit in r.store.units("rbn"):
+        assert len(unit["result"]["first_passage_steps"]) == s.trials
+        assert len(unit["result"]["first_passage_steps"][0]) == 20
+    from kilobot_sim.report import Report
+
+    html = Report(r).write()
+    md = (tmp_path / "report" / "report.md").read_text()
+    for fig in ("fig2_lmcrw_heatmap.png", "fig3_rbn_boxplots.png", "fig4_rbn_vs_ebn.png",
+                "evolution_fitness.png"):
+        assert f"]({fig})" in md and (tmp_path / "report" / fig).stat().st_size > 1000
+    assert html.read_text().count("data:image/png;base64,") == md.count("![](")
+    assert "988" in md  # the paper's published values stand beside ours
+    csv = (tmp_path / "report" / "lmcrw_sweep.csv").read_text().splitlines()
+    assert len(csv) == 1 + len(s.rho) * len(s.alpha)
+
+
+def test_rerun_skips_done_units(tmp_path):
+    r = runner(tmp_path)
+    r.lmcrw_sweep()
+    stamp = {u["key"]: u["result"]["engine_s"] for u in r.store.units("lmcrw-sweep")}
+    r.lmcrw_sweep()
+    assert {u["key"]: u["result"]["engine_s"] for u in r.store.units("lmcrw-sweep")} == stamp
+
+
+def test_resume_after_a_forced_kill_gives_identical_results(tmp_path):
+    args = ["study", "rbn", "--scale", "tiny", "--set", "networks=4", "--world",
+            "trial_length_s=600", "--no-progress"]
+    whole, broken = tmp_path / "whole", tmp_path / "broken"
+    assert main([*args, "--results", str(whole)]) == 0
+    proc = subprocess.Popen([sys.executable, "-m", "kilobot_sim.cli", *args, "--results",
+                             str(broken)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    db = broken / "results.sqlite"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        if db.exists():
+            try:
+                n = sqlite3.connect(db).execute("SELECT COUNT(*) FROM units WHERE study='rbn'").fetchone()[0]
+            except sqlite3.Error:
+                n = 0
+            if n >= 2:
+                break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(30)
+    assert main([*args, "--results", str(broken)]) == 0
+
+    def units(path):
+        con = sqlite3.connect(path / "results.sqlite")
+        return dict(con.execute("SELECT key, t_f FROM units ORDER BY key").fetchall())
+
+    assert units(broken) == units(whole)
+
+
+@pytest.mark.parametrize("args, key", [
+    (["study", "sweeps"], "study"),
+    (["study", "lmcrw-sweep", "--set", "rho=[0.5, 1.5]"], "rho"),
+    (["study", "rbn", "--set", "sizes=[21]"], "sizes"),
+    (["study", "rbn", "--scale", "huge"], "scale"),
+    (["study", "rbn", "--set", "networks=0"], "networks"),
+])
+def test_bad_study_input(tmp_path, capsys, args, key):
+    assert main([*args, "--results", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and key in err
+    assert not (tmp_path / "r").exists()
+
+
+def test_results_of_another_config_are_refused_and_kept(tmp_path, capsys):
+    base = ["study", "lmcrw-sweep", "--scale", "tiny", "--world", "trial_length_s=60",
+            "--no-progress", "--results", str(tmp_path)]
+    assert main(base) == 0
+    before = (tmp_path / "results.sqlite").read_bytes()
+    assert main([*base, "--seed", "2"]) == 2
+    assert "differs in seed" in capsys.readouterr().err
+    assert main(["study", "status", "--scale", "tiny", "--world", "trial_length_s=60",
+                 "--results", str(tmp_path)]) == 0
+    assert "lmcrw-sweep: 6 of 6 units done, 0 left" in capsys.readouterr().out
+    assert len((tmp_path / "results.sqlite").read_bytes()) == len(before)
+
+
+def test_headline_study_through_ros_workers(tmp_path, capsys):
+    assert main(["study", "headline", "--scale", "tiny", "--workers", "2", "--world",
+                 "trial_length_s=120", "--no-progress", "--results", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "report:" in out
+    counts = json.loads(out.split("units: ")[1].splitlines()[0])
+    assert counts["baseline"] == 3 and counts["rbn"] == 6 and counts["evolve"] == 3
+    # the same units on the batch engine in this process
+    local = runner(tmp_path / "local")
+    local.baseline_units()
+    local.rbn()
+    con = sqlite3.connect(tmp_path / "results.sqlite")
+    ros = dict(con.execute("SELECT key, t_f FROM units WHERE study='rbn'").fetchall())
+    assert ros == {u["key"]: u["t_f"] for u in local.store.units("rbn")}
