@@ -74,7 +74,7 @@ def test_stop_robot_option_continues_without_the_dead_robot(tmp_path):
         ctrl = ros_args(controller="lmcrw", profile="argos")
         keep = nodes.start("ctrl_a", CTRL, "--robots", "1-19", *ctrl)
         doomed = nodes.start("ctrl_b", CTRL, "--robots", "0", *ctrl)
-        sim = nodes.start("sim", SIM, *ros_args(profile="argos", trial_length_s=60.0, trials=1,
+        sim = nodes.start("sim", SIM, *ros_args(profile="argos", trial_length_s=400.0, trials=1,
                                                 reply_timeout_s=1.0, on_timeout="stop_robot"))
         assert spin_until(ex, lambda: any(e["event"] == "start" for e in events), 120,
                           [keep, doomed, sim])
@@ -82,7 +82,7 @@ def test_stop_robot_option_continues_without_the_dead_robot(tmp_path):
         assert spin_until(ex, lambda: any(e["event"] == "end" for e in events), 120)
     end = next(e for e in events if e["event"] == "end")
     assert end["status"] == "completed" and end["stopped_robots"] == ["kilobot_0"]
-    assert end["steps_done"] == 600
+    assert end["steps_done"] == 4000
 
 
 def test_bad_evaluate_requests_are_refused_and_the_worker_keeps_serving(tmp_path):
