@@ -15,18 +15,18 @@ from kilobot_sim.studies import Local, StudyRunner, make_scale
 WORLD = {"trial_length_s": 120.0}
 
 
-def runner(path, **kw):
-    return StudyRunner(path, make_scale("tiny", {}), "tiny", "argos", 1, Local(), progress=False,
-                       overrides=WORLD, **kw)
+def runner(path, **scale):
+    return StudyRunner(path, make_scale("tiny", scale), "tiny", "argos", 1, Local(), progress=False,
+                       overrides=WORLD)
 
 
 def test_every_study_stores_units_of_the_right_shape_and_the_report_has_every_figure(tmp_path):
-    r = runner(tmp_path)
+    r = runner(tmp_path, networks=3)
     r.lmcrw_sweep()
     r.rbn()
     r.evolve()
     r.behaviour()
-    s = make_scale("tiny", {})
+    s = make_scale("tiny", {"networks": 3})
     assert r.status()["lmcrw-sweep"] == {"done": len(s.rho) * len(s.alpha) * s.evaluations,
                                          "of": len(s.rho) * len(s.alpha) * s.evaluations}
     assert r.status()["rbn"]["done"] == len(s.sizes) * s.networks * s.evaluations
@@ -39,7 +39,7 @@ def test_every_study_stores_units_of_the_right_shape_and_the_report_has_every_fi
     html = Report(r).write()
     md = (tmp_path / "report" / "report.md").read_text()
     for fig in ("fig2_lmcrw_heatmap.png", "fig3_rbn_boxplots.png", "fig4_rbn_vs_ebn.png",
-                "evolution_fitness.png"):
+                "evolution_fitness.png", "fig5_regressions.png", "fig6_activation_raster.png"):
         assert f"]({fig})" in md and (tmp_path / "report" / fig).stat().st_size > 1000
     assert html.read_text().count("data:image/png;base64,") == md.count("![](")
     assert "988" in md  # the paper's published values stand beside ours
