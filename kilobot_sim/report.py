@@ -170,8 +170,8 @@ class Report:
         fig, ax = plt.subplots(figsize=(6, 4))
         for path in sorted(ck_dir.glob("*.jsonl")):
             gens = [json.loads(x) for x in path.read_text().splitlines()[1:]]
-            ax.plot([g["generation"] for g in gens], [g["best_t_f"] for g in gens], marker="o",
-                    label=path.stem)
+            ax.plot([g["generation"] for g in gens], [g["best_t_f"] * _UNIT[0] for g in gens],
+                    marker="o", label=path.stem)
         ax.set_xlabel("generation")
         ax.set_ylabel("best t_f on S_e trials (s)")
         ax.set_yscale("log")
