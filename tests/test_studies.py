@@ -102,13 +102,18 @@ def test_results_of_another_config_are_refused_and_kept(tmp_path, capsys):
     base = ["study", "lmcrw-sweep", "--scale", "tiny", "--world", "trial_length_s=60",
             "--no-progress", "--results", str(tmp_path)]
     assert main(base) == 0
-    before = (tmp_path / "results.sqlite").read_bytes()
+
+    def units():
+        con = sqlite3.connect(tmp_path / "results.sqlite")
+        return con.execute("SELECT key, t_f, result FROM units ORDER BY key").fetchall()
+
+    before = units()
     assert main([*base, "--seed", "2"]) == 2
     assert "differs in seed" in capsys.readouterr().err
     assert main(["study", "status", "--scale", "tiny", "--world", "trial_length_s=60",
                  "--results", str(tmp_path)]) == 0
     assert "lmcrw-sweep: 6 of 6 units done, 0 left" in capsys.readouterr().out
-    assert len((tmp_path / "results.sqlite").read_bytes()) == len(before)
+    assert units() == before and len(before) == 6
 
 
 def test_headline_study_through_ros_workers(tmp_path, capsys):
