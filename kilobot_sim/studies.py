@@ -193,8 +193,10 @@ class StudyRunner:
 
         def store(i, result):
             key, strategy, evaluation, job = todo[i]
+            config = {**job, "world": self.cfg.to_dict(), "scale": self.scale_name,
+                      "scale_values": dataclasses.asdict(self.scale)}
             self.store.put(key, study, strategy, evaluation, job["seed"], result.get("fit", {}),
-                           result, job, self.version)
+                           result, config, self.version)
             bar.update(1)
             finished[0] += 1
             if finished[0] == 1 and len(todo) > 1:
