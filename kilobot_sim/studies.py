@@ -188,8 +188,7 @@ class StudyRunner:
             return
         bar = tqdm(total=len(units), initial=len(units) - len(todo), unit="unit", desc=study,
                    disable=not self.progress or None)
-        started = time.perf_counter()
-        finished = [0]
+        finished = [0, 0.0]
 
         def store(i, result):
             key, strategy, evaluation, job = todo[i]
@@ -199,10 +198,13 @@ class StudyRunner:
                            result, config, self.version)
             bar.update(1)
             finished[0] += 1
-            if finished[0] == 1 and len(todo) > 1:
-                per = time.perf_counter() - started
-                bar.write(f"{study}: about {per * (len(todo) - 1) / self.backend.workers:.0f} s "
-                          f"more for {len(todo) - 1} units (from the first)")
+            # calibrate on units 2 and 3 (the first one also loads the compiled kernels)
+            if finished[0] == 1:
+                finished[1] = time.perf_counter()
+            elif finished[0] == 3 and len(todo) > 3:
+                per = (time.perf_counter() - finished[1]) / 2
+                bar.write(f"{study}: expect about {per * (len(todo) - 3):.0f} s more for "
+                          f"{len(todo) - 3} units")
 
         try:
             self.backend.run([u[3] for u in todo], store)
