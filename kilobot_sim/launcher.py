@@ -91,6 +91,17 @@ class ProcessGroup:
                 p.wait(5)
 
 
+def new_group(prefix: str):
+    """(domain, ProcessGroup, Fast DDS segments already present) for a run's node processes:
+    the user's ROS_DOMAIN_ID, or one derived from this process, and localhost discovery."""
+    from msg_tools import contract as C
+
+    domain = int(os.environ.get("ROS_DOMAIN_ID", 1 + os.getpid() % 100))
+    env = C.dds_environment(os.environ, domain)
+    env["PYTHONUNBUFFERED"] = "1"
+    return domain, ProcessGroup(env, Path(tempfile.mkdtemp(prefix=prefix))), C.fastdds_shm_files()
+
+
 def _params(**params) -> list[str]:
     out = ["--ros-args"]
     for key, value in params.items():
@@ -117,12 +128,8 @@ def run_swarm(args) -> int:
         overrides["trial_length_s"] = args.trial_length_s
     cfg = load_profile(args.profile, **overrides)  # validates before anything starts
 
-    domain = int(os.environ.get("ROS_DOMAIN_ID", 1 + os.getpid() % 100))
-    env = C.dds_environment(os.environ, domain)
-    env["PYTHONUNBUFFERED"] = "1"
-    log_dir = Path(tempfile.mkdtemp(prefix="kilobot-launch-"))
-    group = ProcessGroup(env, log_dir)
-    shm_before = C.fastdds_shm_files()
+    domain, group, shm_before = new_group("kilobot-launch-")
+    log_dir = group.log_dir
     ctrl = dict(controller=args.controller, profile=args.profile, rho=args.rho, alpha=args.alpha,
                 nodes=args.nodes, network_seed=args.network_seed)
     if args.network:
@@ -201,12 +208,8 @@ def run_evolve(args) -> int:
         raise ConfigError("workers", args.workers, "an integer from 1 to 64")
     if args.generations < 1:
         raise ConfigError("generations", args.generations, "an integer >= 1")
-    domain = int(os.environ.get("ROS_DOMAIN_ID", 1 + os.getpid() % 100))
-    env = C.dds_environment(os.environ, domain)
-    env["PYTHONUNBUFFERED"] = "1"
-    log_dir = Path(tempfile.mkdtemp(prefix="kilobot-launch-"))
-    group = ProcessGroup(env, log_dir)
-    shm_before = C.fastdds_shm_files()
+    domain, group, shm_before = new_group("kilobot-launch-")
+    log_dir = group.log_dir
     print(f"domain {domain}, logs in {log_dir}", file=sys.stderr)
     rc = 0
     try:
@@ -222,7 +225,7 @@ def run_evolve(args) -> int:
                               checkpoint=Path(args.checkpoint).resolve(),
                               job_timeout_s=args.job_timeout_s)
         driver = subprocess.Popen([sys.executable, "-m", "kilobot_sim.ga_driver_node", *driver_args],
-                                  env=env, start_new_session=True)
+                                  env=group.env, start_new_session=True)
         driver.name, driver.log_path = "ga_driver", "(this terminal)"
         group.procs.append(driver)
         while driver.poll() is None:

@@ -2,9 +2,7 @@
 from __future__ import annotations
 
 import json
-import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -94,16 +92,11 @@ class ros_workers:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
 
-        from kilobot_sim.launcher import ProcessGroup, _params
+        from kilobot_sim.launcher import _params, new_group
         from kilobot_sim.studies import OverRos
         from kilobot_sim.worker_pool import WorkerPool
-        from msg_tools import contract as C
 
-        domain = int(os.environ.get("ROS_DOMAIN_ID", 1 + os.getpid() % 100))
-        env = C.dds_environment(os.environ, domain)
-        env["PYTHONUNBUFFERED"] = "1"
-        self.shm_before = C.fastdds_shm_files()
-        self.group = ProcessGroup(env, Path(tempfile.mkdtemp(prefix="kilobot-study-")))
+        domain, self.group, self.shm_before = new_group("kilobot-study-")
         for w in range(self.count):
             self.group.start(f"worker_{w}", "kilobot_sim.simulator_node",
                              [*_params(lockstep="false", profile=self.profile), "-r",
