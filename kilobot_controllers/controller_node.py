@@ -64,6 +64,7 @@ class ControllerNode(Node):
         self.spec = spec_from_parameters(self)
         self.key = None
         self.controller = None
+        self._commands = {}
         qos = C.reliable_qos()
         self.cmd_pub = self.create_publisher(C.CmdMsg, C.cmd_vel_topic(self.robot), qos,
                                              event_callbacks=C.quiet_publisher())
@@ -91,7 +92,12 @@ class ControllerNode(Node):
         if step != self.controller.next_step:
             self.get_logger().error(f"tick {step} out of order (expected {self.controller.next_step})")
             return
-        self.cmd_pub.publish(C.mode_to_twist(self.controller.mode_at(step), step, self.cfg))
+        mode = self.controller.mode_at(step)
+        msg = self._commands.get(mode)
+        if msg is None:  # one message per mode, re-stamped each tick (publish copies it out)
+            msg = self._commands[mode] = C.mode_to_twist(mode, step, self.cfg)
+        msg.header.stamp = C.step_to_time(step, self.cfg.step_s)
+        self.cmd_pub.publish(msg)
 
 
 class TickFanOut:

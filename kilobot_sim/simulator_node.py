@@ -64,26 +64,18 @@ class SimulatorNode(Node):
         self.replies = np.full(self.cfg.robots, -1, np.int64)  # step of each robot's last answer
         self.modes = np.zeros(self.cfg.robots, np.int64)
         self.pinged = np.zeros(self.cfg.robots, bool)
-        if self.lockstep:
-            for r in range(self.cfg.robots):
-                self.create_subscription(C.CmdMsg, C.cmd_vel_topic(r), self._cmd_callback(r), qos,
-                                         event_callbacks=C.quiet_subscription())
+        self.gate = CommandGate(self, self.cfg.robots, self._on_cmd) if self.lockstep else None
         self.create_service(C.EvaluateSrv, C.SERVICE_EVALUATE, self._evaluate)
         self.add_on_set_parameters_callback(self._check_parameters)
         self.pending_job = None
 
     # ---- lockstep ------------------------------------------------------------------------------
-    def _cmd_callback(self, robot):
-        step_s = self.cfg.step_s
-
-        def on_cmd(msg):
-            if msg.header.frame_id == C.PING_FRAME:
-                self.pinged[robot] = True
-                return
-            self.modes[robot] = C.twist_to_mode(msg)
-            self.replies[robot] = C.time_to_step(msg.header.stamp, step_s)
-
-        return on_cmd
+    def _on_cmd(self, robot, msg):
+        if msg.header.frame_id == C.PING_FRAME:
+            self.pinged[robot] = True
+            return
+        self.modes[robot] = C.twist_to_mode(msg)
+        self.replies[robot] = C.time_to_step(msg.header.stamp, self.cfg.step_s)
 
     def wait_for_robots(self, executor) -> bool:
         """Ping until every robot has answered: then each one hears the ticks."""
@@ -97,7 +89,8 @@ class SimulatorNode(Node):
             if self.tick_pub.get_subscription_count() > 0 and time.monotonic() - last_ping > 0.25:
                 self.tick_pub.publish(C.tick_msg(self.seed, self.evaluation, C.PING_TRIAL, 0))
                 last_ping = time.monotonic()
-            executor.spin_once(timeout_sec=0.05)
+            executor.spin_once(timeout_sec=0.0)
+            self.gate.poll(0.05)
         self.get_logger().error("robots not discovered within "
                                 f"{self.discovery_timeout_s:g} s: "
                                 + ", ".join(C.robot_name(r) for r in missing))
@@ -129,7 +122,7 @@ class SimulatorNode(Node):
                 if remaining <= 0:
                     missing = np.nonzero(waiting)[0].tolist()
                     break
-                executor.spin_once(timeout_sec=min(remaining, 0.1))
+                self.gate.poll(min(remaining, 0.1))
             if missing:
                 names = ", ".join(C.robot_name(r) for r in missing)
                 if self.on_timeout == "fail":
@@ -207,6 +200,51 @@ class SimulatorNode(Node):
         return response
 
 
+class CommandGate:
+    """The robots' cmd_vel subscriptions, read straight from their handles after one wait on
+    all of them: the lockstep barrier without an executor round per message. They live on a
+    helper node that no executor spins."""
+
+    def __init__(self, node: Node, robots: int, on_cmd):
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+        self.node = Node(node.get_name() + "_commands", context=node.context,
+                         start_parameter_services=False, enable_rosout=False)
+        qos = C.reliable_qos()
+        self.subs = [self.node.create_subscription(C.CmdMsg, C.cmd_vel_topic(r), lambda m: None,
+                                                   qos, event_callbacks=C.quiet_subscription())
+                     for r in range(robots)]
+        self.on_cmd = on_cmd
+        self.wait_set = _rclpy.WaitSet(len(self.subs), 0, 0, 0, 0, 0, node.context.handle)
+
+    def _drain(self) -> int:
+        taken = 0
+        for robot, sub in enumerate(self.subs):
+            with sub.handle:
+                while True:
+                    got = sub.handle.take_message(C.CmdMsg, False)
+                    if got is None:
+                        break
+                    self.on_cmd(robot, got[0])
+                    taken += 1
+        return taken
+
+    def poll(self, timeout_s: float) -> int:
+        """Hand every waiting command to on_cmd; wait up to timeout_s if none is waiting."""
+        taken = self._drain()
+        if taken or timeout_s <= 0:
+            return taken
+        self.wait_set.clear_entities()
+        for sub in self.subs:
+            with sub.handle:
+                self.wait_set.add_subscription(sub.handle)
+        self.wait_set.wait(int(timeout_s * 1e9))
+        return self._drain()
+
+    def destroy(self):
+        self.node.destroy_node()
+
+
 def main(args=None):
     rclpy.init(args=args)
     node = None
@@ -234,6 +272,8 @@ def main(args=None):
         pass
     finally:
         if node is not None:
+            if node.gate is not None:
+                node.gate.destroy()
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
