@@ -123,7 +123,8 @@ def main():
     try:
         for what in args.what.split(","):
             if what == "lockstep":
-                out["lockstep"] = [lockstep(n, args.seconds, domain + i) for i, n in enumerate((2, 20))]
+                out["lockstep"] = [lockstep(n, args.seconds, domain + i)
+                                   for i, n in enumerate((1, 2, 20))]
             elif what == "evaluate":
                 out["evaluate"] = evaluate_overhead(domain + 5)
             elif what == "ga":
