@@ -91,11 +91,20 @@ class ProcessGroup:
                 p.wait(5)
 
 
+def _interrupt_on_sigterm() -> None:
+    """SIGTERM ends a launch like Ctrl-C does: every child is stopped on the way out."""
+    def raise_interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, raise_interrupt)
+
+
 def new_group(prefix: str):
     """(domain, ProcessGroup, Fast DDS segments already present) for a run's node processes:
     the user's ROS_DOMAIN_ID, or one derived from this process, and localhost discovery."""
     from msg_tools import contract as C
 
+    _interrupt_on_sigterm()
     domain = int(os.environ.get("ROS_DOMAIN_ID", 1 + os.getpid() % 100))
     env = C.dds_environment(os.environ, domain)
     env["PYTHONUNBUFFERED"] = "1"
@@ -134,7 +143,10 @@ def run_swarm(args) -> int:
                 nodes=args.nodes, network_seed=args.network_seed)
     if args.network:
         ctrl["network_file"] = str(Path(args.network).resolve())
-    rclpy.init(domain_id=domain)
+    from rclpy.signals import SignalHandlerOptions
+
+    # Ctrl-C must reach this code (to stop the children), not only rclpy's own handler
+    rclpy.init(domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("kilobot_launcher")
     executor = SingleThreadedExecutor()
     executor.add_node(node)
@@ -190,11 +202,14 @@ def run_swarm(args) -> int:
         print(f"kilobot-swarm: error: {exc}", file=sys.stderr)
         rc = 1
     finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.shutdown()
-        group.stop()
-        C.clean_fastdds_shm(shm_before)
+        try:
+            group.stop()
+        finally:
+            executor.shutdown()
+            node.destroy_node()
+            if rclpy.ok():
+                rclpy.shutdown()
+            C.clean_fastdds_shm(shm_before)
     return rc
 
 

@@ -103,8 +103,10 @@ class ros_workers:
                               f"__node:=study_worker_{w}"])
         print(f"{self.count} ROS simulator workers on domain {domain}, logs in {self.group.log_dir}",
               file=sys.stderr)
+        from rclpy.signals import SignalHandlerOptions
+
         self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx, domain_id=domain)
+        rclpy.init(context=self.ctx, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node("kilobot_study", context=self.ctx)
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
@@ -115,9 +117,12 @@ class ros_workers:
 
         from msg_tools import contract as C
 
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.shutdown(context=self.ctx)
-        self.group.stop()
-        C.clean_fastdds_shm(self.shm_before)
+        try:
+            self.group.stop()
+        finally:
+            self.executor.shutdown()
+            self.node.destroy_node()
+            if self.ctx.ok():
+                rclpy.shutdown(context=self.ctx)
+            C.clean_fastdds_shm(self.shm_before)
         return False

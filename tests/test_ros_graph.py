@@ -2,7 +2,10 @@
 are refused, the evaluator's log survives a restart. Each test has its own ROS domain and
 localhost-only discovery, and ends every process it starts."""
 import json
+import os
 import signal
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -193,3 +196,42 @@ def test_ga_driver_survives_a_killed_worker(tmp_path):
         got, out = run_driver(nodes, tmp_path, "kill", 2, kill_one=True, job_timeout_s=5.0, **slow)
     assert [g["t_f"] for g in got] == [g["t_f"] for g in ref]
     assert "did not answer job" in out and "re-sending" in out
+
+
+def _children_cmdlines(pid: int) -> list[str]:
+    out = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                stat = open(f"/proc/{entry}/stat").read()
+                if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                    out.append(open(f"/proc/{entry}/cmdline").read().replace("\0", " "))
+            except (OSError, ValueError, IndexError):
+                continue
+    return out
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_interrupted_launch_leaves_no_process_and_no_shared_memory(tmp_path, sig):
+    from msg_tools.contract import fastdds_shm_files
+    from tests.ros_graph import fresh_domain, ros_env
+
+    before = fastdds_shm_files()
+    launch = subprocess.Popen([sys.executable, "-m", "kilobot_sim.cli", "launch", "swarm",
+                               "--robots", "20", "--processes", "2", "--no-progress",
+                               "--log", str(tmp_path / "log.jsonl")],
+                              env=ros_env(fresh_domain()), stdout=subprocess.PIPE,
+                              stderr=subprocess.STDOUT, text=True)
+    deadline = time.monotonic() + 120
+    while not any("simulator_node" in c for c in _children_cmdlines(launch.pid)):
+        assert time.monotonic() < deadline and launch.poll() is None
+        time.sleep(0.1)  # polling the process table, not waiting for DDS
+    children = [int(e) for e in os.listdir("/proc") if e.isdigit()
+                and any(x in open(f"/proc/{e}/cmdline").read() for x in ("kilobot_sim.", "kilobot_controllers."))
+                and int(e) != launch.pid]
+    launch.send_signal(sig)
+    out, _ = launch.communicate(timeout=60)
+    assert launch.returncode == 130 and "stopping every node" in out
+    for pid in children:
+        assert not os.path.exists(f"/proc/{pid}") or "zombie" in open(f"/proc/{pid}/status").read().lower()
+    assert fastdds_shm_files() <= before
