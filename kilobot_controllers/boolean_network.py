@@ -6,9 +6,9 @@ import json
 from pathlib import Path
 
 import numpy as np
-from numba import njit
 
 from kilobot_controllers.kernels import bn_decode, bn_step
+from kilobot_sim import kernel
 from kilobot_sim.config import ConfigError
 
 MAX_NODES = 60  # the straight duration 2^(N/2) - 1 must fit an int64 with room to spare
@@ -178,7 +178,7 @@ class ChaosMeasure:
     steps: int
 
 
-@njit(cache=True, error_model="numpy")
+@kernel()
 def _chaos_kernel(inputs, neg, k, gates, left_fold, starts, flips, steps):
     samples, n = starts.shape
     scratch = np.zeros(2 * n, np.uint8)

@@ -14,9 +14,16 @@ again. Array layouts (robot axis first):
   bn_state[r, :N] uint8   the robot's Boolean-network state (unused by LMCRW)
 """
 import numpy as np
-from numba import njit
 
-from kilobot_sim.rng import STREAM_BN_INIT, exponential, next_u64, stream_seed, uniform, uniform_open
+from kilobot_sim import kernel
+from kilobot_sim.rng import (
+    STREAM_BN_INIT,
+    exponential,
+    next_u64,
+    stream_seed,
+    uniform,
+    uniform_open,
+)
 
 # motor modes (what cmd_vel carries)
 STOP, STRAIGHT, LEFT, RIGHT = 0, 1, 2, 3
@@ -42,13 +49,13 @@ GATE_AND, GATE_OR, GATE_XOR = 0, 1, 2
 MAX_STRAIGHT_KT = 1 << 40
 
 
-@njit(cache=True, error_model="numpy")
+@kernel()
 def wrapped_cauchy_abs(rho, u):
     """|theta| for the wrapped Cauchy with concentration rho, folded to [0, pi]."""
     return abs(2.0 * np.arctan(((1.0 - rho) / (1.0 + rho)) * np.tan(np.pi * (u - 0.5))))
 
 
-@njit(cache=True, error_model="numpy")
+@kernel()
 def symmetric_stable(alpha, v, w):
     """Chambers-Mallows-Stuck: symmetric alpha-stable, unit scale, from V~U(-pi/2, pi/2), W~Exp(1)."""
     if alpha == 1.0:
@@ -57,7 +64,7 @@ def symmetric_stable(alpha, v, w):
             * (np.cos(v - alpha * v) / w) ** ((1.0 - alpha) / alpha))
 
 
-@njit(cache=True, error_model="numpy")
+@kernel()
 def lmcrw_decide(cf, ct, crng, r):
     """One LMCRW decision: side, |theta| (wrapped Cauchy), then straight |X| * c (alpha-stable)."""
     left = uniform(crng, r) < 0.5
@@ -69,7 +76,7 @@ def lmcrw_decide(cf, ct, crng, r):
     return (-theta if left else theta), straight
 
 
-@njit(cache=True, error_model="numpy")
+@kernel()
 def gate(g, a, b):
     if g == GATE_AND:
         return a & b
@@ -78,7 +85,7 @@ def gate(g, a, b):
     return a ^ b
 
 
-@njit(cache=True, error_model="numpy")
+@kernel()
 def bn_step(state, out, inputs, neg, k, gates, left_fold, scratch):
     """One synchronous update of all nodes from `state` into `out`.
 
@@ -106,7 +113,7 @@ def bn_step(state, out, inputs, neg, k, gates, left_fold, scratch):
             out[i] = scratch[2 * ki - 2]
 
 
-@njit(cache=True, error_model="numpy")
+@kernel()
 def bn_decode(state):
     """(signed turn angle, straight kilo-ticks) encoded by a state; negative angle = left."""
     n = state.shape[0] // 2
@@ -120,7 +127,7 @@ def bn_decode(state):
     return theta, d
 
 
-@njit(cache=True, error_model="numpy")
+@kernel()
 def bn_decide(state, nxt, inputs, neg, k, gates, left_fold, scratch):
     """Decode the current state, then step the network once (in place)."""
     theta, straight = bn_decode(state)
@@ -129,21 +136,21 @@ def bn_decide(state, nxt, inputs, neg, k, gates, left_fold, scratch):
     return theta, straight
 
 
-@njit(cache=True, error_model="numpy")
+@kernel()
 def turn_kilo_ticks(theta_abs, ct):
     if ct[CT_TURN_ARGOS] != 0.0:
         return np.int64(theta_abs / np.pi * ct[CT_TURN_KT_PER_PI])
     return np.int64(theta_abs * ct[CT_TURN_KT_PER_RAD] + 0.5)
 
 
-@njit(cache=True, error_model="numpy")
+@kernel()
 def decide(r, kind, cf, ct, crng, bn_state, bn_next, inputs, neg, k, gates, left_fold, scratch):
     if kind == KIND_LMCRW:
         return lmcrw_decide(cf, ct, crng, r)
     return bn_decide(bn_state[r], bn_next, inputs, neg, k, gates, left_fold, scratch)
 
 
-@njit(cache=True, error_model="numpy")
+@kernel()
 def controller_tick(r, kt, kind, cf, ct, cs, crng, bn_state, bn_next, inputs, neg, k, gates,
                     left_fold, scratch):
     """Motor mode of robot r for the step that starts at kilo-tick `kt`.
@@ -179,7 +186,7 @@ def controller_tick(r, kt, kind, cf, ct, cs, crng, bn_state, bn_next, inputs, ne
             cs[r, CS_PHASE] = PHASE_TURN
             cs[r, CS_DUE] = kt + turn_kilo_ticks(abs(theta), ct) + after
 
-@njit(cache=True, error_model="numpy")
+@kernel()
 def bn_init_state(row, seed, evaluation, trial, robot):
     """A robot's initial network state: bit i of successive words of its BN-init stream."""
     st = np.empty(1, np.uint64)

@@ -25,4 +25,21 @@ def kernel_cache_dir() -> str:
     return os.path.join(base, f"numba-{numba.__version__}-{digest.hexdigest()[:16]}")
 
 
-numba.config.CACHE_DIR = kernel_cache_dir()
+KERNEL_CACHE_DIR = kernel_cache_dir()
+
+
+def kernel(**options):
+    """numba.njit for the project's kernels: cached in KERNEL_CACHE_DIR, numpy error model.
+
+    numba picks a function's cache folder when it is decorated; the user's own setting is put
+    back at once, so other numba code in the process keeps its cache where it was.
+    """
+    def decorate(function):
+        users = numba.config.CACHE_DIR
+        numba.config.CACHE_DIR = KERNEL_CACHE_DIR
+        try:
+            return numba.njit(cache=True, error_model="numpy", **options)(function)
+        finally:
+            numba.config.CACHE_DIR = users
+
+    return decorate

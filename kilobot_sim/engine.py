@@ -12,10 +12,10 @@ from typing import Iterable
 
 import numba
 import numpy as np
-from numba import njit, prange
+from numba import prange
 
 from kilobot_controllers import kernels as K
-from kilobot_controllers.specs import timing_vector
+from kilobot_sim import kernel
 from kilobot_sim import world as W
 from kilobot_sim.config import ConfigError, WorldConfig
 from kilobot_sim.rng import STREAM_CONTROLLER, STREAM_WORLD, WORLD, stream_seed
@@ -23,7 +23,7 @@ from kilobot_sim.rng import STREAM_CONTROLLER, STREAM_WORLD, WORLD, stream_seed
 MAX_TRIALS = 1_000_000
 
 
-@njit(cache=True, error_model="numpy")
+@kernel()
 def run_trial(wp, wi, seed, evaluation, trial, kind, cf, ct, inputs, neg, k, gates, left_fold,
               n_nodes, init_states, use_init, found, pose, target):
     """Simulate one trial; write first-passage steps (-1 = censored), final poses and target."""
@@ -61,7 +61,7 @@ def run_trial(wp, wi, seed, evaluation, trial, kind, cf, ct, inputs, neg, k, gat
     W.write_poses(fs, pose)
 
 
-@njit(parallel=True, cache=True, error_model="numpy")
+@kernel(parallel=True)
 def run_batch(wp, wi, seed, evaluation, trials, kind, cf, ct, inputs, neg, k, gates, left_fold,
               n_nodes, init_states, use_init, found, poses, targets):
     for b in prange(trials.shape[0]):
@@ -134,6 +134,8 @@ def simulate(cfg: WorldConfig, spec, seed: int, trials: Iterable[int] | int, eva
     trials = np.asarray(list(trials) if not isinstance(trials, np.ndarray) else trials, np.int64)
     if trials.ndim != 1 or trials.size == 0 or (trials < 0).any():
         raise ConfigError("trials", trials.tolist()[:5], "a non-empty list of trial indices >= 0")
+    from kilobot_controllers.specs import timing_vector
+
     n_robots = cfg.robots
     n_nodes = spec.n_nodes
     if initial_states is not None:

@@ -6,7 +6,8 @@ advances it inside the parallel batch kernel and inside a single controller node
 seed s sees the same numbers whatever batch, thread or process it runs in.
 """
 import numpy as np
-from numba import njit
+
+from kilobot_sim import kernel
 
 GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 MIX1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -21,14 +22,14 @@ STREAM_CONTROLLER = 1
 STREAM_BN_INIT = 2
 
 
-@njit(cache=True, error_model="numpy")
+@kernel()
 def mix64(z):
     z = (z ^ (z >> np.uint64(30))) * MIX1
     z = (z ^ (z >> np.uint64(27))) * MIX2
     return z ^ (z >> np.uint64(31))
 
 
-@njit(cache=True, error_model="numpy")
+@kernel()
 def stream_seed(seed, evaluation, trial, robot, purpose):
     """Seed of the stream for (seed, evaluation, trial, robot, purpose); robot -1 is the world."""
     z = mix64(np.uint64(seed) + GOLDEN)
@@ -39,26 +40,26 @@ def stream_seed(seed, evaluation, trial, robot, purpose):
     return z
 
 
-@njit(cache=True, error_model="numpy")
+@kernel()
 def next_u64(state, i):
     s = state[i] + GOLDEN
     state[i] = s
     return mix64(s)
 
 
-@njit(cache=True, error_model="numpy")
+@kernel()
 def uniform(state, i):
     """U[0, 1) with 53 random bits."""
     return np.float64(next_u64(state, i) >> np.uint64(11)) * TWO_POW_M53
 
 
-@njit(cache=True, error_model="numpy")
+@kernel()
 def uniform_open(state, i):
     """U(0, 1), never 0 or 1."""
     return (np.float64(next_u64(state, i) >> np.uint64(11)) + 0.5) * TWO_POW_M53
 
 
-@njit(cache=True, error_model="numpy")
+@kernel()
 def normal(state, i):
     """Standard normal by Box-Muller (one value per two uniforms)."""
     u1 = uniform_open(state, i)
@@ -66,7 +67,7 @@ def normal(state, i):
     return np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * np.pi * u2)
 
 
-@njit(cache=True, error_model="numpy")
+@kernel()
 def normal_pair(state, i):
     """Two independent standard normals by Marsaglia's polar method (no trigonometry)."""
     while True:
@@ -78,7 +79,7 @@ def normal_pair(state, i):
             return u * f, v * f
 
 
-@njit(cache=True, error_model="numpy")
+@kernel()
 def exponential(state, i):
     return -np.log(uniform_open(state, i))
 

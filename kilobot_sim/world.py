@@ -10,9 +10,16 @@ The scalar parameters travel in two vectors, `wp` (float64) and `wi` (int64), bu
 import math
 
 import numpy as np
-from numba import njit
 
-from kilobot_controllers.kernels import CS_DUE, LEFT, RIGHT, STOP, STRAIGHT, controller_tick
+from kilobot_controllers.kernels import (
+    CS_DUE,
+    LEFT,
+    RIGHT,
+    STOP,
+    STRAIGHT,
+    controller_tick,
+)
+from kilobot_sim import kernel
 from kilobot_sim.config import WorldConfig
 from kilobot_sim.rng import normal, normal_pair, uniform
 
@@ -58,14 +65,14 @@ def pack_world(cfg: WorldConfig):
     return wp, wi
 
 
-@njit(cache=True, error_model="numpy")
+@kernel()
 def kilo_ticks(step, num, den):
     """Kilo-tick counter after `step` steps of num/den kilo-ticks each (fraction carried)."""
     return (step * num) // den
 
 
 # ---- placement ----------------------------------------------------------------------------------
-@njit(cache=True, error_model="numpy")
+@kernel()
 def _fits(wp, wi, i, bx, by, x, y, c, s, target):
     """Body centre (bx, by) inside the wall and clear of robots 0..i-1 (and an obstacle target)."""
     rb = wp[WP_BODY_R]
@@ -85,7 +92,7 @@ def _fits(wp, wi, i, bx, by, x, y, c, s, target):
     return True
 
 
-@njit(cache=True, error_model="numpy")
+@kernel()
 def place_trial(wp, wi, rng, x, y, c, s, target):
     """Draw the target, then every robot's start pose, from the trial's world stream."""
     arena = wp[WP_ARENA_R]
@@ -130,7 +137,7 @@ def place_trial(wp, wi, rng, x, y, c, s, target):
                 break
 
 
-@njit(cache=True, error_model="numpy")
+@kernel()
 def draw_biases(wp, rng, bias):
     """Per-wheel speed bias (left, right) of each robot for this trial."""
     for i in range(bias.shape[0]):
@@ -139,7 +146,7 @@ def draw_biases(wp, rng, bias):
 
 
 # ---- motion -------------------------------------------------------------------------------------
-@njit(cache=True, error_model="numpy")
+@kernel()
 def wheel_speeds(mode, bl, br, v, turn_v):
     """Commanded wheel speeds plus the bias, which acts whenever any wheel is on."""
     if mode == STRAIGHT:
@@ -168,7 +175,7 @@ T_STEP, T_NPAIRS, T_BEACON_KT, T_SIZE = range(4)
 SKIN_M = 0.05
 
 
-@njit(cache=True, error_model="numpy")
+@kernel()
 def init_trial(wp, wi, rng, target, fs, ist, tc):
     """Place target and robots and draw the wheel biases from the trial's world stream."""
     n = fs.shape[0]
@@ -190,7 +197,7 @@ def init_trial(wp, wi, rng, target, fs, ist, tc):
     tc[T_BEACON_KT] = 0
 
 
-@njit(cache=True, error_model="numpy")
+@kernel()
 def motion_constants(vl, vr, dt, base):
     """Exact differential-drive motion over one step with these wheel speeds: the rotation by
     w*dt (cos, sin), half of it (cos, sin) and the chord travelled by the reference point."""
@@ -210,7 +217,7 @@ def motion_constants(vl, vr, dt, base):
     return (ch * ch - sh * sh, 2.0 * sh * ch, ch, sh, 0.5 * (vl + vr) * dt * sinc)
 
 
-@njit(cache=True, error_model="numpy")
+@kernel()
 def _separation(dx, dy, diam):
     """Half the correction that moves two overlapping bodies apart along their centre line."""
     d = np.sqrt(dx * dx + dy * dy)
@@ -220,7 +227,7 @@ def _separation(dx, dy, diam):
     return push, 0.0
 
 
-@njit(cache=True, error_model="numpy")
+@kernel()
 def _contain(bxi, byi, tx, ty, obstacle, reach, wall):
     """Body centre moved out of the target obstacle and back inside the wall."""
     if obstacle:
@@ -239,7 +246,7 @@ def _contain(bxi, byi, tx, ty, obstacle, reach, wall):
     return bxi, byi
 
 
-@njit(cache=True, error_model="numpy")
+@kernel()
 def _rebuild_pairs(fs, reach, pairs):
     n = fs.shape[0]
     count = 0
@@ -254,7 +261,7 @@ def _rebuild_pairs(fs, reach, pairs):
     return count
 
 
-@njit(cache=True, error_model="numpy")
+@kernel()
 def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf, ct, cs, crng,
             bn_state, bn_next, inputs, neg, k, gates, left_fold, scratch):
     """Advance the trial by up to n_steps steps (never past its end).
@@ -470,7 +477,7 @@ class TrialWorld:
         return body_centres(self.cfg, self.poses())
 
 
-@njit(cache=True, error_model="numpy")
+@kernel()
 def write_poses(fs, out):
     """(robots, 3) poses: reference point x, y and heading in radians."""
     for r in range(fs.shape[0]):
