@@ -42,6 +42,16 @@ def _finite(values):
     return v[np.isfinite(v)]
 
 
+def _classify_by_size(by_n, sizes, base):
+    """Every strategy with 3+ values against the baseline, Bonferroni over all of them:
+    ({N: worse/similar/better percentages}, number of comparisons)."""
+    samples = {s: _finite(v) for n in sizes for s, v in by_n[n].items() if _finite(v).size >= 3}
+    table = classify(samples, base)
+    per_size = {n: percentages({s: c for s, c in table.items() if _parse_strategy(s)[0] == n})
+                for n in sizes}
+    return per_size, len(samples)
+
+
 class Report:
     def __init__(self, runner):
         self.runner = runner
@@ -141,14 +151,12 @@ class Report:
         ax.set_title("RBNs by size (Fig. 3)")
         ax.legend()
         name = self._save(fig, "fig3_rbn_boxplots.png")
-        samples = {s: _finite(v) for n in sizes for s, v in by_n[n].items() if _finite(v).size >= 3}
-        table = classify(samples, base)
-        threshold = 0.05 / max(len(samples), 1)
+        per_size, compared = _classify_by_size(by_n, sizes, base)
+        threshold = 0.05 / max(compared, 1)
         lines = ["| N | networks | worse % | similar % | better % | mean t_f (s) | median t_f (s) | paper mean (s) |",
                  "|---|---|---|---|---|---|---|---|"]
         for n, d in zip(sizes, data):
-            part = {s: c for s, c in table.items() if _parse_strategy(s)[0] == n}
-            pc = percentages(part)
+            pc = per_size[n]
             paper = PAPER["rbn_mean"].get(n)
             lines.append(f"| {n} | {len(by_n[n])} | {pc['worse']:.0f} | {pc['similar']:.0f} | "
                          f"{pc['better']:.0f} | {np.nanmean(d):.0f} | {np.nanmedian(d):.0f} | "
@@ -157,7 +165,7 @@ class Report:
             f"## Random Boolean networks (Fig. 3, Table I)\n\n![]({name})\n\n"
             f"Each network's E values of t_f against the baseline {base_name} "
             f"(Shapiro–Wilk, then t-test or Mann–Whitney U), α = 0.05 with Bonferroni over "
-            f"{len(samples)} comparisons: p < {threshold:.2g}.\n\n" + "\n".join(lines) + "\n")
+            f"{compared} comparisons: p < {threshold:.2g}.\n\n" + "\n".join(lines) + "\n")
         self.rbn_means = {n: d for n, d in zip(sizes, data)}
 
     def evolve(self) -> None:
@@ -193,13 +201,11 @@ class Report:
         ax.set_title("RBN vs EBN (Fig. 4)")
         ax.legend()
         box_name = self._save(fig, "fig4_rbn_vs_ebn.png")
-        samples = {s: _finite(v) for n in sizes for s, v in by_n[n].items() if _finite(v).size >= 3}
-        table = classify(samples, base)
+        per_size, _ = _classify_by_size(by_n, sizes, base)
         lines = ["| N | runs | worse % | similar % | better % | best mean t_f (s) |", "|---|---|---|---|---|---|"]
         best_overall = math.inf
         for n in sizes:
-            part = {s: c for s, c in table.items() if _parse_strategy(s)[0] == n}
-            pc = percentages(part)
+            pc = per_size[n]
             best = min((np.mean(_finite(v)) for v in by_n[n].values() if _finite(v).size), default=math.nan)
             best_overall = min(best_overall, best)
             lines.append(f"| {n} | {len(by_n[n])} | {pc['worse']:.0f} | {pc['similar']:.0f} | "
