@@ -13,38 +13,29 @@ from __future__ import annotations
 import argparse
 import sys
 
-import numpy as np
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from kilobot_controllers.boolean_network import BooleanNetwork
 from kilobot_controllers.kernels import STOP
-from kilobot_controllers.specs import BNSpec, LMCRWSpec, RobotController, rbn_spec
+from kilobot_controllers.specs import BNSpec, RobotController, spec_from_dict
 from kilobot_sim.config import ConfigError, load_profile
 from msg_tools import contract as C
 
 
 def spec_from_parameters(node: Node):
     p = node.declare_parameter
-    kind = p("controller", "lmcrw").value
-    fold = p("fold", "pairwise").value
-    rho, alpha = p("rho", 0.75).value, p("alpha", 1.8).value
+    controller = {"name": p("controller", "lmcrw").value, "fold": p("fold", "pairwise").value,
+                  "rho": p("rho", 0.75).value, "alpha": p("alpha", 1.8).value,
+                  "genome": list(p("genome", [0]).value), "nodes": p("nodes", 20).value,
+                  "network_seed": p("network_seed", 0).value}
     network_file = p("network_file", "").value
-    genome = list(p("genome", [0]).value)
-    nodes, network_seed = p("nodes", 20).value, p("network_seed", 0).value
-    if fold not in ("pairwise", "left"):
-        raise ConfigError("fold", fold, "pairwise or left")
-    if kind == "lmcrw":
-        return LMCRWSpec(rho, alpha)
-    if kind == "bn":
-        if network_file:
-            net = BooleanNetwork.load(network_file)
-            return BNSpec(BooleanNetwork(net.connections, net.gates, fold == "left"), network_file)
-        return BNSpec(BooleanNetwork.from_genome(np.array(genome), fold == "left"), "genome")
-    if kind == "rbn":
-        return rbn_spec(nodes, network_seed, fold == "left")
-    raise ConfigError("controller", kind, "lmcrw, bn or rbn")
+    if controller["name"] == "bn" and network_file:
+        net = BooleanNetwork.load(network_file)
+        left = controller["fold"] == "left"
+        return BNSpec(BooleanNetwork(net.connections, net.gates, left), network_file)
+    return spec_from_dict(controller)
 
 
 class ControllerNode(Node):

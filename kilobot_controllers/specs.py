@@ -87,6 +87,32 @@ def rbn_spec(n_nodes: int, seed: int, left_fold: bool = False) -> BNSpec:
     return BNSpec(BooleanNetwork.random(n_nodes, seed, left_fold), source=f"rbn(N={n_nodes}, seed={seed})")
 
 
+def spec_from_dict(controller) -> "LMCRWSpec | BNSpec":
+    """A spec from its JSON form: {"name": "lmcrw", "rho", "alpha"} | {"name": "bn", "genome",
+    "fold"} | {"name": "rbn", "nodes", "network_seed", "fold"}; ConfigError names a bad field."""
+    if not isinstance(controller, dict):
+        raise ConfigError("controller", controller, "an object with a name (lmcrw, bn, rbn)")
+    name = controller.get("name")
+    fold = controller.get("fold", "pairwise")
+    if fold not in ("pairwise", "left"):
+        raise ConfigError("fold", fold, "pairwise or left")
+    if name == "lmcrw":
+        return LMCRWSpec(controller.get("rho"), controller.get("alpha"))
+    if name == "bn":
+        genome = controller.get("genome")
+        if not isinstance(genome, list) or not all(
+                isinstance(g, (int, np.integer)) and not isinstance(g, bool) for g in genome):
+            raise ConfigError("genome", "not a list of integers", "a list of integers 0, 1 or 2")
+        return BNSpec(BooleanNetwork.from_genome(np.array(genome, np.int64), fold == "left"),
+                      source="genome")
+    if name == "rbn":
+        seed = controller.get("network_seed", 0)
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**63:
+            raise ConfigError("network_seed", seed, "an integer from 0 to 2^63 - 1")
+        return rbn_spec(controller.get("nodes"), int(seed), fold == "left")
+    raise ConfigError("controller.name", name, "lmcrw, bn or rbn")
+
+
 def initial_bn_state(n_nodes: int, seed: int, evaluation: int, trial: int, robot: int) -> np.ndarray:
     """The robot's initial network state, as the batch engine draws it."""
     out = np.zeros(n_nodes, np.uint8)

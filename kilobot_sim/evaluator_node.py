@@ -9,7 +9,6 @@ trial it fits Kaplan-Meier and the Weibull over all completed trials and publish
 from __future__ import annotations
 
 import json
-import math
 import os
 import sys
 from pathlib import Path
@@ -66,9 +65,7 @@ def summarize(records: list[dict]) -> dict:
     times = np.concatenate([r["first_passage_s"] for r in records])
     found = np.concatenate([r["found"] for r in records])
     horizon = max(r["horizon_s"] for r in records)
-    fit = FirstPassageFit().fit(times, found, horizon)
-    for key, value in fit.summary().items():
-        summary[key] = value if not isinstance(value, float) or math.isfinite(value) else None
+    summary.update(FirstPassageFit().fit(times, found, horizon).summary(json_safe=True))
     return summary
 
 

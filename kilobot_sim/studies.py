@@ -100,27 +100,19 @@ def network_seed(seed: int, n: int, m: int) -> int:
 
 # ---- backends: run(jobs, on_result(i, result)) --------------------------------------------------
 def _run_job_locally(job: dict) -> dict:
-    from kilobot_controllers.boolean_network import BooleanNetwork
-    from kilobot_controllers.specs import BNSpec, LMCRWSpec, rbn_spec
+    from kilobot_controllers.specs import spec_from_dict
     from kilobot_sim.engine import simulate
     from kilobot_sim.survival import fit_records
 
     cfg = load_profile(job["profile"], **job.get("overrides", {}))
-    c = job["controller"]
-    if c["name"] == "lmcrw":
-        spec = LMCRWSpec(c["rho"], c["alpha"])
-    elif c["name"] == "rbn":
-        spec = rbn_spec(c["nodes"], c["network_seed"])
-    else:
-        spec = BNSpec(BooleanNetwork.from_genome(np.array(c["genome"])))
+    spec = spec_from_dict(job["controller"])
     t0 = time.perf_counter()
     rec = simulate(cfg, spec, job["seed"], np.asarray(job["trial_indices"]), job["evaluation"],
                    None if job.get("initial_states") is None else np.asarray(job["initial_states"]))
-    fit = fit_records(rec, mle=False).summary()
     return {"ok": True, "first_passage_steps": rec.first_passage_steps.tolist(),
             "step_s": rec.step_s, "n_steps": rec.n_steps,
-            "fit": {k: (v if not isinstance(v, float) or math.isfinite(v) else None)
-                    for k, v in fit.items()}, "engine_s": time.perf_counter() - t0}
+            "fit": fit_records(rec, mle=False).summary(json_safe=True),
+            "engine_s": time.perf_counter() - t0}
 
 
 class Local:

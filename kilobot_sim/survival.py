@@ -109,13 +109,18 @@ class FirstPassageFit:
         self.mle_lambda_, self.mle_k_ = float(wf.lambda_), float(wf.rho_)
         self.mle_t_f_ = weibull_mean(self.mle_lambda_, self.mle_k_)
 
-    def summary(self) -> dict:
-        return {
+    def summary(self, json_safe: bool = False) -> dict:
+        """The results by name; json_safe turns the infinite or undefined ones into None."""
+        out = {
             "t_f": self.t_f_, "lambda": self.lambda_, "k": self.k_,
             "mle_t_f": self.mle_t_f_, "mle_lambda": self.mle_lambda_, "mle_k": self.mle_k_,
             "fraction_found": self.fraction_found_, "n": self.n_, "n_found": self.n_found_,
             "horizon": self.horizon_,
         }
+        if json_safe:
+            out = {k: v if not isinstance(v, float) or math.isfinite(v) else None
+                   for k, v in out.items()}
+        return out
 
 
 def fit_records(records, unit: str = "s", mle: bool = True) -> FirstPassageFit:

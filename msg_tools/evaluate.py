@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 
 import numpy as np
 
@@ -47,8 +46,7 @@ def _int_field(data, key, lo, hi, default=None):
 
 def parse_request(text: str) -> EvaluateJob:
     """Check a request; raise ValueError with a one-line reason naming the field."""
-    from kilobot_controllers.boolean_network import BooleanNetwork
-    from kilobot_controllers.specs import BNSpec, LMCRWSpec, rbn_spec
+    from kilobot_controllers.specs import spec_from_dict
     from kilobot_sim.config import PROFILES, ConfigError, load_profile
 
     data = parse_json(text, SCHEMA_EVALUATE_REQUEST)
@@ -61,26 +59,7 @@ def parse_request(text: str) -> EvaluateJob:
         if not isinstance(overrides, dict):
             raise ValueError("overrides is not allowed: a JSON object of profile keys")
         cfg = load_profile(profile, **overrides)
-        ctrl = data.get("controller")
-        if not isinstance(ctrl, dict):
-            raise ValueError("controller is missing: an object with a name (lmcrw, bn, rbn)")
-        name = ctrl.get("name")
-        if name == "lmcrw":
-            spec = LMCRWSpec(ctrl.get("rho"), ctrl.get("alpha"))
-        elif name == "bn":
-            fold = ctrl.get("fold", "pairwise")
-            if fold not in ("pairwise", "left"):
-                raise ValueError(f"fold = {fold!r} is not allowed: pairwise or left")
-            genome = ctrl.get("genome")
-            if not isinstance(genome, list) or not all(isinstance(g, int) and not isinstance(g, bool)
-                                                       for g in genome):
-                raise ValueError("genome is not allowed: a list of integers 0, 1 or 2")
-            spec = BNSpec(BooleanNetwork.from_genome(np.array(genome, np.int64), fold == "left"),
-                          source=f"genome job {job}")
-        elif name == "rbn":
-            spec = rbn_spec(ctrl.get("nodes"), _int_field(ctrl, "network_seed", 0, 2**63 - 1, 0))
-        else:
-            raise ValueError(f"controller.name = {name!r} is not allowed: lmcrw, bn or rbn")
+        spec = spec_from_dict(data.get("controller"))
         seed = _int_field(data, "seed", 0, 2**63 - 1)
         evaluation = _int_field(data, "evaluation", 0, 2**63 - 1, 0)
         if "trial_indices" in data:
@@ -121,12 +100,8 @@ def request_text(job: str, controller: dict, seed: int, trials=None, trial_indic
     return json.dumps(data)
 
 
-def _finite(value):
-    return value if isinstance(value, (int, float)) and math.isfinite(value) else None
-
-
 def result_text(job: str, records, fit, engine_s: float) -> str:
-    summary = {k: _finite(v) if isinstance(v, float) else v for k, v in fit.summary().items()}
+    summary = fit.summary(json_safe=True)
     return json.dumps({"schema": SCHEMA_EVALUATE_RESULT, "job": job, "ok": True,
                        "trials": records.trials.tolist(),
                        "first_passage_steps": records.first_passage_steps.tolist(),
