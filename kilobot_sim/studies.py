@@ -164,9 +164,12 @@ class StudyRunner:
                               + ", ".join(differs) + ")")
         self.version = code_version()
 
-    def job(self, controller: dict, evaluation: int, trials: int, initial_states=None) -> dict:
-        return {"controller": controller, "seed": self.seed, "evaluation": evaluation,
-                "trial_indices": list(range(trials)), "profile": self.profile,
+    def job(self, controller: dict, evaluation: int, trials, initial_states=None,
+            seed: int | None = None) -> dict:
+        """A unit's request: `trials` is a count (0..n-1) or the trial indices."""
+        indices = list(range(trials)) if isinstance(trials, int) else [int(i) for i in trials]
+        return {"controller": controller, "seed": self.seed if seed is None else seed,
+                "evaluation": evaluation, "trial_indices": indices, "profile": self.profile,
                 "overrides": self.overrides, "initial_states": initial_states}
 
     def run_units(self, study: str, units: list[tuple[str, str, int, dict]]) -> None:
@@ -256,11 +259,8 @@ class StudyRunner:
                 digests = resume(ev, ck.load())
                 while ev.generation < s.generations:
                     batch = ev.ask()
-                    jobs = [{"controller": {"name": "bn", "genome": g.tolist()}, "seed": batch.seed,
-                             "evaluation": batch.evaluation,
-                             "trial_indices": batch.trials.tolist(), "profile": self.profile,
-                             "overrides": self.overrides,
-                             "initial_states": batch.initial_states.tolist()}
+                    jobs = [self.job({"name": "bn", "genome": g.tolist()}, batch.evaluation,
+                                     batch.trials, batch.initial_states.tolist(), batch.seed)
                             for g in batch.genomes]
                     fitness = [None] * len(jobs)
 
