@@ -23,7 +23,8 @@ def timing_vector(cfg: WorldConfig) -> np.ndarray:
     return ct
 
 
-_NO_NETWORK = (np.zeros((1, 1), np.int32), np.zeros((1, 1), np.uint8), np.zeros(1, np.int32),
+#: network arrays for controllers without a network (and for advance() with external modes)
+NO_NETWORK = (np.zeros((1, 1), np.int32), np.zeros((1, 1), np.uint8), np.zeros(1, np.int32),
                np.zeros((1, 1), np.int8), False)
 
 
@@ -51,7 +52,7 @@ class LMCRWSpec:
         return np.array([self.rho, self.alpha])
 
     def network_arrays(self):
-        return _NO_NETWORK
+        return NO_NETWORK
 
     def describe(self) -> dict:
         return {"controller": self.name, "rho": self.rho, "alpha": self.alpha}

@@ -417,20 +417,6 @@ def new_trial_arrays(n_robots: int):
             np.zeros(T_SIZE, np.int64))
 
 
-_NO_CONTROLLER = None
-
-
-def _no_controller():
-    global _NO_CONTROLLER
-    if _NO_CONTROLLER is None:
-        _NO_CONTROLLER = (0, np.zeros(2), np.zeros(5), np.zeros((1, 4), np.int64),
-                          np.zeros(1, np.uint64), np.zeros((1, 1), np.uint8),
-                          np.zeros(1, np.uint8), np.zeros((1, 1), np.int32),
-                          np.zeros((1, 1), np.uint8), np.zeros(1, np.int32),
-                          np.zeros((1, 1), np.int8), False, np.zeros(2, np.uint8))
-    return _NO_CONTROLLER
-
-
 class TrialWorld:
     """One trial's world, stepped from Python with externally given motor modes.
 
@@ -446,6 +432,15 @@ class TrialWorld:
         self.rng, self.target, self.fs, self.ist, self.pairs, self.tc = new_trial_arrays(cfg.robots)
         self.rng[0] = stream_seed(seed, evaluation, trial, WORLD, STREAM_WORLD)
         init_trial(self.wp, self.wi, self.rng, self.target, self.fs, self.ist, self.tc)
+        # advance() with external modes never calls a controller: placeholder arrays
+        from kilobot_controllers import kernels as K
+        from kilobot_controllers.specs import NO_NETWORK
+
+        inputs, neg, k, gates, left_fold = NO_NETWORK
+        self._no_controller = (K.KIND_LMCRW, np.zeros(2), np.zeros(K.CT_SIZE),
+                               np.zeros((1, K.CS_SIZE), np.int64), np.zeros(1, np.uint64),
+                               np.zeros((1, 1), np.uint8), np.zeros(1, np.uint8), inputs, neg, k,
+                               gates, left_fold, np.zeros(2, np.uint8))
 
     def step(self, modes) -> None:
         modes = np.asarray(modes, dtype=np.int64)
@@ -455,7 +450,7 @@ class TrialWorld:
             raise RuntimeError("the trial has ended")
         self.ist[:, I_MODE] = modes
         advance(self.wp, self.wi, self.rng, self.target, self.fs, self.ist, self.pairs, self.tc,
-                1, True, *_no_controller())
+                1, True, *self._no_controller)
 
     @property
     def step_index(self) -> int:
