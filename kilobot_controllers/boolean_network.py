@@ -130,7 +130,15 @@ class BooleanNetwork:
         Path(path).write_text(json.dumps(self.to_dict(), indent=1) + "\n")
 
     @classmethod
-    def load(cls, path) -> "BooleanNetwork":
+    def load(cls, path, left_fold: bool | None = None) -> "BooleanNetwork":
+        """Read a network file; left_fold, if given, replaces the file's reduction."""
+        net = cls._load(path)
+        if left_fold is None or left_fold == net.left_fold:
+            return net
+        return cls(net.connections, net.gates, left_fold)
+
+    @classmethod
+    def _load(cls, path) -> "BooleanNetwork":
         p = Path(path)
         if not p.is_file():
             raise ConfigError("network", str(path), "an existing network JSON file")

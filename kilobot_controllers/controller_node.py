@@ -32,9 +32,7 @@ def spec_from_parameters(node: Node):
                   "network_seed": p("network_seed", 0).value}
     network_file = p("network_file", "").value
     if controller["name"] == "bn" and network_file:
-        net = BooleanNetwork.load(network_file)
-        left = controller["fold"] == "left"
-        return BNSpec(BooleanNetwork(net.connections, net.gates, left), network_file)
+        return BNSpec(BooleanNetwork.load(network_file, controller["fold"] == "left"), network_file)
     return spec_from_dict(controller)
 
 

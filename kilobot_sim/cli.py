@@ -105,21 +105,15 @@ def _check_range(key, value, lo, hi):
 
 def make_spec(args):
     from kilobot_controllers.boolean_network import BooleanNetwork
-    from kilobot_controllers.specs import BNSpec, LMCRWSpec, rbn_spec
+    from kilobot_controllers.specs import BNSpec, spec_from_dict
 
-    left = args.fold == "left"
-    if args.controller == "lmcrw":
-        return LMCRWSpec(args.rho, args.alpha)
     if args.controller == "bn":
         if not args.network:
             raise ConfigError("network", None, "a network JSON file (--network FILE) for controller bn")
-        net = BooleanNetwork.load(args.network)
-        if left:
-            net = BooleanNetwork(net.connections, net.gates, True)
-        return BNSpec(net, source=str(args.network))
+        return BNSpec(BooleanNetwork.load(args.network, True if args.fold == "left" else None), source=str(args.network))
     seed = args.seed if args.network_seed is None else args.network_seed
-    _check_range("network-seed", seed, 0, 2**63 - 1)
-    return rbn_spec(args.nodes, seed, left)
+    return spec_from_dict({"name": args.controller, "rho": args.rho, "alpha": args.alpha,
+                           "nodes": args.nodes, "network_seed": seed, "fold": args.fold})
 
 
 def cmd_evaluate(args) -> int:
@@ -200,8 +194,7 @@ def _load_or_make_network(args):
     from kilobot_controllers.boolean_network import BooleanNetwork
 
     if args.network:
-        net = BooleanNetwork.load(args.network)
-        return BooleanNetwork(net.connections, net.gates, args.fold == "left") if args.fold == "left" else net
+        return BooleanNetwork.load(args.network, True if args.fold == "left" else None)
     if args.nodes is None:
         raise ConfigError("network", None, "a network JSON file (--network) or a size (--nodes)")
     _check_range("network-seed", args.network_seed, 0, 2**63 - 1)
