@@ -110,7 +110,8 @@ def make_spec(args):
     if args.controller == "bn":
         if not args.network:
             raise ConfigError("network", None, "a network JSON file (--network FILE) for controller bn")
-        return BNSpec(BooleanNetwork.load(args.network, True if args.fold == "left" else None), source=str(args.network))
+        net = BooleanNetwork.load(args.network, True if args.fold == "left" else None)
+        return BNSpec(net, source=str(args.network))
     seed = args.seed if args.network_seed is None else args.network_seed
     return spec_from_dict({"name": args.controller, "rho": args.rho, "alpha": args.alpha,
                            "nodes": args.nodes, "network_seed": seed, "fold": args.fold})
