@@ -8,7 +8,8 @@ PACKAGE = "kilobot_swarm"
 setup(
     name=PACKAGE,
     version="0.1.0",
-    packages=["kilobot_sim", "kilobot_controllers", "msg_tools"],
+    packages=["kilobot_sim", "kilobot_sim.nodes", "kilobot_sim.studies", "kilobot_controllers",
+              "msg_tools"],
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
@@ -24,10 +25,10 @@ setup(
     entry_points={
         "console_scripts": [
             "kilobot-swarm = kilobot_sim.cli:main",
-            "simulator = kilobot_sim.simulator_node:main",
-            "controller = kilobot_controllers.controller_node:main",
-            "evaluator = kilobot_sim.evaluator_node:main",
-            "ga_driver = kilobot_sim.ga_driver_node:main",
+            "simulator = kilobot_sim.nodes.simulator:main",
+            "controller = kilobot_sim.nodes.controller:main",
+            "evaluator = kilobot_sim.nodes.evaluator:main",
+            "ga_driver = kilobot_sim.nodes.ga_driver:main",
         ],
     },
 )

@@ -15,7 +15,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from kilobot_sim.launcher import ProcessGroup, _params  # noqa: E402
+from kilobot_sim.nodes.launcher import ProcessGroup, _params  # noqa: E402
+from kilobot_sim import nodes as N  # noqa: E402
 from msg_tools import contract as C  # noqa: E402
 
 
@@ -30,9 +31,9 @@ def lockstep(processes: int, seconds: float, domain: int) -> dict:
     try:
         per = [list(range(20))[i::processes] for i in range(processes)]
         for i, robots in enumerate(per):
-            g.start(f"ctrl{i}", "kilobot_controllers.controller_node",
+            g.start(f"ctrl{i}", N.CONTROLLER,
                     ["--robots", ",".join(map(str, robots)), *_params(controller="lmcrw")])
-        sim = g.start("sim", "kilobot_sim.simulator_node", _params(trial_length_s=seconds, trials=1))
+        sim = g.start("sim", N.SIMULATOR, _params(trial_length_s=seconds, trials=1))
         sim.wait(1200)
         text = sim.log_path.read_text()
         line = [ln for ln in text.splitlines() if "ticks/s" in ln][-1]
@@ -52,7 +53,7 @@ def evaluate_overhead(domain: int, calls: int = 20) -> dict:
     from msg_tools.evaluate import parse_result, request_text
 
     g = group(domain)
-    g.start("worker", "kilobot_sim.simulator_node", [*_params(lockstep="false"), "-r", "__node:=bench_worker"])
+    g.start("worker", N.SIMULATOR, [*_params(lockstep="false"), "-r", "__node:=bench_worker"])
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=domain)
     node = rclpy.create_node("bench_client", context=ctx)
@@ -97,9 +98,9 @@ def ga(workers: int, generations: int, domain: int) -> dict:
     g = group(domain)
     try:
         for w in range(workers):
-            g.start(f"w{w}", "kilobot_sim.simulator_node", [*_params(lockstep="false"), "-r", f"__node:=w{w}"])
+            g.start(f"w{w}", N.SIMULATOR, [*_params(lockstep="false"), "-r", f"__node:=w{w}"])
         ck = g.log_dir / "ck.jsonl"
-        driver = g.start("driver", "kilobot_sim.ga_driver_node", _params(
+        driver = g.start("driver", N.GA_DRIVER, _params(
             generations=generations, checkpoint=ck))
         driver.wait(1800)
         text = driver.log_path.read_text()

@@ -14,7 +14,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from kilobot_sim.studies import SCALES, Local, StudyRunner  # noqa: E402
+from kilobot_sim.studies.runner import SCALES, Local, StudyRunner  # noqa: E402
 
 
 def trials_of(scale, study):

@@ -1,6 +1,8 @@
 # Parameters for the nodes: --ros-args --params-file config/nodes.yaml (then -p key:=value wins).
 # Keys a node does not declare are ignored, so the controller keys can sit under /** for every
-# kilobot_<i> node.
+# kilobot_<i> node. Sections by node: kilobot_<i> (kilobot_sim/nodes/controller.py),
+# kilobot_simulator (nodes/simulator.py), kilobot_evaluator (nodes/evaluator.py),
+# kilobot_ga_driver (nodes/ga_driver.py).
 /**:
   ros__parameters:
     profile: paper

@@ -1,4 +1,7 @@
-"""Kilobot swarm world model, batch engine and first-passage evaluation (no ROS imports)."""
+"""The model: config, world kernels, batch engine, random streams, survival analysis, run folders
+and the GA core, at the top of this package; it imports numpy, numba and scipy, never rclpy or
+msg_tools. The ROS shells live in `nodes/`, the studies in `studies/`; `cli` dispatches to them.
+"""
 import hashlib
 import os
 from pathlib import Path

@@ -11,9 +11,7 @@ import sys
 import time
 from pathlib import Path
 
-import yaml
-
-from kilobot_sim.config import DEFAULT_PROFILE, ConfigError
+from kilobot_sim.config import DEFAULT_PROFILE, ConfigError, parse_overrides
 
 PROG = "kilobot-swarm"
 
@@ -76,26 +74,13 @@ def build_parser() -> argparse.ArgumentParser:
     nw.add_argument("--fold", choices=("pairwise", "left"), default="pairwise")
     nw.add_argument("--out", required=True)
 
-    from kilobot_sim.launcher import add_launch_parser
+    from kilobot_sim.nodes.launcher import add_launch_parser
 
     add_launch_parser(sub, _Parser)
-    from kilobot_sim.study_cli import add_study_parser
+    from kilobot_sim.studies.cli import add_study_parser
 
     add_study_parser(sub)
     return p
-
-
-def parse_overrides(items: list[str]) -> dict:
-    out = {}
-    for item in items:
-        if "=" not in item:
-            raise ConfigError("--set", item, "KEY=VALUE, e.g. trial_length_s=600")
-        key, value = item.split("=", 1)
-        try:
-            out[key.strip()] = yaml.safe_load(value)
-        except yaml.YAMLError:
-            raise ConfigError(key.strip(), value, "a YAML scalar") from None
-    return out
 
 
 def _check_range(key, value, lo, hi):
@@ -232,13 +217,13 @@ def cmd_network(args) -> int:
 
 
 def cmd_launch(args) -> int:
-    from kilobot_sim.launcher import run_evolve, run_swarm
+    from kilobot_sim.nodes.launcher import run_evolve, run_swarm
 
     return {"swarm": run_swarm, "evolve": run_evolve}[args.group](args)
 
 
 def cmd_study(args) -> int:
-    from kilobot_sim.study_cli import run_study
+    from kilobot_sim.studies.cli import run_study
 
     return run_study(args)
 

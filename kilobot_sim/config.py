@@ -267,3 +267,17 @@ def _load_profile(name_or_path: str, **overrides: Any) -> WorldConfig:
     raw = dict(raw)
     raw.update(overrides)
     return validate_config(raw, source=str(path))
+
+
+def parse_overrides(items: list[str]) -> dict:
+    """`KEY=VALUE` items (from --set and the like) as a dict, each value read as YAML."""
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise ConfigError("--set", item, "KEY=VALUE, e.g. trial_length_s=600")
+        key, value = item.split("=", 1)
+        try:
+            out[key.strip()] = yaml.safe_load(value)
+        except yaml.YAMLError:
+            raise ConfigError(key.strip(), value, "a YAML scalar") from None
+    return out

@@ -21,15 +21,55 @@ def test_install_into_a_prefix_gives_the_ros2_run_layout(tmp_path):
     for exe in ("kilobot-swarm", "simulator", "controller", "evaluator", "ga_driver"):
         assert (prefix / "lib/kilobot_swarm" / exe).is_file(), exe
     site = next((prefix / "lib").glob("python3*/site-packages"))
-    for pkg in ("kilobot_sim", "kilobot_controllers", "msg_tools"):
+    for pkg in ("kilobot_sim", "kilobot_sim/nodes", "kilobot_sim/studies", "kilobot_controllers",
+                "msg_tools"):
         assert (site / pkg / "__init__.py").is_file()
 
 
-def test_core_imports_no_ros():
-    code = ("import sys, kilobot_sim.engine, kilobot_sim.survival, kilobot_sim.cli, "
-            "kilobot_controllers.specs, kilobot_controllers.boolean_network; "
-            "print(sorted(m for m in sys.modules if m.split('.')[0] in "
-            "('rclpy', 'std_msgs', 'geometry_msgs', 'rosgraph_msgs', 'std_srvs')))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
-                         timeout=300).stdout
-    assert out.strip() == "[]"
+ROS_PACKAGES = ("rclpy", "rcl_interfaces", "std_msgs", "std_srvs", "geometry_msgs", "rosgraph_msgs",
+                "builtin_interfaces", "msg_tools")
+MODEL_DIRS = (ROOT / "kilobot_sim", ROOT / "kilobot_controllers")
+
+
+def model_modules() -> list[str]:
+    """Every module at the top of kilobot_sim/ and in kilobot_controllers/ (not nodes/, studies/)."""
+    return sorted(f"{d.name}.{p.stem}" if p.stem != "__init__" else d.name
+                  for d in MODEL_DIRS for p in d.glob("*.py"))
+
+
+def test_the_model_imports_without_ros_available():
+    """Import every model module while rclpy, the message packages and msg_tools cannot be found."""
+    modules = model_modules()
+    assert {"kilobot_sim.engine", "kilobot_sim.world", "kilobot_controllers.specs"} <= set(modules)
+    code = f"""
+import importlib, importlib.abc, sys
+BLOCKED = {ROS_PACKAGES!r}
+class Block(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in BLOCKED:
+            raise ImportError("blocked for this test: " + name)
+sys.meta_path.insert(0, Block())
+for m in {modules!r}:
+    importlib.import_module(m)
+print(sorted(m for m in sys.modules if m.split(".")[0] in BLOCKED))
+"""
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                          cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.stdout.strip() == "[]"
+
+
+def test_no_model_module_imports_ros_even_inside_a_function():
+    import ast
+
+    offenders = []
+    for d in MODEL_DIRS:
+        for path in d.glob("*.py"):
+            for node in ast.walk(ast.parse(path.read_text())):
+                names = []
+                if isinstance(node, ast.Import):
+                    names = [a.name for a in node.names]
+                elif isinstance(node, ast.ImportFrom) and node.module:
+                    names = [node.module]
+                offenders += [f"{path.name}: {n}" for n in names if n.split(".")[0] in ROS_PACKAGES]
+    assert offenders == []

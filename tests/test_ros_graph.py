@@ -12,13 +12,14 @@ import numpy as np
 import pytest
 
 from kilobot_controllers.specs import LMCRWSpec, rbn_spec
+from kilobot_sim import nodes as N
 from kilobot_sim.config import load_profile
 from kilobot_sim.engine import simulate
 from tests.ros_graph import (call, collect_events, listener, node_processes,
                               set_string_parameter, spin_until)
 
-SIM = "kilobot_sim.simulator_node"
-CTRL = "kilobot_controllers.controller_node"
+SIM = N.SIMULATOR
+CTRL = N.CONTROLLER
 
 
 def ros_args(**params):
@@ -127,7 +128,7 @@ def test_evaluator_log_survives_a_restart(tmp_path):
         summaries = []
         node.create_subscription(C.SummaryMsg, C.TOPIC_SUMMARY,
                                  lambda m: summaries.append(json.loads(m.data)), C.latched_qos())
-        ev = nodes.start("evaluator", "kilobot_sim.evaluator_node", *ros_args(log_path=str(log)))
+        ev = nodes.start("evaluator", N.EVALUATOR, *ros_args(log_path=str(log)))
         assert spin_until(ex, lambda: events_pub.get_subscription_count() > 0, 60, [ev])
         for end in ends[:2]:
             events_pub.publish(C.json_msg(end))
@@ -135,7 +136,7 @@ def test_evaluator_log_survives_a_restart(tmp_path):
         nodes.stop(ev, signal.SIGKILL)  # a crash
         node.destroy_publisher(events_pub)
         summaries.clear()
-        ev2 = nodes.start("evaluator2", "kilobot_sim.evaluator_node", *ros_args(log_path=str(log)))
+        ev2 = nodes.start("evaluator2", N.EVALUATOR, *ros_args(log_path=str(log)))
         # the restarted evaluator announces what it read back from its log
         assert spin_until(ex, lambda: summaries and summaries[-1]["trials"] == 2, 60, [ev2])
         reply = call(node, ex, C.SummarySrv, C.SERVICE_SUMMARY, C.SummarySrv.Request())
@@ -156,7 +157,7 @@ def run_driver(nodes, tmp_path, name, workers, kill_one=False, **extra):
     started = [nodes.start(f"{name}_worker{w}", SIM, *ros_args(lockstep=False), "-r",
                            f"__node:={name}_worker_{w}") for w in range(workers)]
     checkpoint = tmp_path / f"{name}.jsonl"
-    driver = nodes.start(f"{name}_driver", "kilobot_sim.ga_driver_node",
+    driver = nodes.start(f"{name}_driver", N.GA_DRIVER,
                          *ros_args(checkpoint=str(checkpoint), **{**GA, **extra}))
     if kill_one:
         # once generation 0 is done both workers are busy with generation 1's jobs
@@ -223,7 +224,7 @@ def test_interrupted_launch_leaves_no_process_and_no_shared_memory(tmp_path, sig
                               env=ros_env(fresh_domain()), stdout=subprocess.PIPE,
                               stderr=subprocess.STDOUT, text=True)
     deadline = time.monotonic() + 120
-    while not any("simulator_node" in c for c in _children_cmdlines(launch.pid)):
+    while not any(N.SIMULATOR in c for c in _children_cmdlines(launch.pid)):
         assert time.monotonic() < deadline and launch.poll() is None
         time.sleep(0.1)  # polling the process table, not waiting for DDS
     children = [int(e) for e in os.listdir("/proc") if e.isdigit()

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 from scipy import stats as st
 
-from kilobot_sim.stats import classify, compare, percentages
-from kilobot_sim.store import ResultsStore
+from kilobot_sim.studies.stats import classify, compare, percentages
+from kilobot_sim.studies.store import ResultsStore
 
 
 def test_normal_samples_with_a_known_shift():

@@ -10,7 +10,7 @@ import time
 import pytest
 
 from kilobot_sim.cli import main
-from kilobot_sim.studies import Local, StudyRunner, make_scale
+from kilobot_sim.studies.runner import Local, StudyRunner, make_scale
 
 WORLD = {"trial_length_s": 120.0}
 
@@ -34,7 +34,7 @@ def test_every_study_stores_units_of_the_right_shape_and_the_report_has_every_fi
     for unit in r.store.units("rbn"):
         assert len(unit["result"]["first_passage_steps"]) == s.trials
         assert len(unit["result"]["first_passage_steps"][0]) == 20
-    from kilobot_sim.report import Report
+    from kilobot_sim.studies.report import Report
 
     html = Report(r).write()
     md = (tmp_path / "report" / "report.md").read_text()

@@ -20,7 +20,7 @@ import numpy as np
 
 from kilobot_sim.config import ConfigError, load_profile
 from kilobot_sim.runs import code_version
-from kilobot_sim.store import ResultsStore
+from kilobot_sim.studies.store import ResultsStore
 
 STUDIES = ("lmcrw-sweep", "rbn", "evolve", "behaviour")
 RHO_GRID = (0.0, 0.15, 0.3, 0.45, 0.6, 0.75, 0.9)

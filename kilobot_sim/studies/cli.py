@@ -29,8 +29,8 @@ def add_study_parser(sub):
 
 
 def run_study(args) -> int:
-    from kilobot_sim.cli import parse_overrides
-    from kilobot_sim.studies import StudyRunner, make_scale
+    from kilobot_sim.config import parse_overrides
+    from kilobot_sim.studies.runner import StudyRunner, make_scale
 
     if args.study not in CHOICES:
         raise ConfigError("study", args.study, "one of " + ", ".join(CHOICES))
@@ -56,7 +56,7 @@ def run_study(args) -> int:
                                  backend, not args.no_progress, world)
             path = _run(runner, args.study)
     else:
-        from kilobot_sim.studies import Local
+        from kilobot_sim.studies.runner import Local
 
         runner = StudyRunner(Path(args.results), scale, args.scale, args.profile, args.seed,
                              Local(), not args.no_progress, world)
@@ -69,7 +69,7 @@ def run_study(args) -> int:
 
 
 def _run(runner, study):
-    from kilobot_sim.report import Report
+    from kilobot_sim.studies.report import Report
 
     steps = {"lmcrw-sweep": ["lmcrw_sweep"], "rbn": ["rbn"], "evolve": ["evolve"],
              "behaviour": ["behaviour"], "report": [],
@@ -92,13 +92,14 @@ class ros_workers:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
 
-        from kilobot_sim.launcher import _params, new_group
-        from kilobot_sim.studies import OverRos
-        from kilobot_sim.worker_pool import WorkerPool
+        from kilobot_sim.nodes.launcher import _params, new_group
+        from kilobot_sim import nodes as N
+        from kilobot_sim.studies.runner import OverRos
+        from kilobot_sim.nodes.worker_pool import WorkerPool
 
         domain, self.group, self.shm_before = new_group("kilobot-study-")
         for w in range(self.count):
-            self.group.start(f"worker_{w}", "kilobot_sim.simulator_node",
+            self.group.start(f"worker_{w}", N.SIMULATOR,
                              [*_params(lockstep="false", profile=self.profile), "-r",
                               f"__node:=study_worker_{w}"])
         print(f"{self.count} ROS simulator workers on domain {domain}, logs in {self.group.log_dir}",

@@ -20,7 +20,7 @@ from rclpy.node import Node
 from kilobot_sim.config import ConfigError, load_profile
 from kilobot_sim.evolution import (Checkpoint, Evolution, EvolutionSettings, fitness_from_steps,
                                    resume)
-from kilobot_sim.worker_pool import WorkerPool
+from kilobot_sim.nodes.worker_pool import WorkerPool
 from msg_tools.evaluate import request_text
 
 

@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 from kilobot_sim.config import ConfigError
+from kilobot_sim import nodes as N
 
 
 def add_launch_parser(sub, parser_class):
@@ -161,13 +162,13 @@ def run_swarm(args) -> int:
     rc = 0
     try:
         print(f"domain {domain}, logs in {log_dir}", file=sys.stderr)
-        group.start("evaluator", "kilobot_sim.evaluator_node", _params(log_path=Path(args.log).resolve()))
+        group.start("evaluator", N.EVALUATOR, _params(log_path=Path(args.log).resolve()))
         _wait(executor, lambda: summaries, 120, group, "the evaluator")
         chunks = [list(range(args.robots))[i::args.processes] for i in range(args.processes)]
         for i, robots in enumerate(chunks):
-            group.start(f"controllers_{i}", "kilobot_controllers.controller_node",
+            group.start(f"controllers_{i}", N.CONTROLLER,
                         ["--robots", ",".join(map(str, robots)), *_params(**ctrl)])
-        sim = group.start("simulator", "kilobot_sim.simulator_node", _params(
+        sim = group.start("simulator", N.SIMULATOR, _params(
             profile=args.profile, robots=args.robots, seed=args.seed, trials=args.trials,
             trial_length_s=args.trial_length_s, reply_timeout_s=args.reply_timeout_s))
         total = args.trials * cfg.n_steps
@@ -229,7 +230,7 @@ def run_evolve(args) -> int:
     rc = 0
     try:
         for w in range(args.workers):
-            group.start(f"worker_{w}", "kilobot_sim.simulator_node",
+            group.start(f"worker_{w}", N.SIMULATOR,
                         [*_params(lockstep="false", profile=args.profile), "-r", f"__node:=worker_{w}"])
         Path(args.checkpoint).parent.mkdir(parents=True, exist_ok=True)
         driver_args = _params(nodes=args.nodes, population=args.population,
@@ -239,7 +240,7 @@ def run_evolve(args) -> int:
                               fixed_trials=str(args.fixed_trials).lower(),
                               checkpoint=Path(args.checkpoint).resolve(),
                               job_timeout_s=args.job_timeout_s)
-        driver = subprocess.Popen([sys.executable, "-m", "kilobot_sim.ga_driver_node", *driver_args],
+        driver = subprocess.Popen([sys.executable, "-m", N.GA_DRIVER, *driver_args],
                                   env=group.env, start_new_session=True)
         driver.name, driver.log_path = "ga_driver", "(this terminal)"
         group.procs.append(driver)

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from kilobot_sim.stats import classify, percentages
-from kilobot_sim.studies import PAPER, _parse_strategy
+from kilobot_sim.studies.stats import classify, percentages
+from kilobot_sim.studies.runner import PAPER, _parse_strategy
 
 
 def _plt():
@@ -253,7 +253,7 @@ class Report:
 
     def _raster(self):
         from kilobot_controllers.boolean_network import BooleanNetwork
-        from kilobot_sim.studies import network_seed
+        from kilobot_sim.studies.runner import network_seed
 
         plt = _plt()
         nets = []
