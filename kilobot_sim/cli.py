@@ -164,8 +164,10 @@ def cmd_evaluate(args) -> int:
     folder.write_results(records, results, config_yaml(cfg.to_dict()), paper_unit)
 
     def line(label, s):
-        return (f"{label}t_f = {s['t_f']:.1f} (lambda = {s['lambda']:.1f}, k = {s['k']:.3f}); "
-                f"censored-MLE t_f = {s['mle_t_f']:.1f}")
+        flag = " [extrapolated: under half found or lambda beyond T]" if s["extrapolated"] else ""
+        return (f"{label}t_f = {s['t_f']:.1f} (lambda = {s['lambda']:.1f}, k = {s['k']:.3f}){flag}; "
+                f"censored-MLE t_f = {s['mle_t_f']:.1f}; the authors' capped fit "
+                f"(lambda <= 75000 kilo-ticks) t_f = {s['capped_t_f']:.1f}")
 
     print(f"{spec.name} under {cfg.profile}: {args.trials} trials x {cfg.robots} robots, "
           f"found {100 * fit.fraction_found_:.1f}% within {cfg.trial_length_s:g} s")

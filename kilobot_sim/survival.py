@@ -2,7 +2,10 @@
 
 The paper's method fits F(t) = 1 - exp(-(t/lambda)^k) by least squares to the Kaplan-Meier CDF
 of the pooled first passage times (right-censored at T) and reports t_f = lambda * Gamma(1 + 1/k).
-The censored maximum-likelihood Weibull fit is offered beside it.
+The censored maximum-likelihood Weibull fit is offered beside it, and so is the authors' own fit
+(their analysis script, behind the paper's numbers): least squares in kilo-ticks on every found
+robot's time, bounded to lambda <= 75 000 kilo-ticks and k <= 10, which saturates the t_f of a
+strategy that rarely finds the target instead of extrapolating it.
 """
 from __future__ import annotations
 
@@ -22,6 +25,26 @@ def weibull_mean(lam: float, k: float) -> float:
     return float(lam * gamma(1.0 + 1.0 / k))
 
 
+#: the authors' bounds on (lambda in kilo-ticks, k)
+AUTHORS_LAMBDA_CAP_KILO_TICKS = 75_000.0
+AUTHORS_K_CAP = 10.0
+
+
+def authors_capped_fit(times_kilo_ticks, cdf) -> tuple[float, float]:
+    """(lambda, k), lambda in kilo-ticks, as the authors fit the Kaplan-Meier CDF: one point per
+    found robot, curve_fit(method='trf', bounds=(0, [75000, 10])) with no p0, so scipy starts
+    a bounded fit from the middle of the bounds (37 500, 5); (nan, nan) if it fails."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            (lam, k), _ = curve_fit(weibull_cdf, np.asarray(times_kilo_ticks, float),
+                                    np.asarray(cdf, float), method="trf",
+                                    bounds=(0.0, [AUTHORS_LAMBDA_CAP_KILO_TICKS, AUTHORS_K_CAP]))
+        except (RuntimeError, ValueError):
+            return math.nan, math.nan
+    return float(lam), float(k)
+
+
 class FirstPassageFit:
     """Fit first passage times; results in trailing-underscore attributes.
 
@@ -29,10 +52,15 @@ class FirstPassageFit:
     >>> fit.t_f_, fit.lambda_, fit.k_
 
     mle=False skips the censored maximum-likelihood fit (about 80 ms), for the GA's fitness.
+    kilo_ticks_per_unit (kilo-ticks per unit of `times`) enables the authors' capped fit
+    (capped_lambda_, capped_k_, capped_t_f_, in the unit of `times`), done in kilo-ticks as theirs.
+    extrapolated_ flags a t_f that the data cannot support: fewer than half of the robots found
+    the target, or the unbounded fit's lambda lies beyond the horizon.
     """
 
-    def __init__(self, mle: bool = True):
+    def __init__(self, mle: bool = True, kilo_ticks_per_unit: float | None = None):
         self.mle = mle
+        self.kilo_ticks_per_unit = kilo_ticks_per_unit
 
     def fit(self, times, found, horizon: float) -> "FirstPassageFit":
         times = np.asarray(times, dtype=float).ravel()
@@ -46,8 +74,12 @@ class FirstPassageFit:
         self.n_found_ = int(found.sum())
         self.fraction_found_ = self.n_found_ / self.n_
         self.horizon_ = float(horizon)
+        self._found_times = durations[found]
         self._fit_km(durations, found)
         self._fit_least_squares()
+        self._fit_capped()
+        self.extrapolated_ = bool(self.fraction_found_ < 0.5 or not math.isfinite(self.t_f_)
+                                  or self.lambda_ > self.horizon_)
         self.mle_lambda_ = self.mle_k_ = self.mle_t_f_ = math.nan
         if self.mle:
             self._fit_mle(durations, found)
@@ -94,6 +126,22 @@ class FirstPassageFit:
         self.lambda_, self.k_ = float(lam), float(k)
         self.t_f_ = weibull_mean(lam, k)
 
+    def _fit_capped(self):
+        self.capped_lambda_ = self.capped_k_ = self.capped_t_f_ = math.nan
+        per = self.kilo_ticks_per_unit
+        if per is None:
+            return
+        if self.n_found_ == 0:
+            self.capped_t_f_ = math.inf
+            return
+        # one point per found robot, as the authors' script (ties repeat their CDF value)
+        times = np.sort(self._found_times)
+        cdf = self.km_cdf_[np.searchsorted(self.km_times_, times)]
+        lam, k = authors_capped_fit(times * per, cdf)
+        if math.isfinite(lam) and k > 0:
+            self.capped_lambda_, self.capped_k_ = lam / per, k
+            self.capped_t_f_ = weibull_mean(self.capped_lambda_, k)
+
     def _fit_mle(self, durations, found):
         if self.n_found_ == 0:
             self.mle_t_f_ = math.inf
@@ -114,8 +162,10 @@ class FirstPassageFit:
         out = {
             "t_f": self.t_f_, "lambda": self.lambda_, "k": self.k_,
             "mle_t_f": self.mle_t_f_, "mle_lambda": self.mle_lambda_, "mle_k": self.mle_k_,
+            "capped_t_f": self.capped_t_f_, "capped_lambda": self.capped_lambda_,
+            "capped_k": self.capped_k_,
             "fraction_found": self.fraction_found_, "n": self.n_, "n_found": self.n_found_,
-            "horizon": self.horizon_,
+            "horizon": self.horizon_, "extrapolated": self.extrapolated_,
         }
         if json_safe:
             out = {k: v if not isinstance(v, float) or math.isfinite(v) else None
@@ -125,12 +175,13 @@ class FirstPassageFit:
 
 def fit_records(records, unit: str = "s", mle: bool = True) -> FirstPassageFit:
     """Fit a TrialRecords in simulated seconds ('s') or the paper's unit ('paper_s' = kilo-ticks/32)."""
+    num, den = records.kilo_ticks_per_step
     if unit == "s":
-        return FirstPassageFit(mle).fit(records.first_passage_s(), records.found,
-                                        records.trial_length_s)
+        per = num / den / records.step_s
+        return FirstPassageFit(mle, per).fit(records.first_passage_s(), records.found,
+                                             records.trial_length_s)
     if unit == "paper_s":
-        num, den = records.kilo_ticks_per_step
         horizon = (records.n_steps * num // den) / 32.0
-        return FirstPassageFit(mle).fit(records.first_passage_kilo_ticks() / 32.0, records.found,
-                                        horizon)
+        return FirstPassageFit(mle, 32.0).fit(records.first_passage_kilo_ticks() / 32.0,
+                                              records.found, horizon)
     raise ValueError(f"expected unit 's' or 'paper_s', got {unit!r}")

@@ -52,3 +52,33 @@ def test_weibull_interval_covers_the_truth():
 def test_nobody_found():
     fit = FirstPassageFit().fit([10, 10], [False, False], horizon=10)
     assert fit.fraction_found_ == 0 and math.isinf(fit.t_f_)
+
+
+def test_authors_capped_fit_saturates_where_the_cap_binds():
+    """A strategy that rarely finds the target: its true lambda (2.5e5 kilo-ticks, 32 per s)
+    lies far beyond the cap, so the authors' fit stops at lambda = 75 000 kilo-ticks while the
+    unbounded fit recovers the truth; the t_f is flagged as extrapolated."""
+    lam_kt, k, horizon_s = 250_000.0, 1.0, 3000.0
+    rng = np.random.default_rng(3)
+    t = lam_kt / 32 * rng.weibull(k, 20_000)
+    found = t < horizon_s
+    fit = FirstPassageFit(kilo_ticks_per_unit=32.0).fit(np.minimum(t, horizon_s), found, horizon_s)
+    assert fit.fraction_found_ < 0.5 and fit.extrapolated_
+    assert fit.lambda_ == pytest.approx(lam_kt / 32, rel=0.1)
+    assert fit.capped_lambda_ == pytest.approx(75_000 / 32, rel=1e-6)
+    assert fit.capped_t_f_ == pytest.approx(75_000 / 32 * gamma(1 + 1 / fit.capped_k_))
+    assert fit.t_f_ == pytest.approx(lam_kt / 32, rel=0.1)  # k = 1: t_f = lambda
+    assert fit.capped_t_f_ < fit.t_f_ / 3
+
+
+def test_capped_fit_agrees_with_the_unbounded_one_where_the_cap_is_loose():
+    lam_s, k, horizon_s = 600.0, 1.2, 3000.0
+    rng = np.random.default_rng(4)
+    t = lam_s * rng.weibull(k, 4000)
+    fit = FirstPassageFit(kilo_ticks_per_unit=31.0).fit(np.minimum(t, horizon_s), t < horizon_s,
+                                                       horizon_s)
+    assert not fit.extrapolated_
+    assert fit.capped_lambda_ == pytest.approx(fit.lambda_, rel=1e-3)
+    assert fit.capped_k_ == pytest.approx(fit.k_, rel=1e-3)
+    assert math.isnan(FirstPassageFit().fit(np.minimum(t, horizon_s), t < horizon_s,
+                                            horizon_s).capped_t_f_)
