@@ -24,13 +24,24 @@ Motor commands on cmd_vel (the simulator maps them to wheels and adds the robot'
   right     linear.x = w * L / 2,    angular.z = -w     (pivot on the right wheel)
 with v = 0.01 m/s, w = pi/4 rad/s and wheel base L = 0.025 m (the profile's values).
 
+Evaluate protocol (an action on two standard topics per worker; payloads in msg_tools.evaluate):
+  /<worker>/evaluate/request  std_msgs/String  JSON kilobot-evaluate-request/2: a goal
+                                               (op "evaluate", with its client-chosen id) or a
+                                               cancel (op "cancel", id); reliable, depth 1000
+  /<worker>/evaluate/reply    std_msgs/String  JSON kilobot-evaluate-reply/1: accepted, busy,
+                                               refused, progress, done, cancelled or failed, each
+                                               with the goal's id and sha256; reliable, depth 1000
+  A request and its id travel in one message; a worker queues goals (up to its
+  `max_queued_requests`, then it answers busy), runs them one at a time off its executor thread,
+  in chunks of trials with a cancel check between chunks, and never dies of a request.
+
 Services:
-  /<worker>/evaluate        std_srvs/Trigger   runs the request held in the worker's parameter
-                                               `evaluate_request` (JSON, kilobot-evaluate-request/1,
-                                               set through the standard parameter services and
-                                               validated there); answers JSON
-                                               kilobot-evaluate-result/1 in `message`
   /kilobot_evaluator/summary std_srvs/Trigger  the evaluator's current summary as JSON
+
+QoS: state topics (target, summary) are latched (transient local) with depth 1, so a late
+subscriber sees only the current value; the trial-event log is reliable and transient local
+with depth EVENT_DEPTH on both sides, so a burst or a stalled evaluator loses nothing; every
+other topic is reliable with depth QUEUE_DEPTH.
 """
 from __future__ import annotations
 
@@ -56,7 +67,8 @@ HitMsg = Float64MultiArray
 EventMsg = String
 SummaryMsg = String
 ClockMsg = Clock
-EvaluateSrv = Trigger
+EvaluateRequestMsg = String
+EvaluateReplyMsg = String
 SummarySrv = Trigger
 
 FRAME = "arena"
@@ -67,15 +79,17 @@ TOPIC_TARGET = "/kilobot/target"
 TOPIC_HITS = "/kilobot/hits"
 TOPIC_TRIAL_EVENTS = "/kilobot/trial_events"
 TOPIC_SUMMARY = "/kilobot/summary"
-SERVICE_EVALUATE = "~/evaluate"  # private: each worker serves /<worker>/evaluate
+TOPIC_EVALUATE_REQUEST = "~/evaluate/request"  # private: each worker's /<worker>/evaluate/request
+TOPIC_EVALUATE_REPLY = "~/evaluate/reply"  # private: each worker's /<worker>/evaluate/reply
+EVALUATE_REQUEST_SUFFIX = "/evaluate/request"
+EVALUATE_REPLY_SUFFIX = "/evaluate/reply"
 SERVICE_SUMMARY = "/kilobot_evaluator/summary"
 EVALUATOR_NODE = "kilobot_evaluator"
-PARAM_EVALUATE_REQUEST = "evaluate_request"
 
 SCHEMA_TRIAL_EVENT = "kilobot-trial-event/1"
 SCHEMA_SUMMARY = "kilobot-summary/1"
-SCHEMA_EVALUATE_REQUEST = "kilobot-evaluate-request/1"
-SCHEMA_EVALUATE_RESULT = "kilobot-evaluate-result/1"
+SCHEMA_EVALUATE_REQUEST = "kilobot-evaluate-request/2"
+SCHEMA_EVALUATE_REPLY = "kilobot-evaluate-reply/1"
 
 TICK_FIELDS = ("seed", "evaluation", "trial", "step")
 #: a tick whose trial is PING_TRIAL asks every robot to answer once, with frame_id PING_FRAME;
@@ -86,6 +100,8 @@ HIT_FIELDS = ("trial", "robot", "time_s", "x_m", "y_m")
 
 #: depth of reliable queues: a burst of 20+ robots answering one tick must never be dropped
 QUEUE_DEPTH = 1000
+#: depth of the trial-event log on both sides: far more than any burst a run can make
+EVENT_DEPTH = 10_000
 
 
 def dds_environment(env: dict, domain: int | None = None) -> dict:
@@ -175,9 +191,61 @@ def quiet_subscription():
 
 
 def latched_qos():
-    """Reliable and transient-local: a late subscriber still gets the last message."""
-    return QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+    """Reliable and transient-local with depth 1: a late subscriber gets the current value only."""
+    return QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                       history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def events_qos():
+    """The trial-event log: reliable, transient local, EVENT_DEPTH deep on writer and reader, so
+    neither a burst nor a stalled reader drops an event (the evaluator ignores repeats)."""
+    return QoSProfile(depth=EVENT_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
+                      history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def evaluate_qos():
+    """The evaluate protocol's topics: reliable, volatile, QUEUE_DEPTH deep."""
+    return reliable_qos()
+
+
+def evaluate_request_topic(worker: str) -> str:
+    """/<worker>/evaluate/request for a worker's fully qualified node name."""
+    return worker.rstrip("/") + EVALUATE_REQUEST_SUFFIX
+
+
+def evaluate_reply_topic(worker: str) -> str:
+    return worker.rstrip("/") + EVALUATE_REPLY_SUFFIX
+
+
+# ---- parameters ---------------------------------------------------------------------------------
+def declare_read_only(node, name: str, default, description: str, lo=None, hi=None,
+                      choices=None):
+    """Declare a read-only parameter with its description and, for numbers, its range; return
+    its value. A value of the wrong type or outside the range raises ConfigError (one line)."""
+    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+    from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+
+    from kilobot_sim.config import ConfigError
+
+    desc = ParameterDescriptor(description=description, read_only=True)
+    if choices:
+        desc.additional_constraints = "one of " + ", ".join(map(str, choices))
+    if lo is not None and hi is not None and not isinstance(default, bool):
+        if isinstance(default, int):
+            desc.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+        elif isinstance(default, float):
+            desc.floating_point_range = [FloatingPointRange(from_value=float(lo),
+                                                            to_value=float(hi), step=0.0)]
+    kind = type(default).__name__
+    allowed = ("one of " + ", ".join(map(str, choices)) if choices else
+               f"a {kind}" + (f" from {lo} to {hi}" if lo is not None and hi is not None else ""))
+    try:
+        value = node.declare_parameter(name, default, desc).value
+    except (InvalidParameterTypeException, InvalidParameterValueException):
+        raise ConfigError(name, "the value given", allowed) from None
+    if choices is not None and value not in choices:
+        raise ConfigError(name, value, allowed)
+    return value
 
 
 # ---- time ---------------------------------------------------------------------------------------

@@ -1,96 +1,204 @@
-"""The evaluate service's payloads: a versioned JSON request, checked, and its JSON result.
+"""The evaluate protocol's payloads: versioned JSON goals and replies, checked, with ids.
 
-Request (schema kilobot-evaluate-request/1):
-  {"schema": "kilobot-evaluate-request/1", "job": "any id",
+The protocol is a small action on two standard topics per worker (see msg_tools.contract):
+a client publishes a goal or a cancel on `/<worker>/evaluate/request` (std_msgs/String) and
+hears every answer on `/<worker>/evaluate/reply` (std_msgs/String). Each message carries the
+client-chosen `id`, so a request and its id travel together in one message and a client takes
+only the replies to its own ids (every reply also carries the sha256 of the goal's text, which
+the client checks too).
+
+Goal (schema kilobot-evaluate-request/2, op "evaluate"):
+  {"schema": "kilobot-evaluate-request/2", "op": "evaluate", "id": "client-chosen, unique",
    "controller": {"name": "lmcrw", "rho": 0.75, "alpha": 1.8}
                | {"name": "bn", "genome": [0, 1, 2, ...], "fold": "pairwise"}
                | {"name": "rbn", "nodes": 20, "network_seed": 3},
    "profile": "paper" | "argos", "overrides": {"trial_length_s": 600},
    "seed": 1, "evaluation": 0, "trials": 100  (or "trial_indices": [0, 5, 9]),
    "initial_states": [[0, 1, ...], ...]  (optional, robots x nodes)}
-Result (schema kilobot-evaluate-result/1):
-  {"schema": ..., "job": ..., "ok": true, "trials": [...], "first_passage_steps": [[...]],
-   "step_s": 0.03125, "fit": {"t_f": ..., "lambda": ..., "k": ..., ...}, "engine_s": 1.2}
-or {"schema": ..., "job": ..., "ok": false, "reason": "one line"}.
+Cancel: {"schema": "kilobot-evaluate-request/2", "op": "cancel", "id": "the goal's id"}
+
+Reply (schema kilobot-evaluate-reply/1), one of these statuses for an id:
+  accepted   {"queued": n}  the goal is queued (n goals ahead of it) or running
+  busy       {"reason"}     the worker's queue is full: send it again later or elsewhere
+  refused    {"reason"}     the goal is invalid or over the cost bound (one line, names the field)
+  progress   {"trials_done", "trials"}  after each chunk of trials
+  done       {"trials": [...], "first_passage_steps": [[...]], "step_s", "n_steps",
+              "fit": {"t_f", "lambda", "k", ...}, "engine_s"}
+  cancelled  {"trials_done"}
+  failed     {"reason"}     the run raised (the worker carries on)
+A goal re-sent with an id the worker already holds is not run twice: the worker answers with
+its current status (or the stored final reply). Every reply has "request_sha256".
+
+Cost bound: trials x steps x robots (robot-ticks) of a goal must not exceed the worker's
+`max_request_robot_ticks` (default MAX_REQUEST_ROBOT_TICKS, ten paper-scale evaluations).
 """
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 
 import numpy as np
 
-from msg_tools.contract import SCHEMA_EVALUATE_REQUEST, SCHEMA_EVALUATE_RESULT, parse_json
+from msg_tools.contract import SCHEMA_EVALUATE_REPLY, SCHEMA_EVALUATE_REQUEST
 
-#: the largest batch one request may ask for (a paper-scale GA generation is 40 x 8 = 320)
+#: the largest batch one goal may ask for in trials (a paper-scale GA generation is 40 x 8)
 MAX_REQUEST_TRIALS = 100_000
+#: the default cost bound of one goal in robot-ticks: 10 paper evaluations (100 trials x 20
+#: robots x 96 000 steps each)
+MAX_REQUEST_ROBOT_TICKS = 2_000_000_000
+#: goals longer than this (characters) are refused before parsing
+MAX_REQUEST_CHARS = 1_000_000
+#: ids longer than this are refused
+MAX_ID_CHARS = 200
+#: the largest trial index (far beyond any real run, well inside int64)
+MAX_TRIAL_INDEX = 2**62
+
+STATUSES = ("accepted", "busy", "refused", "progress", "done", "cancelled", "failed")
+FINAL = ("busy", "refused", "done", "cancelled", "failed")
 
 
 @dataclasses.dataclass
 class EvaluateJob:
-    job: str
+    id: str
     cfg: object
     spec: object
     seed: int
     evaluation: int
     trials: np.ndarray
     initial_states: np.ndarray | None
+    sha256: str = ""
+
+    @property
+    def robot_ticks(self) -> int:
+        return int(self.trials.size) * int(self.cfg.n_steps) * int(self.cfg.robots)
+
+
+class RequestError(ValueError):
+    """A refused request: the one-line reason, and the id when it could be read."""
+
+    def __init__(self, reason: str, id: str = ""):
+        super().__init__(reason)
+        self.id = id
+
+
+def text_sha256(text: str) -> str:
+    return hashlib.sha256(text.encode("utf-8", "surrogatepass")).hexdigest()
 
 
 def _int_field(data, key, lo, hi, default=None):
     value = data.get(key, default)
     if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-        raise ValueError(f"{key} = {value!r} is not allowed: an integer from {lo} to {hi}")
+        shown = value if not isinstance(value, int) or abs(value) < 10**30 else "a huge integer"
+        raise ValueError(f"{key} = {shown!r} is not allowed: an integer from {lo} to {hi}")
     return value
 
 
-def parse_request(text: str) -> EvaluateJob:
-    """Check a request; raise ValueError with a one-line reason naming the field."""
+def read_envelope(text) -> tuple[str, str, dict]:
+    """(op, id, data) of a request message; RequestError for anything unreadable."""
+    if not isinstance(text, str):
+        raise RequestError("the request is not a string")
+    if len(text) > MAX_REQUEST_CHARS:
+        raise RequestError(f"the request is {len(text)} characters: at most {MAX_REQUEST_CHARS}")
+    try:
+        data = json.loads(text)
+    except RecursionError:
+        raise RequestError("the request is nested too deeply") from None
+    except (ValueError, TypeError) as exc:
+        raise RequestError(f"the request is not valid JSON ({str(exc)[:80]})") from None
+    if not isinstance(data, dict) or data.get("schema") != SCHEMA_EVALUATE_REQUEST:
+        raise RequestError(f"expected a JSON object with schema {SCHEMA_EVALUATE_REQUEST!r}")
+    id = data.get("id")
+    if not isinstance(id, str) or not id or len(id) > MAX_ID_CHARS:
+        raise RequestError(f"id is not allowed: a non-empty string of at most {MAX_ID_CHARS} "
+                           "characters")
+    op = data.get("op", "evaluate")
+    if op not in ("evaluate", "cancel"):
+        raise RequestError(f"op = {str(op)[:40]!r} is not allowed: evaluate or cancel", id)
+    return op, id, data
+
+
+def parse_job(data: dict, id: str, sha256: str = "",
+              max_robot_ticks: int = MAX_REQUEST_ROBOT_TICKS) -> EvaluateJob:
+    """Check a goal's fields; RequestError with a one-line reason naming the field. Any
+    exception raised while checking becomes a refusal: no input escapes as an exception."""
+    try:
+        return _parse_job(data, id, sha256, max_robot_ticks)
+    except RequestError:
+        raise
+    except RecursionError:
+        raise RequestError("a field is nested too deeply", id) from None
+    except Exception as exc:  # noqa: BLE001 - any input error is a refusal, never a crash
+        reason = str(exc).splitlines()[0][:300] if str(exc) else type(exc).__name__
+        raise RequestError(reason, id) from None
+
+
+def _parse_job(data, id, sha256, max_robot_ticks) -> EvaluateJob:
     from kilobot_controllers.specs import spec_from_dict
     from kilobot_sim.config import PROFILES, ConfigError, load_profile
 
-    data = parse_json(text, SCHEMA_EVALUATE_REQUEST)
     try:
-        job = str(data.get("job", ""))
         profile = data.get("profile", "paper")
         if profile not in PROFILES:
-            raise ValueError(f"profile = {profile!r} is not allowed: one of {', '.join(PROFILES)}")
+            raise ValueError(f"profile = {str(profile)[:40]!r} is not allowed: one of "
+                             f"{', '.join(PROFILES)}")
         overrides = data.get("overrides", {})
         if not isinstance(overrides, dict):
             raise ValueError("overrides is not allowed: a JSON object of profile keys")
         cfg = load_profile(profile, **overrides)
-        spec = spec_from_dict(data.get("controller"))
+        controller = data.get("controller")
+        if isinstance(controller, dict) and isinstance(controller.get("genome"), list):
+            if any(isinstance(g, int) and not 0 <= g <= 2 for g in controller["genome"]):
+                raise ValueError("genome is not allowed: a list of integers 0, 1 or 2")
+        spec = spec_from_dict(controller)
         seed = _int_field(data, "seed", 0, 2**63 - 1)
         evaluation = _int_field(data, "evaluation", 0, 2**63 - 1, 0)
         if "trial_indices" in data:
             idx = data["trial_indices"]
             if (not isinstance(idx, list) or not idx or len(idx) > MAX_REQUEST_TRIALS
-                    or not all(isinstance(i, int) and not isinstance(i, bool) and i >= 0 for i in idx)):
+                    or not all(isinstance(i, int) and not isinstance(i, bool)
+                               and 0 <= i <= MAX_TRIAL_INDEX for i in idx)):
                 raise ValueError(f"trial_indices is not allowed: 1 to {MAX_REQUEST_TRIALS} "
-                                 "integers >= 0")
+                                 f"integers from 0 to 2^62")
             trials = np.array(idx, np.int64)
         else:
             trials = np.arange(_int_field(data, "trials", 1, MAX_REQUEST_TRIALS), dtype=np.int64)
         states = data.get("initial_states")
         if states is not None:
-            states = np.array(states)
-            if states.shape != (cfg.robots, spec.n_nodes) or not np.isin(states, (0, 1)).all():
+            if (not isinstance(states, list) or len(states) != cfg.robots
+                    or not all(isinstance(row, list) and len(row) == spec.n_nodes
+                               and all(v in (0, 1) and not isinstance(v, bool) for v in row)
+                               for row in states)):
                 raise ValueError(f"initial_states is not allowed: {cfg.robots} x {spec.n_nodes} "
                                  "bits (robots x nodes)")
-            states = states.astype(np.uint8)
+            states = np.array(states, np.uint8)
     except ConfigError as exc:
-        raise ValueError(str(exc)) from None
-    except TypeError as exc:
-        raise ValueError(f"a field has the wrong type ({exc})") from None
-    return EvaluateJob(job, cfg, spec, seed, evaluation, trials, states)
+        raise RequestError(str(exc), id) from None
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise RequestError(str(exc).splitlines()[0][:300] if str(exc) else type(exc).__name__,
+                           id) from None
+    job = EvaluateJob(id, cfg, spec, seed, evaluation, trials, states, sha256)
+    if job.robot_ticks > max_robot_ticks:
+        raise RequestError(f"cost = {job.robot_ticks:.3g} robot-ticks ({trials.size} trials x "
+                           f"{cfg.n_steps} steps x {cfg.robots} robots) is not allowed: at most "
+                           f"{max_robot_ticks:.3g} per request; split it", id)
+    return job
 
 
-def request_text(job: str, controller: dict, seed: int, trials=None, trial_indices=None,
+def parse_request(text: str, max_robot_ticks: int = MAX_REQUEST_ROBOT_TICKS) -> EvaluateJob:
+    """A goal's text to a checked job (RequestError otherwise)."""
+    op, id, data = read_envelope(text)
+    if op != "evaluate":
+        raise RequestError(f"op = {op!r} is not allowed here: evaluate", id)
+    return parse_job(data, id, text_sha256(text), max_robot_ticks)
+
+
+def request_text(id: str, controller: dict, seed: int, trials=None, trial_indices=None,
                  evaluation: int = 0, profile: str = "paper", overrides: dict | None = None,
                  initial_states=None) -> str:
-    data = {"schema": SCHEMA_EVALUATE_REQUEST, "job": job, "controller": controller,
-            "profile": profile, "overrides": overrides or {}, "seed": seed,
-            "evaluation": evaluation}
+    data = {"schema": SCHEMA_EVALUATE_REQUEST, "op": "evaluate", "id": id,
+            "controller": controller, "profile": profile, "overrides": overrides or {},
+            "seed": seed, "evaluation": evaluation}
     if trial_indices is not None:
         data["trial_indices"] = [int(i) for i in trial_indices]
     else:
@@ -100,18 +208,29 @@ def request_text(job: str, controller: dict, seed: int, trials=None, trial_indic
     return json.dumps(data)
 
 
-def result_text(job: str, records, fit, engine_s: float) -> str:
-    summary = fit.summary(json_safe=True)
-    return json.dumps({"schema": SCHEMA_EVALUATE_RESULT, "job": job, "ok": True,
-                       "trials": records.trials.tolist(),
-                       "first_passage_steps": records.first_passage_steps.tolist(),
-                       "step_s": records.step_s, "n_steps": records.n_steps,
-                       "fit": summary, "engine_s": engine_s})
+def cancel_text(id: str) -> str:
+    return json.dumps({"schema": SCHEMA_EVALUATE_REQUEST, "op": "cancel", "id": id})
 
 
-def refusal_text(job: str, reason: str) -> str:
-    return json.dumps({"schema": SCHEMA_EVALUATE_RESULT, "job": job, "ok": False, "reason": reason})
+def reply_text(id: str, status: str, sha256: str = "", **fields) -> str:
+    return json.dumps({"schema": SCHEMA_EVALUATE_REPLY, "id": id, "status": status,
+                       "request_sha256": sha256, **fields})
 
 
-def parse_result(text: str) -> dict:
-    return parse_json(text, SCHEMA_EVALUATE_RESULT)
+def done_text(job: EvaluateJob, records, fit, engine_s: float) -> str:
+    return reply_text(job.id, "done", job.sha256, trials=records.trials.tolist(),
+                      first_passage_steps=records.first_passage_steps.tolist(),
+                      step_s=records.step_s, n_steps=records.n_steps,
+                      fit=fit.summary(json_safe=True), engine_s=engine_s)
+
+
+def parse_reply(text: str) -> dict | None:
+    """A reply as a dict, or None if it is not one (a client ignores what it cannot read)."""
+    try:
+        data = json.loads(text)
+    except (ValueError, TypeError, RecursionError):
+        return None
+    if (not isinstance(data, dict) or data.get("schema") != SCHEMA_EVALUATE_REPLY
+            or data.get("status") not in STATUSES or not isinstance(data.get("id"), str)):
+        return None
+    return data

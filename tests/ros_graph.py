@@ -103,7 +103,7 @@ def collect_events(node):
 
     events = []
     node.create_subscription(C.EventMsg, C.TOPIC_TRIAL_EVENTS,
-                             lambda m: events.append(json.loads(m.data)), C.latched_qos())
+                             lambda m: events.append(json.loads(m.data)), C.events_qos())
     return events
 
 
@@ -116,11 +116,35 @@ def call(node, executor, srv_type, name, request, timeout=60.0):
     return future.result()
 
 
-def set_string_parameter(node, executor, target_node: str, name: str, value: str):
-    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
-    from rcl_interfaces.srv import SetParameters
+class EvaluateClient:
+    """A test's client of one worker's evaluate protocol: send goals and cancels, collect every
+    reply (all ids, so a test can see what it was not meant to get)."""
 
-    req = SetParameters.Request()
-    req.parameters = [Parameter(name=name, value=ParameterValue(type=ParameterType.PARAMETER_STRING,
-                                                                string_value=value))]
-    return call(node, executor, SetParameters, f"/{target_node}/set_parameters", req).results[0]
+    def __init__(self, node, executor, worker: str):
+        from msg_tools import contract as C
+
+        self.node, self.executor = node, executor
+        qos = C.evaluate_qos()
+        self.pub = node.create_publisher(C.EvaluateRequestMsg, C.evaluate_request_topic(worker), qos)
+        self.replies = []
+        self.sub = node.create_subscription(C.EvaluateReplyMsg, C.evaluate_reply_topic(worker),
+                                            lambda m: self.replies.append(json.loads(m.data)), qos)
+        self.C = C
+
+    def wait_ready(self, timeout=60.0, procs=()):
+        assert spin_until(self.executor, lambda: self.pub.get_subscription_count() > 0
+                          and self.sub.get_publisher_count() > 0, timeout, procs), \
+            "worker not discovered"
+
+    def send(self, text: str):
+        self.pub.publish(self.C.EvaluateRequestMsg(data=text))
+
+    def of(self, id: str, status=None):
+        return [r for r in self.replies if r["id"] == id and (status is None or r["status"] == status)]
+
+    def final(self, id: str, timeout=300.0, procs=()):
+        from msg_tools.evaluate import FINAL
+
+        assert spin_until(self.executor, lambda: any(r["status"] in FINAL for r in self.of(id)),
+                          timeout, procs), f"no final reply for {id}"
+        return next(r for r in self.of(id) if r["status"] in FINAL)

@@ -15,8 +15,7 @@ from kilobot_controllers.specs import LMCRWSpec, rbn_spec
 from kilobot_sim import nodes as N
 from kilobot_sim.config import load_profile
 from kilobot_sim.engine import simulate
-from tests.ros_graph import (call, collect_events, listener, node_processes,
-                              set_string_parameter, spin_until)
+from tests.ros_graph import call, collect_events, listener, node_processes, spin_until
 
 SIM = N.SIMULATOR
 CTRL = N.CONTROLLER
@@ -89,31 +88,133 @@ def test_stop_robot_option_continues_without_the_dead_robot(tmp_path):
     assert end["steps_done"] == 4000
 
 
-def test_bad_evaluate_requests_are_refused_and_the_worker_keeps_serving(tmp_path):
-    from msg_tools import contract as C
-    from msg_tools.evaluate import parse_result, request_text
+LMCRW = {"name": "lmcrw", "rho": 0.75, "alpha": 1.8}
+
+
+def _crashing_and_huge_requests():
+    """Requests that killed the old worker (2**70 in a genome or a trial index, JSON nested
+    100 000 deep) and one that blocked it for an hour (100 000 paper trials)."""
+    from msg_tools.contract import SCHEMA_EVALUATE_REQUEST
+    from msg_tools.evaluate import request_text
+
+    deep = '{"schema": "%s", "id": "deep", "x": %s%s}' % (SCHEMA_EVALUATE_REQUEST, "[" * 100_000,
+                                                          "]" * 100_000)
+    return [
+        ("g70", request_text("g70", {"name": "bn", "genome": [2**70] * 780}, seed=1, trials=2),
+         "genome"),
+        ("t70", request_text("t70", LMCRW, seed=1, trial_indices=[2**70]), "trial_indices"),
+        ("deep", deep, "nested"),
+        ("huge", request_text("huge", LMCRW, seed=1, trials=100_000), "robot-ticks"),
+        ("ppo", request_text("ppo", {"name": "ppo"}, seed=1, trials=5), "controller.name"),
+        ("short", request_text("short", {"name": "bn", "genome": [0] * 779}, seed=1, trials=5),
+         "genome"),
+        ("many", request_text("many", LMCRW, seed=1, trials=10**9), "trials"),
+    ]
+
+
+def test_crashing_huge_and_bad_requests_are_refused_and_the_worker_keeps_serving(tmp_path):
+    from msg_tools.evaluate import request_text
+    from tests.ros_graph import EvaluateClient
 
     with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
-        nodes.start("worker", SIM, *ros_args(lockstep=False), "-r", "__node:=worker_1")
-        bad = [
-            (request_text("a", {"name": "ppo"}, seed=1, trials=5), "controller.name"),
-            (request_text("b", {"name": "bn", "genome": [0] * 779}, seed=1, trials=5), "genome"),
-            (request_text("c", {"name": "lmcrw", "rho": 0.5, "alpha": 1.5}, seed=1,
-                          trials=10**9), "trials"),
-            ("{not json", "JSON"),
-        ]
-        for text, word in bad:
-            result = set_string_parameter(node, ex, "worker_1", C.PARAM_EVALUATE_REQUEST, text)
-            assert not result.successful and word in result.reason
-        good = request_text("d", {"name": "lmcrw", "rho": 0.75, "alpha": 1.8}, seed=4, trials=3,
-                            overrides={"trial_length_s": 60.0})
-        assert set_string_parameter(node, ex, "worker_1", C.PARAM_EVALUATE_REQUEST, good).successful
-        reply = call(node, ex, C.EvaluateSrv, "/worker_1/evaluate", C.EvaluateSrv.Request(), 300)
-    assert reply.success
-    result = parse_result(reply.message)
+        # small engine calls: the good request below runs in several chunks
+        worker = nodes.start("worker", SIM, *ros_args(lockstep=False, chunk_robot_ticks=10_000),
+                             "-r", "__node:=worker_1")
+        client = EvaluateClient(node, ex, "/worker_1")
+        client.wait_ready(60, [worker])
+        for id, text, word in _crashing_and_huge_requests():
+            client.send(text)
+            if id == "deep":  # unreadable, so its id is unknown: refused with id ""
+                assert spin_until(ex, lambda: client.of(""), 60, [worker])
+                reply = client.of("")[-1]
+            else:
+                reply = client.final(id, 60, [worker])
+            assert reply["status"] == "refused" and word in reply["reason"], (id, reply)
+        client.send("{not json")
+        assert spin_until(ex, lambda: any("JSON" in r["reason"] for r in client.of("")), 60,
+                          [worker])
+        good = request_text("d", LMCRW, seed=4, trials=3, overrides={"trial_length_s": 60.0})
+        client.send(good)
+        result = client.final("d", 300, [worker])
+        assert worker.poll() is None
     batch = simulate(load_profile("paper", trial_length_s=60.0), LMCRWSpec(0.75, 1.8), 4, 3)
-    assert result["job"] == "d"
+    assert result["status"] == "done" and result["trials"] == [0, 1, 2]
     assert np.array_equal(result["first_passage_steps"], batch.first_passage_steps)
+
+
+def test_a_running_request_is_cancelled_and_the_node_answers_meanwhile(tmp_path):
+    from rcl_interfaces.srv import DescribeParameters, SetParameters
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+
+    from msg_tools.evaluate import cancel_text, request_text
+    from tests.ros_graph import EvaluateClient
+
+    with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
+        worker = nodes.start("worker", SIM, *ros_args(lockstep=False, chunk_robot_ticks=200_000),
+                             "-r", "__node:=worker_1")
+        client = EvaluateClient(node, ex, "/worker_1")
+        client.wait_ready(60, [worker])
+        client.send(request_text("long", LMCRW, seed=1, trials=1000,
+                                 overrides={"trial_length_s": 300.0}))
+        assert spin_until(ex, lambda: client.of("long", "progress"), 120, [worker])
+        # while it runs: parameter services answer, read-only parameters say so and refuse
+        req = DescribeParameters.Request(names=["seed"])
+        desc = call(node, ex, DescribeParameters, "/worker_1/describe_parameters", req, 30)
+        assert desc.descriptors[0].read_only and desc.descriptors[0].description
+        assert desc.descriptors[0].integer_range[0].from_value == 0
+        sp = SetParameters.Request(parameters=[Parameter(name="seed", value=ParameterValue(
+            type=ParameterType.PARAMETER_INTEGER, integer_value=5))])
+        assert not call(node, ex, SetParameters, "/worker_1/set_parameters", sp, 30).results[0].successful
+        # a second client's request waits its turn
+        client.send(request_text("next", LMCRW, seed=2, trials=2, overrides={"trial_length_s": 60.0}))
+        assert spin_until(ex, lambda: client.of("next", "accepted"), 30, [worker])
+        client.send(cancel_text("long"))
+        cancelled = client.final("long", 60, [worker])
+        assert cancelled["status"] == "cancelled" and 0 < cancelled["trials_done"] < 1000
+        assert client.final("next", 120, [worker])["status"] == "done"
+        assert worker.poll() is None
+
+
+def _client_process(domain, out, seeds):
+    """4 of these at once against one worker: the old protocol mixed their results up."""
+    code = f"""
+import json, rclpy
+from rclpy.executors import SingleThreadedExecutor
+from kilobot_sim.nodes.worker_pool import WorkerPool
+from msg_tools.evaluate import request_text
+rclpy.init(domain_id={domain})
+node = rclpy.create_node("client")
+ex = SingleThreadedExecutor(); ex.add_node(node)
+pool = WorkerPool(node, ex, job_timeout_s=120.0, prefix="/shared_worker")
+reqs = [request_text("r", {json.dumps(LMCRW)}, seed=s, trials=2, overrides={{"trial_length_s": 30.0}})
+        for s in {seeds!r}]
+res = pool.run(reqs)
+open({str(out)!r}, "w").write(json.dumps([r["first_passage_steps"] for r in res]))
+node.destroy_node(); rclpy.shutdown()
+"""
+    return code
+
+
+def test_concurrent_clients_each_get_their_own_results(tmp_path):
+    from tests.ros_graph import ros_env
+
+    with node_processes(tmp_path) as nodes:
+        nodes.start("worker", SIM, *ros_args(lockstep=False), "-r", "__node:=shared_worker")
+        seeds = {c: [10 * c + k for k in range(5)] for c in range(4)}
+        procs = [subprocess.Popen([sys.executable, "-c",
+                                   _client_process(nodes.domain, tmp_path / f"c{c}.json", seeds[c])],
+                                  env=ros_env(nodes.domain), stdout=subprocess.DEVNULL,
+                                  stderr=open(tmp_path / f"c{c}.log", "w"), start_new_session=True)
+                 for c in range(4)]
+        nodes.procs.extend(procs)
+        for p in procs:
+            p.wait(300)
+            assert p.returncode == 0, (tmp_path / f"c{procs.index(p)}.log").read_text()[-2000:]
+    cfg = load_profile("paper", trial_length_s=30.0)
+    for c in range(4):
+        got = json.loads((tmp_path / f"c{c}.json").read_text())
+        for seed, steps in zip(seeds[c], got):
+            assert steps == simulate(cfg, LMCRWSpec(0.75, 1.8), seed, 2).first_passage_steps.tolist()
 
 
 def test_evaluator_log_survives_a_restart(tmp_path):
@@ -124,7 +225,7 @@ def test_evaluator_log_survives_a_restart(tmp_path):
                           n_steps=100, step_s=1.0, first_passage_steps=[10 * (t + 1), -1])
             for t in range(3)]
     with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
-        events_pub = node.create_publisher(C.EventMsg, C.TOPIC_TRIAL_EVENTS, C.latched_qos())
+        events_pub = node.create_publisher(C.EventMsg, C.TOPIC_TRIAL_EVENTS, C.events_qos())
         summaries = []
         node.create_subscription(C.SummaryMsg, C.TOPIC_SUMMARY,
                                  lambda m: summaries.append(json.loads(m.data)), C.latched_qos())
@@ -141,7 +242,7 @@ def test_evaluator_log_survives_a_restart(tmp_path):
         assert spin_until(ex, lambda: summaries and summaries[-1]["trials"] == 2, 60, [ev2])
         reply = call(node, ex, C.SummarySrv, C.SERVICE_SUMMARY, C.SummarySrv.Request())
         assert json.loads(reply.message)["trials"] == 2
-        events_pub = node.create_publisher(C.EventMsg, C.TOPIC_TRIAL_EVENTS, C.latched_qos())
+        events_pub = node.create_publisher(C.EventMsg, C.TOPIC_TRIAL_EVENTS, C.events_qos())
         assert spin_until(ex, lambda: events_pub.get_subscription_count() > 0, 60, [ev2])
         events_pub.publish(C.json_msg(ends[2]))
         summaries.clear()

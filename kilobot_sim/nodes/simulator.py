@@ -4,17 +4,20 @@ Lockstep: for each step it publishes a tick, waits until every robot's cmd_vel f
 arrived, and steps the world (the batch engine's own kernel, so one seed gives the engine's first
 passage times). A robot that does not answer within reply_timeout_s is named in the log and the
 trial ends as failed, or, with on_timeout:=stop_robot, the robot stands still for the rest of the
-trial. Batch: `evaluate` runs the request in the worker's `evaluate_request` parameter on the
-fast engine.
+trial. Batch: the evaluate protocol (msg_tools.evaluate) on the fast engine: goals with their
+ids arrive on the worker's request topic, wait in a queue, and run one at a time on a thread of
+their own in chunks of trials (cancel is checked between chunks), so the executor keeps
+answering requests, cancels and parameter calls while the engine runs.
 """
 from __future__ import annotations
 
 import sys
+import threading
 import time
+from collections import OrderedDict, deque
 
 import numpy as np
 import rclpy
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
@@ -22,28 +25,42 @@ from kilobot_controllers.kernels import STOP
 from kilobot_sim.config import ConfigError, load_profile
 from kilobot_sim.world import TrialWorld
 from msg_tools import contract as C
-from msg_tools.evaluate import parse_request, refusal_text, result_text
+from msg_tools import evaluate as E
 
 
 class SimulatorNode(Node):
     def __init__(self, **kwargs):
         super().__init__("kilobot_simulator", **kwargs)
-        p = self.declare_parameter
-        self.profile = p("profile", "paper").value
-        self.trial_length_s = p("trial_length_s", 0.0).value
-        self.robots = p("robots", 0).value
-        self.seed = p("seed", 1).value
-        self.evaluation = p("evaluation", 0).value
-        self.first_trial = p("first_trial", 0).value
-        self.trials = p("trials", 1).value
-        self.reply_timeout_s = p("reply_timeout_s", 2.0).value
-        self.discovery_timeout_s = p("discovery_timeout_s", 60.0).value
-        self.on_timeout = p("on_timeout", "fail").value
-        self.pose_rate_hz = p("pose_rate_hz", 10.0).value
-        self.lockstep = p("lockstep", True).value
-        p(C.PARAM_EVALUATE_REQUEST, "")
-        if self.on_timeout not in ("fail", "stop_robot"):
-            raise ConfigError("on_timeout", self.on_timeout, "fail or stop_robot")
+        def p(name, default, description, lo=None, hi=None, choices=None):
+            return C.declare_read_only(self, name, default, description, lo, hi, choices)
+
+        big = 2**63 - 1
+        self.profile = p("profile", "paper", "world profile of lockstep trials",
+                         choices=("paper", "argos"))
+        self.trial_length_s = p("trial_length_s", 0.0, "trial length in simulated seconds "
+                                "(0: the profile's)", 0.0, 1e6)
+        self.robots = p("robots", 0, "robots in the arena (0: the profile's)", 0, 1000)
+        self.seed = p("seed", 1, "experiment seed of lockstep trials", 0, big)
+        self.evaluation = p("evaluation", 0, "evaluation index of lockstep trials", 0, big)
+        self.first_trial = p("first_trial", 0, "index of the first lockstep trial", 0, 2**62)
+        self.trials = p("trials", 1, "lockstep trials to run (0: none, serve only)", 0, 10**6)
+        self.reply_timeout_s = p("reply_timeout_s", 2.0, "seconds to wait for a robot's "
+                                 "cmd_vel before it counts as failed", 0.01, 3600.0)
+        self.discovery_timeout_s = p("discovery_timeout_s", 60.0, "seconds to wait for every "
+                                     "robot to answer the readiness ping", 0.1, 3600.0)
+        self.on_timeout = p("on_timeout", "fail", "what a silent robot does: fail the trial or "
+                            "stop_robot (stand still)", choices=("fail", "stop_robot"))
+        self.pose_rate_hz = p("pose_rate_hz", 10.0, "pose messages per simulated second "
+                              "(0: none)", 0.0, 1000.0)
+        self.lockstep = p("lockstep", True, "run lockstep trials (false: serve evaluate only)")
+        self.max_queued = p("max_queued_requests", 16, "evaluate goals a worker queues before "
+                            "it answers busy", 1, 10_000)
+        self.max_robot_ticks = p("max_request_robot_ticks", E.MAX_REQUEST_ROBOT_TICKS,
+                                 "cost bound of one evaluate goal: trials x steps x robots",
+                                 1, big)
+        self.chunk_robot_ticks = p("chunk_robot_ticks", 20_000_000, "robot-ticks per engine "
+                                   "call of an evaluate goal (cancel is checked between calls)",
+                                   1, big)
         overrides = {"trial_length_s": self.trial_length_s} if self.trial_length_s > 0 else {}
         if self.robots > 0:
             overrides["robots"] = self.robots
@@ -59,15 +76,14 @@ class SimulatorNode(Node):
         self.poses_pub = self.create_publisher(C.PosesMsg, C.TOPIC_POSES, qos, **quiet)
         self.target_pub = self.create_publisher(C.TargetMsg, C.TOPIC_TARGET, C.latched_qos(), **quiet)
         self.hits_pub = self.create_publisher(C.HitMsg, C.TOPIC_HITS, qos, **quiet)
-        self.events_pub = self.create_publisher(C.EventMsg, C.TOPIC_TRIAL_EVENTS, C.latched_qos(),
+        self.events_pub = self.create_publisher(C.EventMsg, C.TOPIC_TRIAL_EVENTS, C.events_qos(),
                                                 **quiet)
         self.replies = np.full(self.cfg.robots, -1, np.int64)  # step of each robot's last answer
         self.modes = np.zeros(self.cfg.robots, np.int64)
         self.pinged = np.zeros(self.cfg.robots, bool)
         self.gate = CommandGate(self, self.cfg.robots, self._on_cmd) if self.lockstep else None
-        self.create_service(C.EvaluateSrv, C.SERVICE_EVALUATE, self._evaluate)
-        self.add_on_set_parameters_callback(self._check_parameters)
-        self.pending_job = None
+        self.worker = EvaluateWorker(self, self.max_queued, self.max_robot_ticks,
+                                     self.chunk_robot_ticks)
 
     # ---- lockstep ------------------------------------------------------------------------------
     def _on_cmd(self, robot, msg):
@@ -83,6 +99,8 @@ class SimulatorNode(Node):
         last_ping = 0.0
         missing = list(range(self.cfg.robots))
         while time.monotonic() < deadline:
+            if not rclpy.ok():
+                raise KeyboardInterrupt
             missing = np.nonzero(~self.pinged)[0].tolist()
             if not missing:
                 return True
@@ -111,6 +129,8 @@ class SimulatorNode(Node):
         self.replies[:] = -1
         t0 = time.monotonic()
         while not world.done:
+            if not rclpy.ok():
+                raise KeyboardInterrupt
             step = world.step_index
             self.tick_pub.publish(C.tick_msg(self.seed, self.evaluation, trial, step))
             deadline = time.monotonic() + self.reply_timeout_s
@@ -168,36 +188,162 @@ class SimulatorNode(Node):
             self.poses_pub.publish(C.poses_msg(world.poses(), stamp))
             self.clock_pub.publish(C.ClockMsg(clock=stamp))
 
-    # ---- batch service -------------------------------------------------------------------------
-    def _check_parameters(self, params):
-        for param in params:
-            if param.name == C.PARAM_EVALUATE_REQUEST and param.value:
-                try:
-                    self.pending_job = parse_request(param.value)
-                except ValueError as exc:
-                    self.pending_job = None
-                    return SetParametersResult(successful=False, reason=str(exc))
-            elif param.name != C.PARAM_EVALUATE_REQUEST:
-                return SetParametersResult(successful=False,
-                                           reason=f"{param.name} is read-only while running")
-        return SetParametersResult(successful=True)
+    def destroy_node(self):
+        self.worker.stop()
+        super().destroy_node()
 
-    def _evaluate(self, request, response):
-        from kilobot_sim.engine import simulate
+
+class EvaluateWorker:
+    """The evaluate protocol's server side (msg_tools.evaluate): goals queue, one runs at a time
+    on this object's thread, every reply carries its goal's id, and no input ends the worker."""
+
+    KEEP_FINISHED = 256  # final replies kept to answer a re-sent goal or cancel
+
+    def __init__(self, node, max_queued: int, max_robot_ticks: int, chunk_robot_ticks: int):
+        self.node, self.log = node, node.get_logger()
+        self.max_queued, self.max_robot_ticks = max_queued, max_robot_ticks
+        self.chunk_robot_ticks = chunk_robot_ticks
+        qos = C.evaluate_qos()
+        self.pub = node.create_publisher(C.EvaluateReplyMsg, C.TOPIC_EVALUATE_REPLY, qos)
+        node.create_subscription(C.EvaluateRequestMsg, C.TOPIC_EVALUATE_REQUEST,
+                                 self.on_request, qos)
+        self.cond = threading.Condition()
+        self.queue: deque = deque()
+        self.running = None
+        self.cancel_running = False
+        self.finished: OrderedDict = OrderedDict()
+        self.stopping = False
+        self.thread = threading.Thread(target=self._serve, name="evaluate", daemon=True)
+        self.thread.start()
+
+    def _send(self, text: str) -> None:
+        try:
+            self.pub.publish(C.EvaluateReplyMsg(data=text))
+        except Exception as exc:  # noqa: BLE001 - a shut-down context while stopping
+            if not self.stopping:
+                self.log.warning(f"could not publish a reply: {exc}")
+
+    def _finish(self, id: str, text: str) -> None:
+        with self.cond:
+            self.finished[id] = text
+            while len(self.finished) > self.KEEP_FINISHED:
+                self.finished.popitem(last=False)
+        self._send(text)
+
+    def on_request(self, msg) -> None:
+        try:
+            self._on_request(msg.data)
+        except Exception as exc:  # noqa: BLE001 - no request may end the worker
+            self.log.error(f"request handling failed: {type(exc).__name__}: {exc}")
+
+    def _on_request(self, text) -> None:
+        try:
+            op, id, data = E.read_envelope(text)
+        except E.RequestError as exc:
+            self.log.warning(f"refused a request: {exc}")
+            self._send(E.reply_text(exc.id, "refused", reason=str(exc)))
+            return
+        sha = E.text_sha256(text)
+        if op == "cancel":
+            self._cancel(id)
+            return
+        with self.cond:
+            known = self.finished.get(id)
+            queued = next((j for j in self.queue if j.id == id), None)
+            running = self.running if self.running is not None and self.running.id == id else None
+        if known is not None:
+            self._send(known)  # a re-sent goal: the stored final reply again
+            return
+        same = queued or running
+        if same is not None:
+            if same.sha256 == sha:
+                self._send(E.reply_text(id, "accepted", sha, queued=0))
+            else:
+                self._send(E.reply_text(id, "refused", sha, reason=f"id = {id!r} is not allowed: "
+                                        "it is in use by another goal"))
+            return
+        try:
+            job = E.parse_job(data, id, sha, self.max_robot_ticks)
+        except E.RequestError as exc:
+            self.log.warning(f"refused goal {id!r}: {exc}")
+            self._finish(id, E.reply_text(id, "refused", sha, reason=str(exc)))
+            return
+        with self.cond:
+            ahead = len(self.queue) + (self.running is not None)
+            if len(self.queue) >= self.max_queued:
+                busy = True
+            else:
+                busy = False
+                self.queue.append(job)
+                self.cond.notify()
+        if busy:
+            self._send(E.reply_text(id, "busy", sha, reason=f"{ahead} goals are queued or running "
+                                    f"(at most {self.max_queued} wait): send it again later"))
+        else:
+            self._send(E.reply_text(id, "accepted", sha, queued=ahead))
+
+    def _cancel(self, id: str) -> None:
+        with self.cond:
+            job = next((j for j in self.queue if j.id == id), None)
+            if job is not None:
+                self.queue.remove(job)
+            elif self.running is not None and self.running.id == id:
+                self.cancel_running = True
+                return  # the serving thread answers after its current chunk
+            known = self.finished.get(id)
+        if job is not None:
+            self._finish(id, E.reply_text(id, "cancelled", job.sha256, trials_done=0))
+        elif known is not None:
+            self._send(known)
+        else:
+            self._send(E.reply_text(id, "refused", reason=f"id = {id!r}: no such goal to cancel"))
+
+    def _serve(self) -> None:
+        while True:
+            with self.cond:
+                while not self.queue and not self.stopping:
+                    self.cond.wait()
+                if self.stopping:
+                    return
+                job = self.running = self.queue.popleft()
+                self.cancel_running = False
+            try:
+                text = self._run(job)
+            except Exception as exc:  # noqa: BLE001 - a failed run is a reply, not a crash
+                self.log.error(f"goal {job.id!r} failed: {type(exc).__name__}: {exc}")
+                text = E.reply_text(job.id, "failed", job.sha256,
+                                    reason=f"{type(exc).__name__}: {str(exc)[:300]}")
+            with self.cond:
+                self.running = None
+            self._finish(job.id, text)
+
+    def _run(self, job) -> str:
+        import numba
+
+        from kilobot_sim.engine import TrialRecords, simulate
         from kilobot_sim.survival import fit_records
 
-        job = self.pending_job
-        if job is None:
-            response.success = False
-            response.message = refusal_text("", f"no valid {C.PARAM_EVALUATE_REQUEST} is set")
-            return response
-        t0 = time.perf_counter()
-        records = simulate(job.cfg, job.spec, job.seed, job.trials, job.evaluation,
-                           job.initial_states)
+        per_trial = max(1, job.cfg.n_steps * job.cfg.robots)
+        chunk = max(numba.get_num_threads(), self.chunk_robot_ticks // per_trial, 1)
+        parts, t0, n = [], time.perf_counter(), job.trials.size
+        for start in range(0, n, chunk):
+            if self.cancel_running or self.stopping:
+                self.log.info(f"goal {job.id!r} cancelled after {start} of {n} trials")
+                return E.reply_text(job.id, "cancelled", job.sha256, trials_done=start)
+            parts.append(simulate(job.cfg, job.spec, job.seed, job.trials[start:start + chunk],
+                                  job.evaluation, job.initial_states))
+            done = min(n, start + chunk)
+            if done < n:
+                self._send(E.reply_text(job.id, "progress", job.sha256, trials_done=done, trials=n))
+        records = TrialRecords.concatenate(parts)
         engine_s = time.perf_counter() - t0
-        response.success = True
-        response.message = result_text(job.job, records, fit_records(records, mle=False), engine_s)
-        return response
+        return E.done_text(job, records, fit_records(records, mle=False), engine_s)
+
+    def stop(self) -> None:
+        with self.cond:
+            self.stopping = True
+            self.cond.notify_all()
+        self.thread.join(timeout=30)
 
 
 class CommandGate:
@@ -255,14 +401,19 @@ def main(args=None):
         if node.lockstep and node.trials > 0:
             if not node.wait_for_robots(executor):
                 return 1
+            failed = False
             for trial in range(node.first_trial, node.first_trial + node.trials):
                 end = node.run_trial(executor, trial)
-                if end["status"] != "completed" and node.on_timeout == "fail":
-                    break
+                if end["status"] != "completed":
+                    failed = True
+                    if node.on_timeout == "fail":
+                        break
             # let late subscribers (the evaluator) take the last events before leaving
             flush_until = time.monotonic() + 0.5
             while time.monotonic() < flush_until:
                 executor.spin_once(timeout_sec=0.05)
+            if failed:
+                return 1
         else:
             executor.spin()
     except ConfigError as exc:
@@ -270,6 +421,10 @@ def main(args=None):
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        if rclpy.ok():
+            raise
+        # Ctrl-C or SIGTERM shut the context down under a running trial: a clean stop
     finally:
         if node is not None:
             if node.gate is not None:

@@ -97,11 +97,15 @@ class ros_workers:
         from kilobot_sim.studies.runner import OverRos
         from kilobot_sim.nodes.worker_pool import WorkerPool
 
+        import uuid
+
         domain, self.group, self.shm_before = new_group("kilobot-study-")
+        # names of this run's own: two studies on one domain never share a worker
+        prefix = f"study_{uuid.uuid4().hex[:10]}_worker"
         for w in range(self.count):
             self.group.start(f"worker_{w}", N.SIMULATOR,
                              [*_params(lockstep="false", profile=self.profile), "-r",
-                              f"__node:=study_worker_{w}"])
+                              f"__node:={prefix}_{w}"])
         print(f"{self.count} ROS simulator workers on domain {domain}, logs in {self.group.log_dir}",
               file=sys.stderr)
         from rclpy.signals import SignalHandlerOptions
@@ -111,7 +115,8 @@ class ros_workers:
         self.node = rclpy.create_node("kilobot_study", context=self.ctx)
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
-        return OverRos(WorkerPool(self.node, self.executor, job_timeout_s=600.0))
+        return OverRos(WorkerPool(self.node, self.executor, job_timeout_s=120.0,
+                                  prefix=f"/{prefix}_"))
 
     def __exit__(self, *exc):
         import rclpy
