@@ -142,26 +142,40 @@ class Evolution:
 
 
 class Checkpoint:
-    """JSON lines, one per finished generation; written atomically each generation."""
+    """JSON lines, one per finished generation; written atomically each generation. The head
+    line records the GA settings and the world config the run is evaluated under: a checkpoint
+    of other settings or another world is refused, never resumed."""
 
-    def __init__(self, path: Path, settings: EvolutionSettings):
+    def __init__(self, path: Path, settings: EvolutionSettings, world: dict | None = None):
         self.path = Path(path)
         self.settings = settings
+        self.world = None if world is None else json.loads(json.dumps(world))  # as stored
 
     def load(self) -> list[dict]:
         if not self.path.is_file():
             return []
-        lines = self.path.read_text().splitlines()
-        if not lines:
-            return []
-        head = json.loads(lines[0])
-        if head.get("settings") != dataclasses.asdict(self.settings):
+        try:
+            lines = self.path.read_text().splitlines()
+            if not lines:
+                return []
+            head = json.loads(lines[0])
+            body = [json.loads(line) for line in lines[1:]]
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+            raise ConfigError("checkpoint", str(self.path),
+                              "a readable checkpoint (or a new path)") from None
+        if not isinstance(head, dict) or head.get("settings") != dataclasses.asdict(self.settings):
             raise ConfigError("checkpoint", str(self.path),
                               "a checkpoint of a run with these same settings (or a new path)")
-        return [json.loads(line) for line in lines[1:]]
+        if self.world is not None and head.get("world") != self.world:
+            differs = sorted(k for k in self.world
+                             if (head.get("world") or {}).get(k) != self.world[k])
+            raise ConfigError("checkpoint", str(self.path),
+                              "a checkpoint of a run under this same world config (it differs in "
+                              + (", ".join(differs[:6]) or "its world") + "), or a new path")
+        return body
 
     def save(self, evolution: Evolution, digests: list[str]) -> None:
-        head = json.dumps({"settings": dataclasses.asdict(self.settings)})
+        head = json.dumps({"settings": dataclasses.asdict(self.settings), "world": self.world})
         body = [json.dumps({**rec, "digest": d}) for rec, d in zip(evolution.history, digests)]
         atomic_write_text(self.path, "\n".join([head, *body]) + "\n")
 

@@ -337,3 +337,129 @@ def test_interrupted_launch_leaves_no_process_and_no_shared_memory(tmp_path, sig
     for pid in children:
         assert not os.path.exists(f"/proc/{pid}") or "zombie" in open(f"/proc/{pid}/status").read().lower()
     assert fastdds_shm_files() <= before
+
+
+def test_the_evaluator_logs_a_2000_event_burst_and_every_event_sent_while_it_was_stalled(tmp_path):
+    from msg_tools import contract as C
+
+    log = tmp_path / "log.jsonl"
+
+    def end(t):
+        return C.json_msg(C.trial_event("end", trial=t, seed=1, evaluation=0, status="completed",
+                                        robots=2, n_steps=100, step_s=1.0,
+                                        first_passage_steps=[1 + t % 90, -1]))
+
+    with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
+        pub = node.create_publisher(C.EventMsg, C.TOPIC_TRIAL_EVENTS, C.events_qos())
+        summaries = []
+        node.create_subscription(C.SummaryMsg, C.TOPIC_SUMMARY,
+                                 lambda m: summaries.append(json.loads(m.data)), C.latched_qos())
+        ev = nodes.start("evaluator", N.EVALUATOR, *ros_args(log_path=str(log)))
+        assert spin_until(ex, lambda: pub.get_subscription_count() > 0 and summaries, 60, [ev])
+        for t in range(2000):
+            pub.publish(end(t))
+        assert spin_until(ex, lambda: summaries[-1]["trials"] == 2000, 180, [ev]), summaries[-1]
+        # a stalled evaluator: 30 events while it is stopped for 15 s
+        os.kill(ev.pid, signal.SIGSTOP)
+        try:
+            stalled_until = time.monotonic() + 15.0
+            for t in range(2000, 2030):
+                pub.publish(end(t))
+                ex.spin_once(timeout_sec=0.3)
+            while time.monotonic() < stalled_until:  # the fault's length, not a wait for DDS
+                ex.spin_once(timeout_sec=0.1)
+        finally:
+            os.kill(ev.pid, signal.SIGCONT)
+        assert spin_until(ex, lambda: summaries[-1]["trials"] == 2030, 120, [ev]), summaries[-1]
+    trials = [json.loads(line) for line in log.read_text().splitlines()]
+    assert sorted(r["trial"] for r in trials if r["type"] == "trial") == list(range(2030))
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                stat = open(f"/proc/{entry}/stat").read()
+                if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                    out.append(int(entry))
+            except (OSError, ValueError, IndexError):
+                continue
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return "zombie" not in open(f"/proc/{pid}/status").read().lower()
+    except OSError:
+        return False
+
+
+def _start_launch(tmp_path, *args):
+    from tests.ros_graph import fresh_domain, ros_env
+
+    err = open(tmp_path / "launch.err", "w")
+    return subprocess.Popen([sys.executable, "-m", "kilobot_sim.cli", "launch", *args],
+                            env=ros_env(fresh_domain()), stdout=subprocess.DEVNULL, stderr=err,
+                            text=True, start_new_session=True)
+
+
+def _wait_for_children(launch, modules, timeout=120):
+    deadline = time.monotonic() + timeout
+    while True:
+        cmds = {pid: open(f"/proc/{pid}/cmdline").read().replace("\0", " ")
+                for pid in _children(launch.pid)
+                if os.path.exists(f"/proc/{pid}/cmdline")}
+        if all(any(m in c for c in cmds.values()) for m in modules):
+            return cmds
+        assert time.monotonic() < deadline and launch.poll() is None
+        time.sleep(0.1)  # polling the process table, not waiting for DDS
+
+
+@pytest.mark.parametrize("group", ["swarm", "evolve"])
+def test_a_sigkilled_launcher_leaves_no_child_after_5_s(tmp_path, group):
+    from msg_tools.contract import clean_fastdds_shm, fastdds_shm_files
+
+    before = fastdds_shm_files()
+    if group == "swarm":
+        launch = _start_launch(tmp_path, "swarm", "--robots", "4", "--processes", "2",
+                               "--no-progress", "--log", str(tmp_path / "log.jsonl"))
+        modules = [N.SIMULATOR, N.CONTROLLER, N.EVALUATOR]
+    else:
+        launch = _start_launch(tmp_path, "evolve", "--nodes", "6", "--workers", "2",
+                               "--population", "6", "--generations", "100",
+                               "--trial-length-s", "600", "--checkpoint",
+                               str(tmp_path / "ck.jsonl"))
+        modules = [N.SIMULATOR, N.GA_DRIVER]
+    try:
+        children = list(_wait_for_children(launch, modules))
+        os.kill(launch.pid, signal.SIGKILL)
+        launch.wait(10)
+        deadline = time.monotonic() + 5.0
+        while any(_alive(p) for p in children) and time.monotonic() < deadline:
+            time.sleep(0.1)  # the children's own exit, not DDS
+        survivors = [p for p in children if _alive(p)]
+    finally:
+        for pid in _children(launch.pid) + children:
+            if _alive(pid):
+                os.kill(pid, signal.SIGKILL)
+        clean_fastdds_shm(before)
+    assert survivors == []
+
+
+def test_a_killed_controller_gives_a_non_zero_exit_that_names_its_robots(tmp_path):
+    launch = _start_launch(tmp_path, "swarm", "--robots", "4", "--processes", "2",
+                           "--reply-timeout-s", "1", "--no-progress",
+                           "--log", str(tmp_path / "log.jsonl"))
+    try:
+        cmds = _wait_for_children(launch, [N.SIMULATOR, N.CONTROLLER + " --robots 1,3"])
+        victim = next(pid for pid, c in cmds.items() if "1,3" in c)
+        os.kill(victim, signal.SIGKILL)
+        launch.wait(60)
+    finally:
+        if launch.poll() is None:
+            launch.send_signal(signal.SIGINT)
+            launch.wait(30)
+    err = (tmp_path / "launch.err").read_text()
+    assert launch.returncode == 1, err
+    assert "kilobot_1" in err and "kilobot_3" in err and "Traceback" not in err

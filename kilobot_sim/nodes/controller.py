@@ -25,12 +25,19 @@ from msg_tools import contract as C
 
 
 def spec_from_parameters(node: Node):
-    p = node.declare_parameter
-    controller = {"name": p("controller", "lmcrw").value, "fold": p("fold", "pairwise").value,
-                  "rho": p("rho", 0.75).value, "alpha": p("alpha", 1.8).value,
-                  "genome": list(p("genome", [0]).value), "nodes": p("nodes", 20).value,
-                  "network_seed": p("network_seed", 0).value}
-    network_file = p("network_file", "").value
+    def p(name, default, description, lo=None, hi=None, choices=None):
+        return C.declare_read_only(node, name, default, description, lo, hi, choices)
+
+    controller = {"name": p("controller", "lmcrw", "controller kind",
+                            choices=("lmcrw", "bn", "rbn")),
+                  "fold": p("fold", "pairwise", "gate reduction of a network",
+                            choices=("pairwise", "left")),
+                  "rho": p("rho", 0.75, "LMCRW turn concentration, 0 <= rho < 1", 0.0, 1.0),
+                  "alpha": p("alpha", 1.8, "LMCRW stability index, 0 < alpha <= 2", 0.0, 2.0),
+                  "genome": list(p("genome", [0], "BN genome (controller bn, no network_file)")),
+                  "nodes": p("nodes", 20, "RBN size N (controller rbn)", 2, 60),
+                  "network_seed": p("network_seed", 0, "RBN generator seed", 0, 2**63 - 1)}
+    network_file = p("network_file", "", "network JSON file (controller bn)")
     if controller["name"] == "bn" and network_file:
         return BNSpec(BooleanNetwork.load(network_file, controller["fold"] == "left"), network_file)
     return spec_from_dict(controller)
@@ -44,11 +51,13 @@ class ControllerNode(Node):
         # parameters come from --ros-args at start; no parameter services to join the wait set
         kwargs.setdefault("start_parameter_services", False)
         super().__init__(name, **kwargs)
-        declared = self.declare_parameter("robot_id", -1 if robot_id is None else robot_id).value
+        declared = C.declare_read_only(self, "robot_id", -1 if robot_id is None else robot_id,
+                                       "this robot's index (kilobot_<i>)")
         self.robot = robot_id if robot_id is not None else declared
         if self.robot < 0:
             raise ConfigError("robot_id", self.robot, "an integer >= 0 (set -p robot_id:=N)")
-        profile = self.declare_parameter("profile", "paper").value
+        profile = C.declare_read_only(self, "profile", "paper", "world profile",
+                                      choices=("paper", "argos"))
         self.cfg = load_profile(profile)
         self.spec = spec_from_parameters(self)
         self.key = None

@@ -18,6 +18,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
+from kilobot_sim.config import ConfigError
 from kilobot_sim.survival import FirstPassageFit
 from msg_tools import contract as C
 
@@ -72,17 +73,23 @@ def summarize(records: list[dict]) -> dict:
 class EvaluatorNode(Node):
     def __init__(self, **kwargs):
         super().__init__(C.EVALUATOR_NODE, **kwargs)
-        log_path = self.declare_parameter("log_path", "runs/evaluator/log.jsonl").value
+        log_path = C.declare_read_only(self, "log_path", "runs/evaluator/log.jsonl",
+                                       "the evaluator's JSON-lines log (resumed on start)")
         self.log = EvaluationLog(Path(log_path))
         self.hits: dict[tuple, dict] = {}
         self.summary = summarize(self.log.completed())
         qos = C.reliable_qos()
         self.summary_pub = self.create_publisher(C.SummaryMsg, C.TOPIC_SUMMARY, C.latched_qos())
         self.create_subscription(C.HitMsg, C.TOPIC_HITS, self.on_hit, qos)
-        self.create_subscription(C.EventMsg, C.TOPIC_TRIAL_EVENTS, self.on_event, C.latched_qos())
+        # deep and reliable on both sides: a burst or a stalled evaluator loses no trial event
+        self.create_subscription(C.EventMsg, C.TOPIC_TRIAL_EVENTS, self.on_event, C.events_qos())
         self.create_service(C.SummarySrv, C.SERVICE_SUMMARY, self.on_summary)
         self.get_logger().info(f"log {log_path}: {len(self.log.completed())} completed trials so far")
         self.summary_pub.publish(C.json_msg(self.summary))
+        # the fit runs at most every 0.2 s, not once per event: a burst of trial events is
+        # logged as fast as it arrives and summarised once
+        self.dirty = False
+        self.create_timer(0.2, self._publish_summary)
 
     def on_hit(self, msg):
         hit = C.hit_fields(msg)
@@ -92,9 +99,11 @@ class EvaluatorNode(Node):
     def on_event(self, msg):
         try:
             event = C.parse_json(msg.data, C.SCHEMA_TRIAL_EVENT)
-        except ValueError as exc:
-            self.get_logger().warning(f"ignored a trial event: {exc}")
-            return
+            self._on_event(event)
+        except (ValueError, KeyError, TypeError, RecursionError) as exc:
+            self.get_logger().warning(f"ignored a trial event: {type(exc).__name__}: {exc}")
+
+    def _on_event(self, event):
         if event["event"] != "end":
             return
         key = (event["seed"], event["evaluation"], event["trial"])
@@ -113,14 +122,21 @@ class EvaluatorNode(Node):
                   "horizon_s": event["n_steps"] * event["step_s"],
                   "failed_robots": event.get("failed_robots", [])}
         self.log.add_trial(record)
+        self.dirty = True
+        self.get_logger().info(f"trial {event['trial']} {event['status']} logged")
+
+    def _publish_summary(self):
+        if not self.dirty:
+            return
+        self.dirty = False
         self.summary = summarize(self.log.completed())
         self.summary_pub.publish(C.json_msg(self.summary))
         t_f = self.summary.get("t_f")
-        self.get_logger().info(f"trial {event['trial']} {event['status']}; over "
-                               f"{self.summary['trials']} trials t_f = "
+        self.get_logger().info(f"over {self.summary['trials']} trials t_f = "
                                + (f"{t_f:.1f} s" if t_f is not None else "n/a"))
 
     def on_summary(self, request, response):
+        self._publish_summary()
         response.success = True
         response.message = json.dumps(self.summary)
         return response
@@ -136,6 +152,9 @@ def main(args=None):
     try:
         node = EvaluatorNode()
         rclpy.spin(node)
+    except ConfigError as exc:
+        sys.stderr.write(f"evaluator: error: {exc}\n")
+        return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -21,26 +21,36 @@ from kilobot_sim.config import ConfigError, load_profile
 from kilobot_sim.evolution import (Checkpoint, Evolution, EvolutionSettings, fitness_from_steps,
                                    resume)
 from kilobot_sim.nodes.worker_pool import WorkerPool
+from msg_tools import contract as C
 from msg_tools.evaluate import request_text
 
 
 class GADriverNode(Node):
     def __init__(self, **kwargs):
         super().__init__("kilobot_ga_driver", **kwargs)
-        p = self.declare_parameter
+        def p(name, default, description, lo=None, hi=None, choices=None):
+            return C.declare_read_only(self, name, default, description, lo, hi, choices)
+
         self.settings = EvolutionSettings(
-            nodes=p("nodes", 20).value, population=p("population", 40).value,
-            trials_per_individual=p("trials_per_individual", 8).value, seed=p("seed", 1).value,
-            new_trials_each_generation=not p("fixed_trials", False).value)
-        self.generations = p("generations", 700).value
-        self.profile = p("profile", "paper").value
-        trial_length_s = p("trial_length_s", 0.0).value
+            nodes=p("nodes", 20, "network size N (even)", 2, 60),
+            population=p("population", 40, "GA population P", 2, 100_000),
+            trials_per_individual=p("trials_per_individual", 8, "trials S_e per individual",
+                                    1, 100_000),
+            seed=p("seed", 1, "GA seed", 0, 2**63 - 1),
+            new_trials_each_generation=not p("fixed_trials", False, "one set of trials for the "
+                                             "whole run (default: new trials each generation)"))
+        self.generations = p("generations", 700, "generations to run", 1, 10**7)
+        self.profile = p("profile", "paper", "world profile", choices=("paper", "argos"))
+        trial_length_s = p("trial_length_s", 0.0, "trial length in simulated seconds (0: the "
+                           "profile's)", 0.0, 1e6)
         self.overrides = {"trial_length_s": trial_length_s} if trial_length_s > 0 else {}
         self.cfg = load_profile(self.profile, **self.overrides)
-        self.job_timeout_s = p("job_timeout_s", 120.0).value
-        self.worker_wait_s = p("worker_wait_s", 120.0).value
-        self.checkpoint = Checkpoint(Path(p("checkpoint", "runs/evolve/checkpoint.jsonl").value),
-                                     self.settings)
+        self.job_timeout_s = p("job_timeout_s", 120.0, "seconds a worker may stay silent on a "
+                               "job before its job goes to another", 0.1, 1e6)
+        self.worker_wait_s = p("worker_wait_s", 120.0, "seconds to wait for any worker", 0.1, 1e6)
+        self.checkpoint = Checkpoint(Path(p("checkpoint", "runs/evolve/checkpoint.jsonl",
+                                            "checkpoint file (JSON lines)")),
+                                     self.settings, world=self.cfg.to_dict())
         self._pool = None
 
     def evaluate(self, executor, batch):

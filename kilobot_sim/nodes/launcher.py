@@ -1,10 +1,15 @@
 """Node-group launcher: starts node processes, waits for them through discovery, shows progress,
 and ends every process it started (also on Ctrl-C), leaving no Fast DDS shared-memory files.
 
+Every child asks the kernel for SIGTERM when the launcher dies (PR_SET_PDEATHSIG), so even a
+SIGKILLed launcher leaves no node running. A child that dies, or bad input, ends the launch
+with a non-zero exit code and a line naming the node (and its robots).
+
   kilobot-swarm launch swarm --robots 20 --controller lmcrw --processes 2
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -56,22 +61,58 @@ def add_launch_parser(sub, parser_class):
     return la
 
 
+PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent(parent_pid: int, sig: int = signal.SIGTERM):
+    """A preexec_fn: the child gets `sig` when the process that started it dies, even by
+    SIGKILL (Linux prctl PR_SET_PDEATHSIG); if the parent is already gone it ends at once."""
+    def preexec():
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(PR_SET_PDEATHSIG, int(sig), 0, 0, 0)
+        except (OSError, AttributeError):
+            pass  # not Linux: the launcher's own stop() still ends its children
+        if os.getppid() != parent_pid:
+            os._exit(1)
+
+    return preexec
+
+
 class ProcessGroup:
-    """Child processes in their own sessions; stop() ends every one of them."""
+    """Child processes in their own sessions; stop() ends every one of them, and each one ends
+    by itself if the launcher dies."""
 
     def __init__(self, env: dict, log_dir: Path):
         self.env, self.log_dir, self.procs = env, log_dir, []
 
-    def start(self, name: str, module: str, args: list[str]) -> subprocess.Popen:
-        log = open(self.log_dir / f"{name}.log", "w")
-        proc = subprocess.Popen([sys.executable, "-m", module, *args], env=self.env, stdout=log,
-                                stderr=subprocess.STDOUT, start_new_session=True)
-        proc.name, proc.log_path = name, self.log_dir / f"{name}.log"
+    def start(self, name: str, module: str, args: list[str], robots=(), log: bool = True
+              ) -> subprocess.Popen:
+        out = open(self.log_dir / f"{name}.log", "w") if log else None
+        proc = subprocess.Popen([sys.executable, "-m", module, *args], env=self.env, stdout=out,
+                                stderr=subprocess.STDOUT if log else None, start_new_session=True,
+                                preexec_fn=die_with_parent(os.getpid()))
+        proc.name = name
+        proc.log_path = self.log_dir / f"{name}.log" if log else "(this terminal)"
+        proc.robots = list(robots)
         self.procs.append(proc)
         return proc
 
     def failed(self):
         return [p for p in self.procs if p.poll() not in (None, 0)]
+
+    @staticmethod
+    def describe(proc) -> str:
+        """One line: which node died, how, its robots and its log."""
+        from msg_tools import contract as C
+
+        rc = proc.returncode
+        how = f"was killed by signal {-rc}" if rc is not None and rc < 0 else f"exited with {rc}"
+        robots = (" (robots " + ", ".join(C.robot_name(r) for r in proc.robots) + ")"
+                  if proc.robots else "")
+        return f"{proc.name}{robots} {how}; see {proc.log_path}"
 
     def stop(self, grace_s: float = 5.0) -> None:
         for p in self.procs:
@@ -119,6 +160,28 @@ def _params(**params) -> list[str]:
     return out
 
 
+def _check_common(args) -> None:
+    import math
+
+    if not 0 <= args.seed < 2**63:
+        raise ConfigError("seed", args.seed, "an integer from 0 to 2^63 - 1")
+    if not (math.isfinite(args.trial_length_s) and 0 <= args.trial_length_s <= 1e6):
+        raise ConfigError("trial-length-s", args.trial_length_s,
+                          "a number from 0 (the profile's) to 10^6 seconds")
+
+
+def _check_controller(args) -> None:
+    """The controller's settings, checked as the controller nodes would check them."""
+    from kilobot_controllers.boolean_network import BooleanNetwork
+    from kilobot_controllers.specs import spec_from_dict
+
+    if args.controller == "bn":
+        BooleanNetwork.load(args.network)
+    else:
+        spec_from_dict({"name": args.controller, "rho": args.rho, "alpha": args.alpha,
+                        "nodes": args.nodes, "network_seed": args.network_seed})
+
+
 def run_swarm(args) -> int:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -133,10 +196,16 @@ def run_swarm(args) -> int:
         raise ConfigError("trials", args.trials, "an integer >= 1")
     if args.controller == "bn" and not (args.network and Path(args.network).is_file()):
         raise ConfigError("network", args.network, "an existing network JSON file for controller bn")
+    _check_common(args)
+    if not 0 <= args.network_seed < 2**63:
+        raise ConfigError("network-seed", args.network_seed, "an integer from 0 to 2^63 - 1")
+    if not 0.01 <= args.reply_timeout_s <= 3600:
+        raise ConfigError("reply-timeout-s", args.reply_timeout_s, "a number from 0.01 to 3600")
     overrides = {"robots": args.robots}
     if args.trial_length_s > 0:
         overrides["trial_length_s"] = args.trial_length_s
     cfg = load_profile(args.profile, **overrides)  # validates before anything starts
+    _check_controller(args)
 
     domain, group, shm_before = new_group("kilobot-launch-")
     log_dir = group.log_dir
@@ -155,7 +224,7 @@ def run_swarm(args) -> int:
     node.create_subscription(C.SummaryMsg, C.TOPIC_SUMMARY,
                              lambda m: summaries.append(json.loads(m.data)), C.latched_qos())
     node.create_subscription(C.EventMsg, C.TOPIC_TRIAL_EVENTS,
-                             lambda m: events.append(json.loads(m.data)), C.latched_qos())
+                             lambda m: events.append(json.loads(m.data)), C.events_qos())
     node.create_subscription(C.PosesMsg, C.TOPIC_POSES,
                              lambda m: latest_step.__setitem__(0, C.time_to_step(m.header.stamp, cfg.step_s)),
                              C.reliable_qos())
@@ -167,7 +236,7 @@ def run_swarm(args) -> int:
         chunks = [list(range(args.robots))[i::args.processes] for i in range(args.processes)]
         for i, robots in enumerate(chunks):
             group.start(f"controllers_{i}", N.CONTROLLER,
-                        ["--robots", ",".join(map(str, robots)), *_params(**ctrl)])
+                        ["--robots", ",".join(map(str, robots)), *_params(**ctrl)], robots=robots)
         sim = group.start("simulator", N.SIMULATOR, _params(
             profile=args.profile, robots=args.robots, seed=args.seed, trials=args.trials,
             trial_length_s=args.trial_length_s, reply_timeout_s=args.reply_timeout_s))
@@ -179,11 +248,18 @@ def run_swarm(args) -> int:
                 ended = sum(e["event"] == "end" for e in events)
                 done = min(total, ended * cfg.n_steps + (latest_step[0] if ended < args.trials else 0))
                 bar.update(max(0, done - bar.n))
-                if group.failed():
+                if [p for p in group.failed() if p is not sim]:
                     break
+        dead = [p for p in group.failed() if p is not sim]
+        if dead:
+            # a dead node ends the launch at once: name it (and its robots), exit non-zero
+            for p in dead:
+                print(f"kilobot-swarm: error: {group.describe(p)}", file=sys.stderr)
+            raise _Failed()
         ends = [e for e in events if e["event"] == "end"]
         _wait(executor, lambda: summaries and summaries[-1].get("trials", 0) >= sum(
-            e["status"] == "completed" for e in ends), 30, group, "the evaluator's summary")
+            e["status"] == "completed" for e in ends), 30, group, "the evaluator's summary",
+            ignore=(sim,))
         for end in ends:
             extra = f" (failed: {', '.join(end['failed_robots'])})" if end["failed_robots"] else ""
             print(f"trial {end['trial']}: {end['status']}{extra}, "
@@ -194,11 +270,22 @@ def run_swarm(args) -> int:
                   f"(lambda = {s['lambda']:.1f}, k = {s['k']:.3f}), found {100 * s['fraction_found']:.1f}%")
         else:
             print(f"evaluator summary: {json.dumps(s)}")
-        if sim.returncode not in (0, None) or any(e["status"] != "completed" for e in ends):
+        failed = [e for e in ends if e["status"] != "completed"]
+        for e in failed:
+            print(f"kilobot-swarm: error: trial {e['trial']} {e['status']}: no answer from "
+                  + (", ".join(e["failed_robots"]) or "a robot"), file=sys.stderr)
+        if sim.returncode not in (0, None) and not failed:
+            print(f"kilobot-swarm: error: {group.describe(sim)}", file=sys.stderr)
+        if len(ends) < args.trials and not failed and sim.returncode in (0, None):
+            print(f"kilobot-swarm: error: {len(ends)} of {args.trials} trials ended",
+                  file=sys.stderr)
+        if sim.returncode not in (0, None) or failed or len(ends) < args.trials:
             rc = 1
     except KeyboardInterrupt:
         print("interrupted: stopping every node", file=sys.stderr)
         rc = 130
+    except _Failed:
+        rc = 1
     except RuntimeError as exc:
         print(f"kilobot-swarm: error: {exc}", file=sys.stderr)
         rc = 1
@@ -214,16 +301,34 @@ def run_swarm(args) -> int:
     return rc
 
 
+class _Failed(Exception):
+    """A node died; the reason has been printed."""
+
+
 def run_evolve(args) -> int:
-    from kilobot_sim.evolution import EvolutionSettings
+    import math
+
+    from kilobot_sim.config import load_profile
+    from kilobot_sim.evolution import Checkpoint, EvolutionSettings
     from msg_tools import contract as C
 
-    EvolutionSettings(nodes=args.nodes, population=args.population,
-                      trials_per_individual=args.trials_per_individual, seed=args.seed)
+    settings = EvolutionSettings(nodes=args.nodes, population=args.population,
+                                 trials_per_individual=args.trials_per_individual, seed=args.seed)
+    _check_common(args)
     if args.workers < 1 or args.workers > 64:
         raise ConfigError("workers", args.workers, "an integer from 1 to 64")
-    if args.generations < 1:
-        raise ConfigError("generations", args.generations, "an integer >= 1")
+    if args.generations < 1 or args.generations > 10**7:
+        raise ConfigError("generations", args.generations, "an integer from 1 to 10^7")
+    if not (math.isfinite(args.job_timeout_s) and 0.1 <= args.job_timeout_s <= 1e6):
+        raise ConfigError("job-timeout-s", args.job_timeout_s, "a number from 0.1 to 10^6")
+    overrides = {"trial_length_s": args.trial_length_s} if args.trial_length_s > 0 else {}
+    cfg = load_profile(args.profile, **overrides)
+    checkpoint = Path(args.checkpoint)
+    if checkpoint.is_dir():
+        raise ConfigError("checkpoint", str(checkpoint), "a file path, not a folder")
+    # refuse a checkpoint of other settings or another world before anything starts
+    Checkpoint(checkpoint, dataclasses.replace(
+        settings, new_trials_each_generation=not args.fixed_trials), world=cfg.to_dict()).load()
     domain, group, shm_before = new_group("kilobot-launch-")
     log_dir = group.log_dir
     print(f"domain {domain}, logs in {log_dir}", file=sys.stderr)
@@ -240,17 +345,21 @@ def run_evolve(args) -> int:
                               fixed_trials=str(args.fixed_trials).lower(),
                               checkpoint=Path(args.checkpoint).resolve(),
                               job_timeout_s=args.job_timeout_s)
-        driver = subprocess.Popen([sys.executable, "-m", N.GA_DRIVER, *driver_args],
-                                  env=group.env, start_new_session=True)
-        driver.name, driver.log_path = "ga_driver", "(this terminal)"
-        group.procs.append(driver)
+        driver = group.start("ga_driver", N.GA_DRIVER, driver_args, log=False)
+        reported = set()
         while driver.poll() is None:
-            dead = [p for p in group.failed() if p is not driver]
-            if dead:
-                print(f"{dead[0].name} exited with {dead[0].returncode}; see {dead[0].log_path}",
-                      file=sys.stderr)
+            for p in group.failed():
+                if p is not driver and p.pid not in reported:
+                    # the driver re-sends the dead worker's job to the others; the run goes on,
+                    # and ends non-zero to say a worker died
+                    print(f"kilobot-swarm: error: {group.describe(p)}", file=sys.stderr)
+                    reported.add(p.pid)
             time.sleep(0.2)  # the driver does the ROS work; this only watches its process
         rc = driver.returncode
+        if rc != 0:
+            print(f"kilobot-swarm: error: {group.describe(driver)}", file=sys.stderr)
+        elif reported:
+            rc = 1
     except KeyboardInterrupt:
         print("interrupted: stopping every node; run again to resume from the checkpoint",
               file=sys.stderr)
@@ -261,12 +370,12 @@ def run_evolve(args) -> int:
     return rc
 
 
-def _wait(executor, predicate, timeout_s, group, what):
+def _wait(executor, predicate, timeout_s, group, what, ignore=()):
     deadline = time.monotonic() + timeout_s
     while not predicate():
-        dead = group.failed()
+        dead = [p for p in group.failed() if p not in ignore]
         if dead:
-            raise RuntimeError(f"{dead[0].name} exited with {dead[0].returncode}; see {dead[0].log_path}")
+            raise RuntimeError(group.describe(dead[0]))
         if time.monotonic() > deadline:
             raise RuntimeError(f"{what} did not appear within {timeout_s} s")
         executor.spin_once(timeout_sec=0.1)

@@ -254,7 +254,8 @@ class StudyRunner:
                                              trials_per_individual=s.ga_trials,
                                              seed=network_seed(self.seed, n, 10_000 + run),
                                              robots=self.cfg.robots)
-                ck = Checkpoint(self.results / "evolve" / f"N{n}_run{run}.jsonl", settings)
+                ck = Checkpoint(self.results / "evolve" / f"N{n}_run{run}.jsonl", settings,
+                                world=self.cfg.to_dict())
                 ev = Evolution(settings)
                 digests = resume(ev, ck.load())
                 while ev.generation < s.generations:
