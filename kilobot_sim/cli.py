@@ -127,12 +127,16 @@ def cmd_evaluate(args) -> int:
                 "chunk_trials": CHUNK_TRIALS, "code_version": code_version()}
     folder = RunFolder(out, manifest)
     folder.check()
+    # finished chunks: a damaged one is run again, one of another run refuses the command here
+    starts = list(range(0, args.trials, CHUNK_TRIALS))
+    finished = {start: folder.load_chunk(start, np.arange(start, min(start + CHUNK_TRIALS,
+                                                                     args.trials)), cfg.robots)
+                for start in starts}
 
     # ---- run, chunk by chunk, keeping each finished chunk
     folder.start()
     t0 = time.perf_counter()
     compile_s = warm_up(cfg, spec)
-    starts = list(range(0, args.trials, CHUNK_TRIALS))
     parts = []
     from tqdm import tqdm
 
@@ -140,7 +144,7 @@ def cmd_evaluate(args) -> int:
               file=sys.stderr) as bar:
         for start in starts:
             stop = min(start + CHUNK_TRIALS, args.trials)
-            done = folder.load_chunk(start)
+            done = finished[start]
             if done is None:
                 rec = simulate(cfg, spec, args.seed, np.arange(start, stop), args.evaluation)
                 folder.save_chunk(start, rec)
@@ -204,13 +208,12 @@ def cmd_chaos(args) -> int:
 
 def cmd_network(args) -> int:
     from kilobot_controllers.boolean_network import BooleanNetwork
-    from kilobot_sim.runs import atomic_write_text
+    from kilobot_sim.runs import atomic_write_text, check_creatable
 
     _check_range("network-seed", args.network_seed, 0, 2**63 - 1)
     net = BooleanNetwork.random(args.nodes, args.network_seed, args.fold == "left")
     out = Path(args.out)
-    if out.is_dir():
-        raise ConfigError("out", str(out), "a file path, not a folder")
+    check_creatable("out", out, folder=False)
     atomic_write_text(out, json.dumps(net.to_dict(), indent=1) + "\n")
     print(f"wrote an RBN of {net.n_nodes} nodes (seed {args.network_seed}) to {out}")
     return 0

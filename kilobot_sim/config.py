@@ -234,6 +234,10 @@ def read_yaml(path: Path, key: str = "config file") -> Any:
     except yaml.YAMLError as exc:
         first = str(exc).splitlines()[0] if str(exc) else "syntax error"
         raise ConfigError(key, str(path), f"valid YAML ({first})") from None
+    except UnicodeDecodeError:
+        raise ConfigError(key, str(path), "a UTF-8 text file of YAML") from None
+    except OSError as exc:
+        raise ConfigError(key, str(path), f"a readable file ({exc.strerror})") from None
 
 
 def load_profile(name_or_path: str = DEFAULT_PROFILE, **overrides: Any) -> WorldConfig:

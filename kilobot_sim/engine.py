@@ -61,7 +61,8 @@ def run_trial(wp, wi, seed, evaluation, trial, kind, cf, ct, inputs, neg, k, gat
     W.write_poses(fs, pose)
 
 
-@kernel(parallel=True)
+# nogil: a simulator worker runs this on a thread of its own while its executor keeps answering
+@kernel(parallel=True, nogil=True)
 def run_batch(wp, wi, seed, evaluation, trials, kind, cf, ct, inputs, neg, k, gates, left_fold,
               n_nodes, init_states, use_init, found, poses, targets):
     for b in prange(trials.shape[0]):

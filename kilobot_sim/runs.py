@@ -66,6 +66,27 @@ def atomic_save_npz(path: Path, **arrays) -> None:
         raise
 
 
+def check_creatable(key: str, path: Path, folder: bool = True) -> None:
+    """Refuse (ConfigError) a path that cannot be made: its nearest existing ancestor must be a
+    writable folder, and an existing path must be a folder (or, for a file, not a folder).
+    Touches nothing."""
+    path = Path(path)
+    if path.exists():
+        if folder and not path.is_dir():
+            raise ConfigError(key, str(path), "a folder path (this is a file)")
+        if not folder and path.is_dir():
+            raise ConfigError(key, str(path), "a file path, not a folder")
+        if not os.access(path if folder else path.parent, os.W_OK):
+            raise ConfigError(key, str(path), "a path this user may write")
+        return
+    parent = path.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        raise ConfigError(key, str(path), f"a path that can be created ({parent} is not a "
+                          "writable folder)")
+
+
 def run_key(manifest: dict) -> str:
     """Hash of what determines a run's records (not the code version, not the thread count)."""
     keyed = {k: manifest[k] for k in ("config", "controller", "seed", "evaluation", "trials",
@@ -79,9 +100,10 @@ class RunFolder:
         self.manifest = dict(manifest, key=run_key(manifest))
 
     def check(self) -> None:
-        """Refuse a folder that holds something else; touches nothing."""
+        """Refuse a folder that holds something else, or that cannot be made; touches nothing."""
         if self.path.exists() and not self.path.is_dir():
             raise ConfigError("out", str(self.path), "a directory path")
+        check_creatable("out", self.path)
         existing = self.path / "manifest.json"
         if existing.is_file():
             try:
@@ -105,20 +127,40 @@ class RunFolder:
     def chunk_path(self, start: int) -> Path:
         return self.path / "chunks" / f"trials_{start:07d}.npz"
 
-    def load_chunk(self, start: int):
+    CHUNK_FIELDS = ("trials", "first_passage_steps", "final_poses", "targets", "run_key")
+
+    def load_chunk(self, start: int, trials=None, robots: int | None = None):
+        """A finished chunk's arrays, or None if it is missing or damaged (then it is run
+        again). A chunk of another run (another run key) is refused: ConfigError."""
         p = self.chunk_path(start)
         if not p.is_file():
             return None
         try:
-            with np.load(p) as z:
-                return {k: z[k] for k in z.files}
-        except (OSError, ValueError):
-            return None  # a damaged chunk is simply run again
+            with np.load(p, allow_pickle=False) as z:
+                data = {k: z[k] for k in z.files}
+        except Exception:  # noqa: BLE001 - zero bytes, truncated zip, bad header: run it again
+            return None
+        if set(data) != set(self.CHUNK_FIELDS):
+            return None
+        if str(data["run_key"]) != self.manifest["key"]:
+            raise ConfigError("out", str(p), "chunks of this run only (this chunk belongs to run "
+                              f"{str(data['run_key'])[:16]!r}, the folder to "
+                              f"{self.manifest['key']!r}); remove it or use a new folder")
+        n = data["trials"].shape[0] if data["trials"].ndim == 1 else -1
+        ok = (n > 0 and (trials is None or np.array_equal(data["trials"], trials))
+              and data["first_passage_steps"].shape[0] == n and data["final_poses"].shape[0] == n
+              and data["targets"].shape == (n, 2)
+              and (robots is None or data["first_passage_steps"].shape == (n, robots)))
+        if not ok:
+            return None
+        del data["run_key"]
+        return data
 
     def save_chunk(self, start: int, records) -> None:
         atomic_save_npz(self.chunk_path(start), trials=records.trials,
                         first_passage_steps=records.first_passage_steps,
-                        final_poses=records.final_poses, targets=records.targets)
+                        final_poses=records.final_poses, targets=records.targets,
+                        run_key=np.array(self.manifest["key"]))
 
     def write_results(self, records, results: dict, config_yaml: str, paper_unit: bool) -> None:
         buf = io.StringIO()

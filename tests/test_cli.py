@@ -111,3 +111,234 @@ def test_records_match_the_engine(tmp_path):
     rows = np.loadtxt(out / "records.csv", delimiter=",", skiprows=1)
     assert np.array_equal(rows[:, 2].astype(bool), rec.found.ravel())
     assert np.allclose(rows[:, 3], rec.first_passage_s().ravel())
+
+
+# ---- every subcommand: bad input is one line on stderr, exit 2, no traceback, nothing written --
+# (args, a word the line must hold). Files: see bad_input_folder. Found by trying inputs at the
+# command line; the ones marked in the issue gave tracebacks before (e.g. study --set sizes=20,
+# --results /dev/null/x, a binary profile file, network --out /dev/null/x.json).
+BAD_INPUTS = [
+    ('evaluate --set sizes=20', 'sizes'),
+    ('evaluate --set trial_length_s=abc', 'trial_length_s'),
+    ('evaluate --set trial_length_s=-5', 'trial_length_s'),
+    ('evaluate --set trial_length_s=1e400', 'trial_length_s'),
+    ('evaluate --set trial_length_s=nan', 'trial_length_s'),
+    ('evaluate --set =5', 'known key'),
+    ('evaluate --set novalue', '--set'),
+    ('evaluate --set robots=2.5', 'robots'),
+    ('evaluate --set robots=[1,2]', 'robots'),
+    ('evaluate --set robots={a', 'robots'),
+    ('evaluate --seed -1', 'seed'),
+    ('evaluate --seed 99999999999999999999999', 'seed'),
+    ('evaluate --evaluation -1', 'evaluation'),
+    ('evaluate --trials -5', 'trials'),
+    ('evaluate --trials 99999999999', 'trials'),
+    ('evaluate --threads 999', 'threads'),
+    ('evaluate --rho nan', 'rho'),
+    ('evaluate --rho inf', 'rho'),
+    ('evaluate --alpha 0', 'alpha'),
+    ('evaluate --alpha -inf', '--alpha'),
+    ('evaluate --controller rbn --nodes 0', 'nodes'),
+    ('evaluate --controller rbn --nodes -2', 'nodes'),
+    ('evaluate --controller rbn --nodes 100000', 'nodes'),
+    ('evaluate --controller rbn --network-seed -1', 'network_seed'),
+    ('evaluate --controller rbn --network-seed 99999999999999999999999', 'network_seed'),
+    ('evaluate --controller bn', 'network'),
+    ('evaluate --controller bn --network bad_net.json', 'connections'),
+    ('evaluate --controller bn --network empty.json', 'network'),
+    ('evaluate --controller bn --network notjson.json', 'network'),
+    ('evaluate --controller bn --network adir', 'network'),
+    ('evaluate --controller ppo', '--controller'),
+    ('evaluate --profile nosuch', 'profile'),
+    ('evaluate --profile notjson.json', 'profile'),
+    ('evaluate --profile missing.yaml', 'profile'),
+    ('evaluate --profile empty.json', 'profile'),
+    ('evaluate --fold right', '--fold'),
+    ('evaluate --out /dev/null/x --trials 1 --set trial_length_s=1', 'out'),
+    ('evaluate --trials abc', '--trials'),
+    ('chaos --nodes 21', 'nodes'),
+    ('chaos --nodes 0', 'nodes'),
+    ('chaos --nodes 100000', 'nodes'),
+    ('chaos --samples 0', 'network'),
+    ('chaos --steps 0', 'network'),
+    ('chaos --steps -1', 'network'),
+    ('chaos --seed -1', 'network'),
+    ('chaos --network missing.json', 'network'),
+    ('chaos --network bad_net.json', 'connections'),
+    ('chaos --network empty.json', 'network'),
+    ('chaos --network-seed -1 --nodes 20', 'network-seed'),
+    ('chaos --network adir', 'network'),
+    ('network --nodes 21 --out n.json', 'nodes'),
+    ('network --nodes 0 --out n.json', 'nodes'),
+    ('network --nodes -4 --out n.json', 'nodes'),
+    ('network --nodes 100000 --out n.json', 'nodes'),
+    ('network --nodes 20 --network-seed -1 --out n.json', 'network-seed'),
+    ('network --nodes 20 --out adir', 'out'),
+    ('network --nodes 20 --out /dev/null/x.json', 'out'),
+    ('network --nodes 20', '--out'),
+    ('launch swarm --rho 1.5', 'rho'),
+    ('launch swarm --nodes 21 --controller rbn', 'nodes'),
+    ('launch swarm --robots 0', 'processes'),
+    ('launch swarm --robots -3', 'processes'),
+    ('launch swarm --processes 0', 'processes'),
+    ('launch swarm --processes 50 --robots 20', 'processes'),
+    ('launch swarm --trials 0', 'trials'),
+    ('launch swarm --controller bn', 'network'),
+    ('launch swarm --controller bn --network bad_net.json', 'connections'),
+    ('launch swarm --trial-length-s -5', 'trial-length-s'),
+    ('launch swarm --trial-length-s nan', 'trial-length-s'),
+    ('launch swarm --reply-timeout-s 0', 'reply-timeout-s'),
+    ('launch swarm --seed -1', 'seed'),
+    ('launch swarm --network-seed -1 --controller rbn', 'network-seed'),
+    ('launch swarm --alpha 3', 'alpha'),
+    ('launch swarm --profile nosuch', '--profile'),
+    ('launch swarm --robots abc', '--robots'),
+    ('launch evolve --nodes 21', 'nodes'),
+    ('launch evolve --nodes 0', 'nodes'),
+    ('launch evolve --workers 0', 'workers'),
+    ('launch evolve --workers 1000', 'workers'),
+    ('launch evolve --generations 0', 'generations'),
+    ('launch evolve --population 1', 'population'),
+    ('launch evolve --trials-per-individual 0', 'trials_per_individual'),
+    ('launch evolve --seed -1', 'seed'),
+    ('launch evolve --trial-length-s -1', 'trial-length-s'),
+    ('launch evolve --job-timeout-s 0', 'job-timeout-s'),
+    ('launch evolve --checkpoint adir', 'checkpoint'),
+    ('launch evolve --checkpoint notjson.json', 'checkpoint'),
+    ('launch evolve --profile nosuch', '--profile'),
+    ('launch nosuch', 'group'),
+    ('study sweeps', 'study'),
+    ('study rbn --seed -1', 'seed'),
+    ('study rbn --set sizes=20', 'sizes'),
+    ('study rbn --set sizes=[21]', 'sizes'),
+    ('study rbn --set sizes=abc', 'sizes'),
+    ('study rbn --set rho=0.5', 'rho'),
+    ('study rbn --set networks=0', 'networks'),
+    ('study rbn --set networks=abc', 'networks'),
+    ('study rbn --set nosuch=1', 'nosuch'),
+    ('study rbn --set evaluations=2', 'evaluations'),
+    ('study rbn --set trials=-1', 'trials'),
+    ('study rbn --set alpha=[3]', 'alpha'),
+    ('study rbn --set rho=[[1]]', 'rho'),
+    ('study rbn --scale huge', 'scale'),
+    ('study rbn --workers -1', 'workers'),
+    ('study rbn --workers 1000', 'workers'),
+    ('study rbn --world trial_length_s=-1', 'trial_length_s'),
+    ('study rbn --world nosuch=1', 'nosuch'),
+    ('study rbn --world robots=abc', 'robots'),
+    ('study rbn --profile nosuch', 'profile'),
+    ('study rbn --results /dev/null/x', 'results'),
+    ('study status --seed -1', 'seed'),
+    ('study status --set sizes=20', 'sizes'),
+    ('study rbn --seed abc', '--seed'),
+    ('study rbn --set', '--set'),
+    ('evaluate --profile list.yaml', 'profile'),
+    ('evaluate --profile binary.yaml', 'profile'),
+    ('evaluate --profile adir', 'profile'),
+    ('evaluate --set trial_length_s=[1]', 'trial_length_s'),
+    ('evaluate --set step_s=0', 'step_s'),
+    ('evaluate --set robots=true', 'robots'),
+    ('evaluate --out afile --trials 1', 'out'),
+    ('evaluate --controller bn --network list.yaml', 'network'),
+    ('evaluate --controller bn --network binary.yaml', 'network'),
+    ('chaos --nodes 20 --samples 0', 'samples'),
+    ('chaos --nodes 20 --steps 0', 'steps'),
+    ('chaos --nodes 20 --seed -1', 'seed'),
+    ('chaos --nodes 20 --samples 10000000', 'samples'),
+    ('study rbn --set sizes=[]', 'sizes'),
+    ('study rbn --set rho=[]', 'rho'),
+    ('study rbn --set population=1', 'population'),
+    ('study rbn --set generations=99999999999', 'generations'),
+    ('study rbn --set rho=[true]', 'rho'),
+    ('study rbn --set sizes=[20.0]', 'sizes'),
+    ('study rbn --set trials=1.5', 'trials'),
+    ('study rbn --set evaluations=true', 'evaluations'),
+    ('study rbn --results afile', 'results'),
+    ('study rbn --results badstore', 'results'),
+    ('study rbn --world trial_length_s=[1]', 'trial_length_s'),
+    ('study rbn --world robots=1e9', 'robots'),
+    ('study rbn --set chaos_steps=0', 'chaos_steps'),
+    ('study rbn --seed 99999999999999999999', 'seed'),
+    ('study report --results nothing --seed -2', 'seed'),
+    ('study rbn --profile list.yaml', 'profile'),
+    ('launch swarm --controller bn --network list.yaml', 'network'),
+    ('launch swarm --robots 500', 'robots'),
+    ('launch swarm --rho nan', 'rho'),
+    ('launch evolve --population 0', 'population'),
+    ('launch evolve --trial-length-s 1e9', 'trial-length-s'),
+    ('launch evolve --nodes 20 --seed 99999999999999999999999', 'seed'),
+]
+
+
+@pytest.fixture
+def bad_input_folder(tmp_path, monkeypatch):
+    (tmp_path / "bad_net.json").write_text(json.dumps({"format": "kilobot-boolean-network/1"}))
+    (tmp_path / "empty.json").write_text("")
+    (tmp_path / "notjson.json").write_text("{")
+    (tmp_path / "list.yaml").write_text("- [1\n")
+    (tmp_path / "binary.yaml").write_bytes(b"\x00\xff\xfe")
+    (tmp_path / "afile").write_text("hi\n")
+    (tmp_path / "adir").mkdir()
+    (tmp_path / "badstore").mkdir()
+    (tmp_path / "badstore" / "results.sqlite").write_text("garbage\n")
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
+
+
+def _tree(root):
+    return sorted((str(p.relative_to(root)), p.stat().st_size, p.stat().st_mtime_ns)
+                  for p in root.rglob("*"))
+
+
+def test_the_table_covers_every_subcommand():
+    assert len(BAD_INPUTS) >= 60
+    heads = {" ".join(a.split()[:2]) if a.startswith("launch") else a.split()[0]
+             for a, _ in BAD_INPUTS}
+    assert heads >= {"evaluate", "chaos", "network", "launch swarm", "launch evolve", "study"}
+
+
+@pytest.mark.parametrize("args, key", BAD_INPUTS, ids=[a for a, _ in BAD_INPUTS])
+def test_bad_input_anywhere_gives_one_line_and_exit_2(bad_input_folder, capsys, args, key):
+    import shlex
+
+    before = _tree(bad_input_folder)
+    try:
+        rc = main(shlex.split(args))
+    except SystemExit as exc:  # argparse's own errors
+        rc = exc.code
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert err.count("\n") == 1 and "Traceback" not in err and key in err, err
+    assert _tree(bad_input_folder) == before
+
+
+@pytest.mark.parametrize("damage", ["zero bytes", "truncated", "garbage"])
+def test_a_damaged_chunk_is_run_again_to_the_same_records(tmp_path, damage):
+    out = tmp_path / "run"
+    args = ["evaluate", "--trials", "50", "--seed", "5", "--out", str(out), *QUICK]
+    assert main(args) == 0
+    first = (out / "records.csv").read_text()
+    chunk = sorted((out / "chunks").iterdir())[1]
+    data = chunk.read_bytes()
+    chunk.write_bytes({"zero bytes": b"", "truncated": data[: len(data) // 2],
+                       "garbage": b"PK\x03\x04" + bytes(200)}[damage])
+    (out / "records.csv").unlink()
+    assert main(args) == 0
+    assert (out / "records.csv").read_text() == first
+    assert chunk.read_bytes() == data  # written again, whole
+
+
+def test_a_chunk_of_another_run_is_refused_and_nothing_is_written(tmp_path, capsys):
+    mine, other = tmp_path / "mine", tmp_path / "other"
+    base = ["evaluate", "--trials", "50", *QUICK]
+    assert main([*base, "--seed", "5", "--out", str(mine)]) == 0
+    assert main([*base, "--seed", "6", "--out", str(other)]) == 0
+    capsys.readouterr()
+    chunk = sorted((mine / "chunks").iterdir())[1]
+    chunk.write_bytes((other / "chunks" / chunk.name).read_bytes())
+    (mine / "records.csv").unlink()
+    before = sorted((p.name, p.stat().st_mtime_ns) for p in mine.rglob("*"))
+    assert main([*base, "--seed", "5", "--out", str(mine)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "belongs to run" in err
+    assert sorted((p.name, p.stat().st_mtime_ns) for p in mine.rglob("*")) == before

@@ -74,3 +74,22 @@ def test_bad_settings():
         EvolutionSettings(nodes=7)
     with pytest.raises(ConfigError):
         EvolutionSettings(population=1)
+
+
+def test_a_checkpoint_records_the_world_and_refuses_another(tmp_path):
+    from kilobot_sim.config import ConfigError, load_profile
+    from kilobot_sim.evolution import Checkpoint, Evolution, EvolutionSettings
+
+    settings = EvolutionSettings(nodes=6, population=4, trials_per_individual=1, seed=2)
+    world = load_profile("argos", trial_length_s=120.0).to_dict()
+    path = tmp_path / "ck.jsonl"
+    ev = Evolution(settings)
+    ev.ask()
+    ev.tell([10.0, 20.0, 30.0, 40.0], [1.0, 1.0, 1.0, 1.0])
+    Checkpoint(path, settings, world=world).save(ev, ["d"])
+    assert len(Checkpoint(path, settings, world=world).load()) == 1
+    other = load_profile("argos", trial_length_s=600.0).to_dict()
+    with pytest.raises(ConfigError, match="trial_length_s"):
+        Checkpoint(path, settings, world=other).load()
+    with pytest.raises(ConfigError, match="world"):
+        Checkpoint(path, settings, world=load_profile("paper").to_dict()).load()

@@ -328,15 +328,25 @@ def test_interrupted_launch_leaves_no_process_and_no_shared_memory(tmp_path, sig
     while not any(N.SIMULATOR in c for c in _children_cmdlines(launch.pid)):
         assert time.monotonic() < deadline and launch.poll() is None
         time.sleep(0.1)  # polling the process table, not waiting for DDS
-    children = [int(e) for e in os.listdir("/proc") if e.isdigit()
-                and any(x in open(f"/proc/{e}/cmdline").read() for x in ("kilobot_sim.", "kilobot_controllers."))
-                and int(e) != launch.pid]
+    children = _children(launch.pid)  # this launch's own, not other runs on the machine
     launch.send_signal(sig)
     out, _ = launch.communicate(timeout=60)
     assert launch.returncode == 130 and "stopping every node" in out
-    for pid in children:
-        assert not os.path.exists(f"/proc/{pid}") or "zombie" in open(f"/proc/{pid}/status").read().lower()
+    assert len(children) >= 4 and not any(_alive(p) for p in children)
+    assert "Traceback" not in out
+    for log in _launch_logs(out):
+        assert "Traceback" not in log.read_text(), log
     assert fastdds_shm_files() <= before
+
+
+def _launch_logs(out: str):
+    """The node logs of a launch, from its 'logs in DIR' line."""
+    from pathlib import Path
+
+    for line in out.splitlines():
+        if ", logs in " in line:
+            return sorted(Path(line.split(", logs in ", 1)[1].strip()).glob("*.log"))
+    return []
 
 
 def test_the_evaluator_logs_a_2000_event_burst_and_every_event_sent_while_it_was_stalled(tmp_path):

@@ -130,3 +130,44 @@ def test_headline_study_through_ros_workers(tmp_path, capsys):
     con = sqlite3.connect(tmp_path / "results.sqlite")
     ros = dict(con.execute("SELECT key, t_f FROM units WHERE study='rbn'").fetchall())
     assert ros == {u["key"]: u["t_f"] for u in local.store.units("rbn")}
+
+
+def test_a_rejected_study_command_writes_nothing_and_the_corrected_one_runs(tmp_path, capsys):
+    results = tmp_path / "r"
+    base = ["study", "lmcrw-sweep", "--scale", "tiny", "--world", "trial_length_s=60",
+            "--no-progress", "--results", str(results)]
+    assert main([*base, "--seed", "-1"]) == 2
+    assert "seed" in capsys.readouterr().err and not results.exists()
+    assert main([*base, "--seed", "1"]) == 0
+
+
+def test_two_studies_on_one_ros_domain_store_their_own_units(tmp_path):
+    """Both export the same ROS_DOMAIN_ID: before, their workers had the same names and 16 and
+    20 of 45 stored units were the other study's."""
+    from tests.ros_graph import fresh_domain, ros_env
+
+    env = ros_env(fresh_domain())
+    args = ["study", "rbn", "--scale", "tiny", "--workers", "1", "--world", "trial_length_s=120",
+            "--no-progress"]
+    procs = {seed: subprocess.Popen([sys.executable, "-m", "kilobot_sim.cli", *args, "--seed",
+                                     str(seed), "--results", str(tmp_path / f"s{seed}")],
+                                    env=env, stdout=subprocess.DEVNULL,
+                                    stderr=open(tmp_path / f"s{seed}.err", "w"))
+             for seed in (1, 2)}
+    try:
+        for seed, p in procs.items():
+            assert p.wait(600) == 0, (tmp_path / f"s{seed}.err").read_text()[-2000:]
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+                p.wait(10)
+    for seed in (1, 2):
+        local = StudyRunner(tmp_path / f"local{seed}", make_scale("tiny", {}), "tiny", "argos",
+                            seed, Local(), progress=False, overrides=WORLD)
+        local.rbn()
+        con = sqlite3.connect(tmp_path / f"s{seed}" / "results.sqlite")
+        ros = dict(con.execute("SELECT key, result FROM units").fetchall())
+        want = {u["key"]: u["result"]["first_passage_steps"]
+                for study in ("baseline", "rbn") for u in local.store.units(study)}
+        assert {k: json.loads(v)["first_passage_steps"] for k, v in ros.items()} == want

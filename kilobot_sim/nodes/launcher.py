@@ -115,10 +115,12 @@ class ProcessGroup:
         return f"{proc.name}{robots} {how}; see {proc.log_path}"
 
     def stop(self, grace_s: float = 5.0) -> None:
+        # SIGTERM, not SIGINT: a node still importing ends silently (no KeyboardInterrupt
+        # traceback), and a running one shuts rclpy down cleanly (rclpy handles SIGTERM)
         for p in self.procs:
             if p.poll() is None:
                 try:
-                    os.killpg(p.pid, signal.SIGINT)
+                    os.killpg(p.pid, signal.SIGTERM)
                 except ProcessLookupError:
                     pass
         deadline = time.monotonic() + grace_s

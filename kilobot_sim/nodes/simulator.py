@@ -193,6 +193,9 @@ class SimulatorNode(Node):
         super().destroy_node()
 
 
+HEARTBEAT_S = 1.0
+
+
 class EvaluateWorker:
     """The evaluate protocol's server side (msg_tools.evaluate): goals queue, one runs at a time
     on this object's thread, every reply carries its goal's id, and no input ends the worker."""
@@ -213,8 +216,17 @@ class EvaluateWorker:
         self.cancel_running = False
         self.finished: OrderedDict = OrderedDict()
         self.stopping = False
+        self.trials_done = 0
         self.thread = threading.Thread(target=self._serve, name="evaluate", daemon=True)
         self.thread.start()
+        # a heartbeat while a goal runs: clients time out on silence, not on a long engine call
+        node.create_timer(HEARTBEAT_S, self._heartbeat)
+
+    def _heartbeat(self) -> None:
+        job = self.running
+        if job is not None:
+            self._send(E.reply_text(job.id, "progress", job.sha256, trials_done=self.trials_done,
+                                    trials=int(job.trials.size)))
 
     def _send(self, text: str) -> None:
         try:
@@ -270,17 +282,15 @@ class EvaluateWorker:
             return
         with self.cond:
             ahead = len(self.queue) + (self.running is not None)
-            if len(self.queue) >= self.max_queued:
-                busy = True
-            else:
-                busy = False
+            busy = len(self.queue) >= self.max_queued
+            if not busy:
+                # acknowledged before the serving thread can take it (and the engine the CPU)
+                self._send(E.reply_text(id, "accepted", sha, queued=ahead))
                 self.queue.append(job)
                 self.cond.notify()
         if busy:
             self._send(E.reply_text(id, "busy", sha, reason=f"{ahead} goals are queued or running "
                                     f"(at most {self.max_queued} wait): send it again later"))
-        else:
-            self._send(E.reply_text(id, "accepted", sha, queued=ahead))
 
     def _cancel(self, id: str) -> None:
         with self.cond:
@@ -307,6 +317,7 @@ class EvaluateWorker:
                     return
                 job = self.running = self.queue.popleft()
                 self.cancel_running = False
+                self.trials_done = 0
             try:
                 text = self._run(job)
             except Exception as exc:  # noqa: BLE001 - a failed run is a reply, not a crash
@@ -332,7 +343,7 @@ class EvaluateWorker:
                 return E.reply_text(job.id, "cancelled", job.sha256, trials_done=start)
             parts.append(simulate(job.cfg, job.spec, job.seed, job.trials[start:start + chunk],
                                   job.evaluation, job.initial_states))
-            done = min(n, start + chunk)
+            done = self.trials_done = min(n, start + chunk)
             if done < n:
                 self._send(E.reply_text(job.id, "progress", job.sha256, trials_done=done, trials=n))
         records = TrialRecords.concatenate(parts)

@@ -18,7 +18,7 @@ def add_study_parser(sub):
     st.add_argument("--results", default="runs/study", help="results folder (SQLite store inside)")
     st.add_argument("--profile", default="argos", help="world profile (default argos, to set "
                                                         "results beside the paper's)")
-    st.add_argument("--seed", type=int, default=1)
+    st.add_argument("--seed", type=int, default=1, help="study seed, 0 to 2^63 - 1")
     st.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a scale key, e.g. --set evaluations=10 --set sizes=[20,22]")
     st.add_argument("--world", action="append", default=[], metavar="KEY=VALUE",
@@ -50,16 +50,16 @@ def run_study(args) -> int:
             print(f"{name}: {s['done']}{' of ' + str(s['of']) if 'of' in s else ''} units done{left}")
         return 0
     t0 = time.perf_counter()
+    from kilobot_sim.studies.runner import Local
+
+    # every check (seed, results folder, its settings) before any worker starts
+    runner = StudyRunner(Path(args.results), scale, args.scale, args.profile, args.seed,
+                         Local(), not args.no_progress, world)
     if args.workers:
         with ros_workers(args.workers, args.profile) as backend:
-            runner = StudyRunner(Path(args.results), scale, args.scale, args.profile, args.seed,
-                                 backend, not args.no_progress, world)
+            runner.backend = backend
             path = _run(runner, args.study)
     else:
-        from kilobot_sim.studies.runner import Local
-
-        runner = StudyRunner(Path(args.results), scale, args.scale, args.profile, args.seed,
-                             Local(), not args.no_progress, world)
         path = _run(runner, args.study)
     print(f"{args.study} done in {time.perf_counter() - t0:.0f} s; units: "
           f"{json.dumps(runner.store.counts())}")

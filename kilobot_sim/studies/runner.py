@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import sqlite3
 import time
 from pathlib import Path
 
@@ -73,6 +74,11 @@ def make_scale(name: str, overrides: dict) -> Scale:
     for key, value in overrides.items():
         if key not in fields:
             raise ConfigError(key, value, "a scale key: " + ", ".join(sorted(fields)))
+    grids = ("rho", "alpha", "sizes")
+    for key in grids:
+        if key in overrides and (not isinstance(overrides[key], list) or not overrides[key]):
+            raise ConfigError(key, overrides[key], f"a non-empty list, e.g. {key}="
+                              + {"rho": "[0.45,0.75]", "alpha": "[1.8,2.0]", "sizes": "[20,22]"}[key])
     scale = dataclasses.replace(base, **{k: tuple(v) if isinstance(v, list) else v
                                          for k, v in overrides.items()})
     for key in ("evaluations", "trials", "networks", "ga_runs", "generations", "population",
@@ -80,16 +86,25 @@ def make_scale(name: str, overrides: dict) -> Scale:
         value = getattr(scale, key)
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ConfigError(key, value, "an integer >= 1")
+    if scale.population < 2:
+        raise ConfigError("population", scale.population, "an integer >= 2")
+    for key in ("evaluations", "trials", "networks", "ga_runs", "population", "ga_trials",
+                "post_trials", "chaos_samples"):
+        if getattr(scale, key) > 100_000:
+            raise ConfigError(key, getattr(scale, key), "an integer from 1 to 100000")
+    if scale.generations > 10**7 or scale.chaos_steps > 10**7:
+        key = "generations" if scale.generations > 10**7 else "chaos_steps"
+        raise ConfigError(key, getattr(scale, key), "an integer from 1 to 10^7")
     if scale.evaluations < 3:
         raise ConfigError("evaluations", scale.evaluations, "at least 3 (the comparisons need them)")
     for rho in scale.rho:
-        if not isinstance(rho, (int, float)) or not 0 <= rho < 1:
+        if isinstance(rho, bool) or not isinstance(rho, (int, float)) or not 0 <= rho < 1:
             raise ConfigError("rho", rho, "grid values with 0 <= rho < 1")
     for alpha in scale.alpha:
-        if not isinstance(alpha, (int, float)) or not 0 < alpha <= 2:
+        if isinstance(alpha, bool) or not isinstance(alpha, (int, float)) or not 0 < alpha <= 2:
             raise ConfigError("alpha", alpha, "grid values with 0 < alpha <= 2")
     for n in scale.sizes:
-        if not isinstance(n, int) or n < 2 or n % 2 or n > 60:
+        if isinstance(n, bool) or not isinstance(n, int) or n < 2 or n % 2 or n > 60:
             raise ConfigError("sizes", n, "even network sizes from 2 to 60")
     return scale
 
@@ -153,7 +168,16 @@ class StudyRunner:
         self.cfg = load_profile(profile, **self.overrides)
         self.backend = backend
         self.progress = progress
-        self.store = ResultsStore(self.results / "results.sqlite")
+        if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**63:
+            raise ConfigError("seed", seed, "an integer from 0 to 2^63 - 1")
+        from kilobot_sim.runs import check_creatable
+
+        check_creatable("results", self.results)
+        try:
+            self.store = ResultsStore(self.results / "results.sqlite")
+        except sqlite3.DatabaseError:
+            raise ConfigError("results", str(self.results),
+                              "a folder whose results.sqlite is a readable results store") from None
         settings = {"profile": profile, "seed": seed, "overrides": self.overrides,
                     "config": self.cfg.to_dict()}
         if not self.store.claim("settings", settings):
