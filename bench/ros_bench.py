@@ -44,13 +44,12 @@ def lockstep(processes: int, seconds: float, domain: int) -> dict:
 
 
 def evaluate_overhead(domain: int, calls: int = 20) -> dict:
+    """Wall time of one goal through the evaluate protocol (publish the goal, hear `done`)
+    beyond the engine's own time, one goal at a time."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
-    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
-    from rcl_interfaces.srv import SetParameters
-
-    from msg_tools.evaluate import parse_result, request_text
+    from msg_tools.evaluate import parse_reply, request_text
 
     g = group(domain)
     g.start("worker", N.SIMULATOR, [*_params(lockstep="false"), "-r", "__node:=bench_worker"])
@@ -59,31 +58,31 @@ def evaluate_overhead(domain: int, calls: int = 20) -> dict:
     node = rclpy.create_node("bench_client", context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
-    overheads, engine = [], []
+    overheads, engine, replies = [], [], {}
+    qos = C.evaluate_qos()
+    pub = node.create_publisher(C.EvaluateRequestMsg, C.evaluate_request_topic("/bench_worker"), qos)
 
-    def wait(future):
-        while not future.done():
-            ex.spin_once(timeout_sec=0.01)
-        return future.result()
+    def on_reply(msg):
+        data = parse_reply(msg.data)
+        if data is not None and data["status"] == "done":
+            replies[data["id"]] = data
 
+    sub = node.create_subscription(C.EvaluateReplyMsg, C.evaluate_reply_topic("/bench_worker"),
+                                   on_reply, qos)
     try:
-        text = request_text("bench", {"name": "lmcrw", "rho": 0.75, "alpha": 1.8}, seed=1, trials=8)
-        setter = node.create_client(SetParameters, "/bench_worker/set_parameters")
-        trigger = node.create_client(C.EvaluateSrv, "/bench_worker/evaluate")
-        while not (setter.service_is_ready() and trigger.service_is_ready()):
+        while not (pub.get_subscription_count() > 0 and sub.get_publisher_count() > 0):
             ex.spin_once(timeout_sec=0.05)
-        req = SetParameters.Request()
-        req.parameters = [Parameter(name=C.PARAM_EVALUATE_REQUEST, value=ParameterValue(
-            type=ParameterType.PARAMETER_STRING, string_value=text))]
         for i in range(calls + 2):
+            id = f"bench-{i}"
+            text = request_text(id, {"name": "lmcrw", "rho": 0.75, "alpha": 1.8}, seed=1, trials=8)
             t0 = time.perf_counter()
-            assert wait(setter.call_async(req)).results[0].successful
-            reply = wait(trigger.call_async(C.EvaluateSrv.Request()))
+            pub.publish(C.EvaluateRequestMsg(data=text))
+            while id not in replies:
+                ex.spin_once(timeout_sec=0.01)
             wall = time.perf_counter() - t0
-            res = parse_result(reply.message)
             if i >= 2:  # the first calls compile or load the engine
-                overheads.append(wall - res["engine_s"])
-                engine.append(res["engine_s"])
+                overheads.append(wall - replies[id]["engine_s"])
+                engine.append(replies[id]["engine_s"])
     finally:
         ex.shutdown()
         node.destroy_node()

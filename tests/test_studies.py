@@ -1,6 +1,7 @@
 """Studies at a tiny scale: their files and shapes, resume after a forced kill, the report, bad
 input, and the headline study through ROS workers."""
 import json
+import os
 import signal
 import sqlite3
 import subprocess
@@ -171,3 +172,52 @@ def test_two_studies_on_one_ros_domain_store_their_own_units(tmp_path):
         want = {u["key"]: u["result"]["first_passage_steps"]
                 for study in ("baseline", "rbn") for u in local.store.units(study)}
         assert {k: json.loads(v)["first_passage_steps"] for k, v in ros.items()} == want
+
+
+def test_a_study_whose_worker_is_killed_goes_on_with_the_other(tmp_path):
+    from tests.ros_graph import fresh_domain, ros_env
+
+    from kilobot_sim import nodes as N
+
+    args = ["study", "rbn", "--scale", "tiny", "--set", "networks=3", "--workers", "2",
+            "--world", "trial_length_s=600", "--no-progress", "--results", str(tmp_path / "ros")]
+    study = subprocess.Popen([sys.executable, "-m", "kilobot_sim.cli", *args],
+                             env=ros_env(fresh_domain()), stdout=subprocess.DEVNULL,
+                             stderr=open(tmp_path / "study.err", "w"))
+    db = tmp_path / "ros" / "results.sqlite"
+    try:
+        deadline = time.monotonic() + 300
+        while True:  # polling the store and the process table, not DDS
+            assert time.monotonic() < deadline and study.poll() is None
+            try:
+                n = sqlite3.connect(db).execute("SELECT COUNT(*) FROM units").fetchone()[0]
+            except sqlite3.Error:
+                n = 0
+            if n >= 2:
+                break
+            time.sleep(0.1)
+        workers = [int(e) for e in os.listdir("/proc") if e.isdigit()
+                   and _parent(int(e)) == study.pid
+                   and N.SIMULATOR in open(f"/proc/{e}/cmdline").read()]
+        assert len(workers) == 2
+        os.kill(workers[0], signal.SIGKILL)
+        killed = time.monotonic()
+        assert study.wait(300) == 0, (tmp_path / "study.err").read_text()[-2000:]
+        after_kill = time.monotonic() - killed
+    finally:
+        if study.poll() is None:
+            study.kill()
+            study.wait(10)
+    assert after_kill < 120  # the pool's reply timeout: the dead worker's unit went elsewhere
+    local = StudyRunner(tmp_path / "local", make_scale("tiny", {"networks": 3}), "tiny", "argos", 1,
+                        Local(), progress=False, overrides={"trial_length_s": 600.0})
+    local.rbn()
+    ros = dict(sqlite3.connect(db).execute("SELECT key, t_f FROM units").fetchall())
+    assert ros == {u["key"]: u["t_f"] for s in ("baseline", "rbn") for u in local.store.units(s)}
+
+
+def _parent(pid: int) -> int:
+    try:
+        return int(open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[1])
+    except (OSError, ValueError, IndexError):
+        return -1

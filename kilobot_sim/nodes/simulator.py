@@ -142,6 +142,8 @@ class SimulatorNode(Node):
                 if remaining <= 0:
                     missing = np.nonzero(waiting)[0].tolist()
                     break
+                if not rclpy.ok():
+                    raise KeyboardInterrupt
                 self.gate.poll(min(remaining, 0.1))
             if missing:
                 names = ", ".join(C.robot_name(r) for r in missing)
@@ -354,7 +356,7 @@ class EvaluateWorker:
         with self.cond:
             self.stopping = True
             self.cond.notify_all()
-        self.thread.join(timeout=30)
+        self.thread.join(timeout=1.0)  # a daemon thread: a chunk in flight ends with the process
 
 
 class CommandGate:
