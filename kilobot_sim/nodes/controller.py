@@ -150,6 +150,10 @@ def main(args=None):
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        if rclpy.ok():
+            raise
+        # a stop signal shut rclpy down while the node was starting: a clean stop
     finally:
         for n in nodes:
             n.destroy_node()

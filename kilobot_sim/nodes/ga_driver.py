@@ -106,10 +106,16 @@ def main(args=None):
         sys.stderr.write(f"ga_driver: error: {exc}\n")
         return 2
     except RuntimeError as exc:
+        if not rclpy.ok():
+            return 130  # stopped while waiting on the workers
         sys.stderr.write(f"ga_driver: error: {exc}\n")
         return 1
     except (KeyboardInterrupt, ExternalShutdownException):
         return 130
+    except Exception:
+        if rclpy.ok():
+            raise
+        return 130  # a stop signal shut rclpy down under the driver's feet: a clean stop
     finally:
         if node is not None:
             node.destroy_node()
