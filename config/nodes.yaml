@@ -20,6 +20,10 @@ kilobot_simulator:
     reply_timeout_s: 2.0
     on_timeout: fail           # or stop_robot
     pose_rate_hz: 10.0
+    # the evaluate protocol (workers: lockstep:=false)
+    max_queued_requests: 16    # goals waiting beyond this are answered busy
+    max_request_robot_ticks: 2000000000  # cost bound of one goal: trials x steps x robots
+    chunk_robot_ticks: 20000000          # per engine call; cancel is checked between calls
 kilobot_evaluator:
   ros__parameters:
     log_path: runs/evaluator/log.jsonl
