@@ -242,6 +242,9 @@ def main(argv=None) -> int:
     except ConfigError as exc:
         sys.stderr.write(f"{PROG}: error: {exc}\n")
         return 2
+    except RuntimeError as exc:  # a run that failed (e.g. every ROS worker gone): one line
+        sys.stderr.write(f"{PROG}: error: {str(exc).splitlines()[0] if str(exc) else exc!r}\n")
+        return 1
     except KeyboardInterrupt:
         sys.stderr.write(f"{PROG}: interrupted; finished chunks are kept, run again to resume\n")
         return 130

@@ -150,7 +150,8 @@ def test_a_running_request_is_cancelled_and_the_node_answers_meanwhile(tmp_path)
     from tests.ros_graph import EvaluateClient
 
     with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
-        worker = nodes.start("worker", SIM, *ros_args(lockstep=False, chunk_robot_ticks=200_000),
+        worker = nodes.start("worker", SIM, *ros_args(lockstep=False, chunk_robot_ticks=200_000,
+                                                      max_queued_requests=1),
                              "-r", "__node:=worker_1")
         client = EvaluateClient(node, ex, "/worker_1")
         client.wait_ready(60, [worker])
@@ -166,12 +167,22 @@ def test_a_running_request_is_cancelled_and_the_node_answers_meanwhile(tmp_path)
             type=ParameterType.PARAMETER_INTEGER, integer_value=5))])
         assert not call(node, ex, SetParameters, "/worker_1/set_parameters", sp, 30).results[0].successful
         # a second client's request waits its turn
-        client.send(request_text("next", LMCRW, seed=2, trials=2, overrides={"trial_length_s": 60.0}))
+        nxt = request_text("next", LMCRW, seed=2, trials=2, overrides={"trial_length_s": 60.0})
+        client.send(nxt)
         assert spin_until(ex, lambda: client.of("next", "accepted"), 30, [worker])
+        # the queue (1) is full: busy; the same goal sent again is not queued twice; its id
+        # with another goal is refused
+        client.send(request_text("third", LMCRW, seed=3, trials=2))
+        assert client.final("third", 30, [worker])["status"] == "busy"
+        client.send(nxt)
+        client.send(request_text("next", LMCRW, seed=9, trials=2))
+        assert spin_until(ex, lambda: len(client.of("next", "accepted")) == 2
+                          and client.of("next", "refused"), 30, [worker])
         client.send(cancel_text("long"))
         cancelled = client.final("long", 60, [worker])
         assert cancelled["status"] == "cancelled" and 0 < cancelled["trials_done"] < 1000
-        assert client.final("next", 120, [worker])["status"] == "done"
+        assert spin_until(ex, lambda: client.of("next", "done"), 120, [worker])
+        assert len(client.of("next", "done")) == 1
         assert worker.poll() is None
 
 

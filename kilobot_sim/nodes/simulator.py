@@ -237,9 +237,9 @@ class EvaluateWorker:
             if not self.stopping:
                 self.log.warning(f"could not publish a reply: {exc}")
 
-    def _finish(self, id: str, text: str) -> None:
+    def _finish(self, id: str, sha: str, text: str) -> None:
         with self.cond:
-            self.finished[id] = text
+            self.finished[id] = (sha, text)
             while len(self.finished) > self.KEEP_FINISHED:
                 self.finished.popitem(last=False)
         self._send(text)
@@ -266,7 +266,11 @@ class EvaluateWorker:
             queued = next((j for j in self.queue if j.id == id), None)
             running = self.running if self.running is not None and self.running.id == id else None
         if known is not None:
-            self._send(known)  # a re-sent goal: the stored final reply again
+            if known[0] == sha:
+                self._send(known[1])  # a re-sent goal: the stored final reply again
+            else:
+                self._send(E.reply_text(id, "refused", sha, reason=f"id = {id!r} is not allowed: "
+                                        "it was used by another goal"))
             return
         same = queued or running
         if same is not None:
@@ -280,7 +284,7 @@ class EvaluateWorker:
             job = E.parse_job(data, id, sha, self.max_robot_ticks)
         except E.RequestError as exc:
             self.log.warning(f"refused goal {id!r}: {exc}")
-            self._finish(id, E.reply_text(id, "refused", sha, reason=str(exc)))
+            self._finish(id, sha, E.reply_text(id, "refused", sha, reason=str(exc)))
             return
         with self.cond:
             ahead = len(self.queue) + (self.running is not None)
@@ -304,9 +308,9 @@ class EvaluateWorker:
                 return  # the serving thread answers after its current chunk
             known = self.finished.get(id)
         if job is not None:
-            self._finish(id, E.reply_text(id, "cancelled", job.sha256, trials_done=0))
+            self._finish(id, job.sha256, E.reply_text(id, "cancelled", job.sha256, trials_done=0))
         elif known is not None:
-            self._send(known)
+            self._send(known[1])
         else:
             self._send(E.reply_text(id, "refused", reason=f"id = {id!r}: no such goal to cancel"))
 
@@ -328,7 +332,7 @@ class EvaluateWorker:
                                     reason=f"{type(exc).__name__}: {str(exc)[:300]}")
             with self.cond:
                 self.running = None
-            self._finish(job.id, text)
+            self._finish(job.id, job.sha256, text)
 
     def _run(self, job) -> str:
         import numba
