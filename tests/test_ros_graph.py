@@ -347,7 +347,22 @@ def test_interrupted_launch_leaves_no_process_and_no_shared_memory(tmp_path, sig
     assert "Traceback" not in out
     for log in _launch_logs(out):
         assert "Traceback" not in log.read_text(), log
-    assert fastdds_shm_files() <= before
+    assert _leaked_shm(before) == set()
+
+
+def _leaked_shm(before: set) -> set:
+    """Fast DDS segments that appeared since `before` and that no live process maps (other runs
+    on the machine have segments of their own, in use)."""
+    from msg_tools.contract import _mapped_shm_files, fastdds_shm_files
+
+    used = _mapped_shm_files()
+
+    def base(name):
+        name = name[4:] if name.startswith("sem.") else name
+        return name.removesuffix("_mutex").removesuffix("_el")
+
+    return {n for n in fastdds_shm_files() - before if n not in used and base(n) not in used
+            and base(n) + "_el" not in used}
 
 
 def _launch_logs(out: str):
