@@ -15,8 +15,7 @@ from kilobot_controllers.specs import LMCRWSpec, rbn_spec
 from kilobot_sim import nodes as N
 from kilobot_sim.config import load_profile
 from kilobot_sim.engine import simulate
-from tests.ros_graph import (call, collect_events, listener, node_processes,
-                              set_string_parameter, spin_until)
+from tests.ros_graph import call, collect_events, listener, node_processes, spin_until
 
 SIM = N.SIMULATOR
 CTRL = N.CONTROLLER
@@ -89,31 +88,144 @@ def test_stop_robot_option_continues_without_the_dead_robot(tmp_path):
     assert end["steps_done"] == 4000
 
 
-def test_bad_evaluate_requests_are_refused_and_the_worker_keeps_serving(tmp_path):
-    from msg_tools import contract as C
-    from msg_tools.evaluate import parse_result, request_text
+LMCRW = {"name": "lmcrw", "rho": 0.75, "alpha": 1.8}
+
+
+def _crashing_and_huge_requests():
+    """Requests that killed the old worker (2**70 in a genome or a trial index, JSON nested
+    100 000 deep) and one that blocked it for an hour (100 000 paper trials)."""
+    from msg_tools.contract import SCHEMA_EVALUATE_REQUEST
+    from msg_tools.evaluate import request_text
+
+    deep = '{"schema": "%s", "id": "deep", "x": %s%s}' % (SCHEMA_EVALUATE_REQUEST, "[" * 100_000,
+                                                          "]" * 100_000)
+    return [
+        ("g70", request_text("g70", {"name": "bn", "genome": [2**70] * 780}, seed=1, trials=2),
+         "genome"),
+        ("t70", request_text("t70", LMCRW, seed=1, trial_indices=[2**70]), "trial_indices"),
+        ("deep", deep, "nested"),
+        ("huge", request_text("huge", LMCRW, seed=1, trials=100_000), "robot-ticks"),
+        ("ppo", request_text("ppo", {"name": "ppo"}, seed=1, trials=5), "controller.name"),
+        ("short", request_text("short", {"name": "bn", "genome": [0] * 779}, seed=1, trials=5),
+         "genome"),
+        ("many", request_text("many", LMCRW, seed=1, trials=10**9), "trials"),
+    ]
+
+
+def test_crashing_huge_and_bad_requests_are_refused_and_the_worker_keeps_serving(tmp_path):
+    from msg_tools.evaluate import request_text
+    from tests.ros_graph import EvaluateClient
 
     with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
-        nodes.start("worker", SIM, *ros_args(lockstep=False), "-r", "__node:=worker_1")
-        bad = [
-            (request_text("a", {"name": "ppo"}, seed=1, trials=5), "controller.name"),
-            (request_text("b", {"name": "bn", "genome": [0] * 779}, seed=1, trials=5), "genome"),
-            (request_text("c", {"name": "lmcrw", "rho": 0.5, "alpha": 1.5}, seed=1,
-                          trials=10**9), "trials"),
-            ("{not json", "JSON"),
-        ]
-        for text, word in bad:
-            result = set_string_parameter(node, ex, "worker_1", C.PARAM_EVALUATE_REQUEST, text)
-            assert not result.successful and word in result.reason
-        good = request_text("d", {"name": "lmcrw", "rho": 0.75, "alpha": 1.8}, seed=4, trials=3,
-                            overrides={"trial_length_s": 60.0})
-        assert set_string_parameter(node, ex, "worker_1", C.PARAM_EVALUATE_REQUEST, good).successful
-        reply = call(node, ex, C.EvaluateSrv, "/worker_1/evaluate", C.EvaluateSrv.Request(), 300)
-    assert reply.success
-    result = parse_result(reply.message)
+        # small engine calls: the good request below runs in several chunks
+        worker = nodes.start("worker", SIM, *ros_args(lockstep=False, chunk_robot_ticks=10_000),
+                             "-r", "__node:=worker_1")
+        client = EvaluateClient(node, ex, "/worker_1")
+        client.wait_ready(60, [worker])
+        for id, text, word in _crashing_and_huge_requests():
+            client.send(text)
+            if id == "deep":  # unreadable, so its id is unknown: refused with id ""
+                assert spin_until(ex, lambda: client.of(""), 60, [worker])
+                reply = client.of("")[-1]
+            else:
+                reply = client.final(id, 60, [worker])
+            assert reply["status"] == "refused" and word in reply["reason"], (id, reply)
+        client.send("{not json")
+        assert spin_until(ex, lambda: any("JSON" in r["reason"] for r in client.of("")), 60,
+                          [worker])
+        good = request_text("d", LMCRW, seed=4, trials=3, overrides={"trial_length_s": 60.0})
+        client.send(good)
+        result = client.final("d", 300, [worker])
+        assert worker.poll() is None
     batch = simulate(load_profile("paper", trial_length_s=60.0), LMCRWSpec(0.75, 1.8), 4, 3)
-    assert result["job"] == "d"
+    assert result["status"] == "done" and result["trials"] == [0, 1, 2]
     assert np.array_equal(result["first_passage_steps"], batch.first_passage_steps)
+
+
+def test_a_running_request_is_cancelled_and_the_node_answers_meanwhile(tmp_path):
+    from rcl_interfaces.srv import DescribeParameters, SetParameters
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+
+    from msg_tools.evaluate import cancel_text, request_text
+    from tests.ros_graph import EvaluateClient
+
+    with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
+        worker = nodes.start("worker", SIM, *ros_args(lockstep=False, chunk_robot_ticks=200_000,
+                                                      max_queued_requests=1),
+                             "-r", "__node:=worker_1")
+        client = EvaluateClient(node, ex, "/worker_1")
+        client.wait_ready(60, [worker])
+        client.send(request_text("long", LMCRW, seed=1, trials=1000,
+                                 overrides={"trial_length_s": 300.0}))
+        assert spin_until(ex, lambda: client.of("long", "progress"), 120, [worker])
+        # while it runs: parameter services answer, read-only parameters say so and refuse
+        req = DescribeParameters.Request(names=["seed"])
+        desc = call(node, ex, DescribeParameters, "/worker_1/describe_parameters", req, 30)
+        assert desc.descriptors[0].read_only and desc.descriptors[0].description
+        assert desc.descriptors[0].integer_range[0].from_value == 0
+        sp = SetParameters.Request(parameters=[Parameter(name="seed", value=ParameterValue(
+            type=ParameterType.PARAMETER_INTEGER, integer_value=5))])
+        assert not call(node, ex, SetParameters, "/worker_1/set_parameters", sp, 30).results[0].successful
+        # a second client's request waits its turn
+        nxt = request_text("next", LMCRW, seed=2, trials=2, overrides={"trial_length_s": 60.0})
+        client.send(nxt)
+        assert spin_until(ex, lambda: client.of("next", "accepted"), 30, [worker])
+        # the queue (1) is full: busy; the same goal sent again is not queued twice; its id
+        # with another goal is refused
+        client.send(request_text("third", LMCRW, seed=3, trials=2))
+        assert client.final("third", 30, [worker])["status"] == "busy"
+        client.send(nxt)
+        client.send(request_text("next", LMCRW, seed=9, trials=2))
+        assert spin_until(ex, lambda: len(client.of("next", "accepted")) == 2
+                          and client.of("next", "refused"), 30, [worker])
+        client.send(cancel_text("long"))
+        cancelled = client.final("long", 60, [worker])
+        assert cancelled["status"] == "cancelled" and 0 < cancelled["trials_done"] < 1000
+        assert spin_until(ex, lambda: client.of("next", "done"), 120, [worker])
+        assert len(client.of("next", "done")) == 1
+        assert worker.poll() is None
+
+
+def _client_process(domain, out, seeds):
+    """4 of these at once against one worker: the old protocol mixed their results up."""
+    code = f"""
+import json, rclpy
+from rclpy.executors import SingleThreadedExecutor
+from kilobot_sim.nodes.worker_pool import WorkerPool
+from msg_tools.evaluate import request_text
+rclpy.init(domain_id={domain})
+node = rclpy.create_node("client")
+ex = SingleThreadedExecutor(); ex.add_node(node)
+pool = WorkerPool(node, ex, job_timeout_s=120.0, prefix="/shared_worker")
+reqs = [request_text("r", {json.dumps(LMCRW)}, seed=s, trials=2, overrides={{"trial_length_s": 30.0}})
+        for s in {seeds!r}]
+res = pool.run(reqs)
+open({str(out)!r}, "w").write(json.dumps([r["first_passage_steps"] for r in res]))
+node.destroy_node(); rclpy.shutdown()
+"""
+    return code
+
+
+def test_concurrent_clients_each_get_their_own_results(tmp_path):
+    from tests.ros_graph import ros_env
+
+    with node_processes(tmp_path) as nodes:
+        nodes.start("worker", SIM, *ros_args(lockstep=False), "-r", "__node:=shared_worker")
+        seeds = {c: [10 * c + k for k in range(5)] for c in range(4)}
+        procs = [subprocess.Popen([sys.executable, "-c",
+                                   _client_process(nodes.domain, tmp_path / f"c{c}.json", seeds[c])],
+                                  env=ros_env(nodes.domain), stdout=subprocess.DEVNULL,
+                                  stderr=open(tmp_path / f"c{c}.log", "w"), start_new_session=True)
+                 for c in range(4)]
+        nodes.procs.extend(procs)
+        for p in procs:
+            p.wait(300)
+            assert p.returncode == 0, (tmp_path / f"c{procs.index(p)}.log").read_text()[-2000:]
+    cfg = load_profile("paper", trial_length_s=30.0)
+    for c in range(4):
+        got = json.loads((tmp_path / f"c{c}.json").read_text())
+        for seed, steps in zip(seeds[c], got):
+            assert steps == simulate(cfg, LMCRWSpec(0.75, 1.8), seed, 2).first_passage_steps.tolist()
 
 
 def test_evaluator_log_survives_a_restart(tmp_path):
@@ -124,7 +236,7 @@ def test_evaluator_log_survives_a_restart(tmp_path):
                           n_steps=100, step_s=1.0, first_passage_steps=[10 * (t + 1), -1])
             for t in range(3)]
     with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
-        events_pub = node.create_publisher(C.EventMsg, C.TOPIC_TRIAL_EVENTS, C.latched_qos())
+        events_pub = node.create_publisher(C.EventMsg, C.TOPIC_TRIAL_EVENTS, C.events_qos())
         summaries = []
         node.create_subscription(C.SummaryMsg, C.TOPIC_SUMMARY,
                                  lambda m: summaries.append(json.loads(m.data)), C.latched_qos())
@@ -141,7 +253,7 @@ def test_evaluator_log_survives_a_restart(tmp_path):
         assert spin_until(ex, lambda: summaries and summaries[-1]["trials"] == 2, 60, [ev2])
         reply = call(node, ex, C.SummarySrv, C.SERVICE_SUMMARY, C.SummarySrv.Request())
         assert json.loads(reply.message)["trials"] == 2
-        events_pub = node.create_publisher(C.EventMsg, C.TOPIC_TRIAL_EVENTS, C.latched_qos())
+        events_pub = node.create_publisher(C.EventMsg, C.TOPIC_TRIAL_EVENTS, C.events_qos())
         assert spin_until(ex, lambda: events_pub.get_subscription_count() > 0, 60, [ev2])
         events_pub.publish(C.json_msg(ends[2]))
         summaries.clear()
@@ -227,12 +339,163 @@ def test_interrupted_launch_leaves_no_process_and_no_shared_memory(tmp_path, sig
     while not any(N.SIMULATOR in c for c in _children_cmdlines(launch.pid)):
         assert time.monotonic() < deadline and launch.poll() is None
         time.sleep(0.1)  # polling the process table, not waiting for DDS
-    children = [int(e) for e in os.listdir("/proc") if e.isdigit()
-                and any(x in open(f"/proc/{e}/cmdline").read() for x in ("kilobot_sim.", "kilobot_controllers."))
-                and int(e) != launch.pid]
+    children = _children(launch.pid)  # this launch's own, not other runs on the machine
     launch.send_signal(sig)
     out, _ = launch.communicate(timeout=60)
     assert launch.returncode == 130 and "stopping every node" in out
-    for pid in children:
-        assert not os.path.exists(f"/proc/{pid}") or "zombie" in open(f"/proc/{pid}/status").read().lower()
-    assert fastdds_shm_files() <= before
+    assert len(children) >= 4 and not any(_alive(p) for p in children)
+    assert "Traceback" not in out
+    for log in _launch_logs(out):
+        assert "Traceback" not in log.read_text(), log
+    assert _leaked_shm(before) == set()
+
+
+def _leaked_shm(before: set) -> set:
+    """Fast DDS segments that appeared since `before` and that no live process maps (other runs
+    on the machine have segments of their own, in use)."""
+    from msg_tools.contract import _mapped_shm_files, fastdds_shm_files
+
+    used = _mapped_shm_files()
+
+    def base(name):
+        name = name[4:] if name.startswith("sem.") else name
+        return name.removesuffix("_mutex").removesuffix("_el")
+
+    return {n for n in fastdds_shm_files() - before if n not in used and base(n) not in used
+            and base(n) + "_el" not in used}
+
+
+def _launch_logs(out: str):
+    """The node logs of a launch, from its 'logs in DIR' line."""
+    from pathlib import Path
+
+    for line in out.splitlines():
+        if ", logs in " in line:
+            return sorted(Path(line.split(", logs in ", 1)[1].strip()).glob("*.log"))
+    return []
+
+
+def test_the_evaluator_logs_a_2000_event_burst_and_every_event_sent_while_it_was_stalled(tmp_path):
+    from msg_tools import contract as C
+
+    log = tmp_path / "log.jsonl"
+
+    def end(t):
+        return C.json_msg(C.trial_event("end", trial=t, seed=1, evaluation=0, status="completed",
+                                        robots=2, n_steps=100, step_s=1.0,
+                                        first_passage_steps=[1 + t % 90, -1]))
+
+    with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
+        pub = node.create_publisher(C.EventMsg, C.TOPIC_TRIAL_EVENTS, C.events_qos())
+        summaries = []
+        node.create_subscription(C.SummaryMsg, C.TOPIC_SUMMARY,
+                                 lambda m: summaries.append(json.loads(m.data)), C.latched_qos())
+        ev = nodes.start("evaluator", N.EVALUATOR, *ros_args(log_path=str(log)))
+        assert spin_until(ex, lambda: pub.get_subscription_count() > 0 and summaries, 60, [ev])
+        for t in range(2000):
+            pub.publish(end(t))
+        assert spin_until(ex, lambda: summaries[-1]["trials"] == 2000, 180, [ev]), summaries[-1]
+        # a stalled evaluator: 30 events while it is stopped for 15 s
+        os.kill(ev.pid, signal.SIGSTOP)
+        try:
+            stalled_until = time.monotonic() + 15.0
+            for t in range(2000, 2030):
+                pub.publish(end(t))
+                ex.spin_once(timeout_sec=0.3)
+            while time.monotonic() < stalled_until:  # the fault's length, not a wait for DDS
+                ex.spin_once(timeout_sec=0.1)
+        finally:
+            os.kill(ev.pid, signal.SIGCONT)
+        assert spin_until(ex, lambda: summaries[-1]["trials"] == 2030, 120, [ev]), summaries[-1]
+    trials = [json.loads(line) for line in log.read_text().splitlines()]
+    assert sorted(r["trial"] for r in trials if r["type"] == "trial") == list(range(2030))
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                stat = open(f"/proc/{entry}/stat").read()
+                if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                    out.append(int(entry))
+            except (OSError, ValueError, IndexError):
+                continue
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return "zombie" not in open(f"/proc/{pid}/status").read().lower()
+    except OSError:
+        return False
+
+
+def _start_launch(tmp_path, *args):
+    from tests.ros_graph import fresh_domain, ros_env
+
+    err = open(tmp_path / "launch.err", "w")
+    return subprocess.Popen([sys.executable, "-m", "kilobot_sim.cli", "launch", *args],
+                            env=ros_env(fresh_domain()), stdout=subprocess.DEVNULL, stderr=err,
+                            text=True, start_new_session=True)
+
+
+def _wait_for_children(launch, modules, timeout=120):
+    deadline = time.monotonic() + timeout
+    while True:
+        cmds = {pid: open(f"/proc/{pid}/cmdline").read().replace("\0", " ")
+                for pid in _children(launch.pid)
+                if os.path.exists(f"/proc/{pid}/cmdline")}
+        if all(any(m in c for c in cmds.values()) for m in modules):
+            return cmds
+        assert time.monotonic() < deadline and launch.poll() is None
+        time.sleep(0.1)  # polling the process table, not waiting for DDS
+
+
+@pytest.mark.parametrize("group", ["swarm", "evolve"])
+def test_a_sigkilled_launcher_leaves_no_child_after_5_s(tmp_path, group):
+    from msg_tools.contract import clean_fastdds_shm, fastdds_shm_files
+
+    before = fastdds_shm_files()
+    if group == "swarm":
+        launch = _start_launch(tmp_path, "swarm", "--robots", "4", "--processes", "2",
+                               "--no-progress", "--log", str(tmp_path / "log.jsonl"))
+        modules = [N.SIMULATOR, N.CONTROLLER, N.EVALUATOR]
+    else:
+        launch = _start_launch(tmp_path, "evolve", "--nodes", "6", "--workers", "2",
+                               "--population", "6", "--generations", "100",
+                               "--trial-length-s", "600", "--checkpoint",
+                               str(tmp_path / "ck.jsonl"))
+        modules = [N.SIMULATOR, N.GA_DRIVER]
+    try:
+        children = list(_wait_for_children(launch, modules))
+        os.kill(launch.pid, signal.SIGKILL)
+        launch.wait(10)
+        deadline = time.monotonic() + 5.0
+        while any(_alive(p) for p in children) and time.monotonic() < deadline:
+            time.sleep(0.1)  # the children's own exit, not DDS
+        survivors = [p for p in children if _alive(p)]
+    finally:
+        for pid in _children(launch.pid) + children:
+            if _alive(pid):
+                os.kill(pid, signal.SIGKILL)
+        clean_fastdds_shm(before)
+    assert survivors == []
+
+
+def test_a_killed_controller_gives_a_non_zero_exit_that_names_its_robots(tmp_path):
+    launch = _start_launch(tmp_path, "swarm", "--robots", "4", "--processes", "2",
+                           "--reply-timeout-s", "1", "--no-progress",
+                           "--log", str(tmp_path / "log.jsonl"))
+    try:
+        cmds = _wait_for_children(launch, [N.SIMULATOR, N.CONTROLLER + " --robots 1,3"])
+        victim = next(pid for pid, c in cmds.items() if "1,3" in c)
+        os.kill(victim, signal.SIGKILL)
+        launch.wait(60)
+    finally:
+        if launch.poll() is None:
+            launch.send_signal(signal.SIGINT)
+            launch.wait(30)
+    err = (tmp_path / "launch.err").read_text()
+    assert launch.returncode == 1, err
+    assert "kilobot_1" in err and "kilobot_3" in err and "Traceback" not in err
