@@ -9,7 +9,9 @@ the controller kind; a new controller (closed-loop ones included) adds a kind th
 
 The segment clock turns decisions into one motor mode per step: turn, then straight, then decide
 again. Array layouts (robot axis first):
-  cs[r]   int64[CS_SIZE]  phase, kilo-tick when the phase is due to end, turn mode, straight kilo-ticks
+  cs[r]   int64[CS_SIZE]  phase, kilo-tick when the phase is due to end, turn mode, straight kilo-ticks,
+                          and three tallies the clock keeps for D-bar: decisions taken, straight
+                          kilo-ticks decided, straight kilo-ticks executed (finished segments)
   crng[r] uint64          the robot's controller stream
   bn_state[r, :N] uint8   the robot's Boolean-network state (unused by LMCRW)
 """
@@ -34,7 +36,8 @@ KIND_LMCRW, KIND_BN = 0, 1
 
 # segment phases
 PHASE_DECIDE, PHASE_TURN, PHASE_STRAIGHT = 0, 1, 2
-CS_PHASE, CS_DUE, CS_TURN_MODE, CS_STRAIGHT_KT, CS_SIZE = 0, 1, 2, 3, 4
+(CS_PHASE, CS_DUE, CS_TURN_MODE, CS_STRAIGHT_KT, CS_DECISIONS, CS_DECIDED_KT, CS_EXECUTED_KT,
+ CS_SIZE) = range(8)
 
 # controller timing vector `ct` (profile-dependent, see timing_vector)
 CT_SEGMENT_AFTER, CT_TURN_ARGOS, CT_TURN_KT_PER_RAD, CT_TURN_KT_PER_PI, CT_STEP_SCALE, CT_SIZE = (
@@ -173,6 +176,8 @@ def controller_tick(r, kt, kind, cf, ct, cs, crng, bn_state, bn_next, inputs, ne
         elif phase == PHASE_STRAIGHT:
             if kt < cs[r, CS_DUE]:
                 return STRAIGHT
+            # the segment began at CS_DUE - CS_STRAIGHT_KT - after and ends now
+            cs[r, CS_EXECUTED_KT] += kt - (cs[r, CS_DUE] - cs[r, CS_STRAIGHT_KT] - after)
             cs[r, CS_PHASE] = PHASE_DECIDE
         else:
             if decided:
@@ -181,6 +186,8 @@ def controller_tick(r, kt, kind, cf, ct, cs, crng, bn_state, bn_next, inputs, ne
             theta, straight = decide(r, kind, cf, ct, crng, bn_state, bn_next, inputs, neg, k,
                                      gates, left_fold, scratch)
             decided = True
+            cs[r, CS_DECISIONS] += 1
+            cs[r, CS_DECIDED_KT] += straight
             cs[r, CS_TURN_MODE] = LEFT if theta < 0.0 else RIGHT
             cs[r, CS_STRAIGHT_KT] = straight
             cs[r, CS_PHASE] = PHASE_TURN
@@ -196,3 +203,19 @@ def bn_init_state(row, seed, evaluation, trial, robot):
         if i % 64 == 0:
             word = next_u64(st, 0)
         row[i] = np.uint8((word >> np.uint64(i % 64)) & np.uint64(1))
+
+
+@kernel()
+def segment_tallies(cs, ct, kt_end, out):
+    """Sum the clock's tallies over robots into out[3] at kilo-tick kt_end (the trial's end):
+    decisions, straight kilo-ticks decided, straight kilo-ticks executed. A straight segment still
+    running at kt_end counts the part executed so far."""
+    after = np.int64(ct[CT_SEGMENT_AFTER] != 0.0)
+    out[:] = 0
+    for r in range(cs.shape[0]):
+        out[0] += cs[r, CS_DECISIONS]
+        out[1] += cs[r, CS_DECIDED_KT]
+        out[2] += cs[r, CS_EXECUTED_KT]
+        if cs[r, CS_PHASE] == PHASE_STRAIGHT:
+            start = cs[r, CS_DUE] - cs[r, CS_STRAIGHT_KT] - after
+            out[2] += max(kt_end - start, np.int64(0))

@@ -25,8 +25,9 @@ MAX_TRIALS = 1_000_000
 
 @kernel()
 def run_trial(wp, wi, seed, evaluation, trial, kind, cf, ct, inputs, neg, k, gates, left_fold,
-              n_nodes, init_states, use_init, found, pose, target):
-    """Simulate one trial; write first-passage steps (-1 = censored), final poses and target."""
+              n_nodes, init_states, use_init, found, pose, target, segments):
+    """Simulate one trial; write first-passage steps (-1 = censored), final poses, target and
+    the segment tallies summed over robots (decisions, straight kilo-ticks decided, executed)."""
     # thread-local copies: arrays shared between threads would bounce their reference counts
     wp, wi, cf, ct = wp.copy(), wi.copy(), cf.copy(), ct.copy()
     inputs, neg, k, gates = inputs.copy(), neg.copy(), k.copy(), gates.copy()
@@ -59,14 +60,17 @@ def run_trial(wp, wi, seed, evaluation, trial, kind, cf, ct, inputs, neg, k, gat
     target[:] = tgt
     found[:] = ist[:, W.I_FOUND]
     W.write_poses(fs, pose)
+    K.segment_tallies(cs, ct, W.kilo_ticks(tc[W.T_STEP], wi[W.WI_KT_NUM], wi[W.WI_KT_DEN]),
+                      segments)
 
 
 @kernel(parallel=True)
 def run_batch(wp, wi, seed, evaluation, trials, kind, cf, ct, inputs, neg, k, gates, left_fold,
-              n_nodes, init_states, use_init, found, poses, targets):
+              n_nodes, init_states, use_init, found, poses, targets, segments):
     for b in prange(trials.shape[0]):
         run_trial(wp, wi, seed, evaluation, trials[b], kind, cf, ct, inputs, neg, k, gates,
-                  left_fold, n_nodes, init_states, use_init, found[b], poses[b], targets[b])
+                  left_fold, n_nodes, init_states, use_init, found[b], poses[b], targets[b],
+                  segments[b])
 
 
 @dataclasses.dataclass
@@ -80,6 +84,17 @@ class TrialRecords:
     step_s: float
     n_steps: int
     kilo_ticks_per_step: tuple[int, int]
+    #: (S, 3) int64 per trial, summed over robots: decisions, straight kilo-ticks decided,
+    #: straight kilo-ticks executed (None where the records came from elsewhere)
+    segments: np.ndarray | None = None
+
+    @property
+    def mean_straight_kilo_ticks(self) -> float:
+        """D-bar: the mean straight duration the controllers decided in these trials."""
+        if self.segments is None:
+            raise ValueError("these records carry no segment tallies")
+        decisions = int(self.segments[:, 0].sum())
+        return float(self.segments[:, 1].sum()) / decisions if decisions else float("nan")
 
     @property
     def found(self) -> np.ndarray:
@@ -108,7 +123,9 @@ class TrialRecords:
             final_poses=np.concatenate([p.final_poses for p in parts]),
             targets=np.concatenate([p.targets for p in parts]),
             step_s=first.step_s, n_steps=first.n_steps,
-            kilo_ticks_per_step=first.kilo_ticks_per_step)
+            kilo_ticks_per_step=first.kilo_ticks_per_step,
+            segments=None if any(p.segments is None for p in parts)
+            else np.concatenate([p.segments for p in parts]))
 
 
 def _check_int(key: str, value, lo: int, hi: int) -> int:
@@ -153,16 +170,17 @@ def simulate(cfg: WorldConfig, spec, seed: int, trials: Iterable[int] | int, eva
     found = np.empty((trials.size, n_robots), np.int64)
     poses = np.empty((trials.size, n_robots, 3))
     targets = np.empty((trials.size, 2))
+    segments = np.zeros((trials.size, 3), np.int64)
     previous = numba.set_parallel_chunksize(1)  # trials differ in cost: hand them out one by one
     try:
         run_batch(wp, wi, seed, evaluation, trials, spec.kind, spec.params(), timing_vector(cfg),
                   inputs, neg, k, gates, left_fold, n_nodes, initial_states, use_init, found,
-                  poses, targets)
+                  poses, targets, segments)
     finally:
         numba.set_parallel_chunksize(previous)
     f = cfg.kilo_ticks_per_step
     return TrialRecords(trials, found, poses, targets, cfg.step_s, cfg.n_steps,
-                        (f.numerator, f.denominator))
+                        (f.numerator, f.denominator), segments)
 
 
 def simulate_chunked(cfg: WorldConfig, spec, seed: int, trials: int, evaluation: int = 0,

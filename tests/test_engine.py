@@ -85,3 +85,34 @@ def test_records_units():
 def test_bad_trial_counts(bad):
     with pytest.raises(ConfigError):
         simulate(short("paper"), LMCRWSpec(0.5, 1.5), 1, bad)
+
+
+def test_segment_tallies_give_d_bar_of_a_hand_computed_network():
+    """N = 4, every robot in state (0, 1, 1, 1). Nodes 0 and 1 (the turn bits) have no inputs and
+    keep their state, so every turn is theta = pi * (2 - 1) / 1 = pi. Nodes 2 and 3 (the straight
+    bits) are s1 AND NOT s_self, so with s1 = 1 they flip every step: the straight durations
+    decided alternate 3, 0, 3, 0, ... kilo-ticks. In the paper profile (one kilo-tick a step,
+    phases end exactly on time) decision 2j is at j(2T + 3) and decision 2j+1 at j(2T + 3) + T + 3,
+    with T the turn's kilo-ticks, and the 3-tick segment of decision 2j starts at j(2T + 3) + T."""
+    from kilobot_controllers import kernels as K
+    from kilobot_controllers.specs import timing_vector
+
+    c = np.zeros((4, 4), np.int8)
+    c[2, 1], c[2, 2] = 1, 2
+    c[3, 1], c[3, 3] = 1, 2
+    net = BooleanNetwork(c, np.zeros((4, 3), np.int8))  # AND gates
+    cfg = load_profile("paper", trial_length_s=100.0)
+    length = cfg.n_steps  # kilo-ticks (one per step)
+    turn = int(K.turn_kilo_ticks(np.pi, timing_vector(cfg)))
+    period = 2 * turn + 3
+    starts = sorted([j * period for j in range(length)] + [j * period + turn + 3 for j in range(length)])
+    decisions = sum(t < length for t in starts)
+    decided = 3 * sum(j * period < length for j in range(length))
+    executed = sum(min(3, max(0, length - (j * period + turn))) for j in range(length)
+                   if j * period < length)
+    rec = simulate(cfg, BNSpec(net), 1, 3, initial_states=np.tile([0, 1, 1, 1], (cfg.robots, 1)))
+    assert decisions > 10  # the trial holds many cycles
+    expected = [cfg.robots * decisions, cfg.robots * decided, cfg.robots * executed]
+    assert rec.segments.tolist() == [expected] * 3
+    assert rec.mean_straight_kilo_ticks == pytest.approx(decided / decisions)
+
