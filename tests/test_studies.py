@@ -7,9 +7,11 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 from kilobot_sim.cli import main
+from kilobot_sim.studies.export import frame
 from kilobot_sim.studies.runner import Local, StudyRunner, make_scale
 
 WORLD = {"trial_length_s": 120.0}
@@ -38,11 +40,30 @@ def test_every_study_stores_units_of_the_right_shape_and_the_report_has_every_fi
 
     html = Report(r).write()
     md = (tmp_path / "report" / "report.md").read_text()
-    for fig in ("fig2_lmcrw_heatmap.png", "fig3_rbn_boxplots.png", "fig4_rbn_vs_ebn.png",
-                "evolution_fitness.png", "fig5_regressions.png", "fig6_activation_raster.png"):
-        assert f"]({fig})" in md and (tmp_path / "report" / fig).stat().st_size > 1000
-    assert html.read_text().count("data:image/png;base64,") == md.count("![](")
-    assert "988" in md  # the paper's published values stand beside ours
+    figures = ("fig2_lmcrw_heatmap", "fig3_rbn_boxplots", "fig4_rbn_vs_ebn", "evolution_fitness",
+               "fig5_regressions", "fig6_activation_raster", "survival")
+    for fig in figures:
+        assert f"]({fig}.png)" in md
+        assert (tmp_path / "report" / f"{fig}.svg").read_text().lstrip().startswith("<?xml")
+    text = html.read_text()
+    assert text.count("data:image/png;base64,") == md.count("](") == len(figures)
+    # rendered by a Markdown library: tables and code spans become HTML, no Markdown is left
+    assert "<table>" in text and "<code>" in text and "`" not in text.split("</style>")[1]
+    # content a reader needs, not only files: the paper's numbers beside ours, a caption per
+    # figure naming its n, scale and the paper's counterpart, the banner, the flagged strategies
+    assert "988" in md
+    assert "65 / 33 / 2" in md  # Table I, N = 20, the paper's
+    assert "0 / 16.7 / 83.3" in md  # Table II, N = 20, the paper's
+    captions = [line for line in md.splitlines() if line.startswith("*Figure:")]
+    assert len(captions) == len(figures)
+    assert all("scale `tiny`" in c and "Paper:" in c for c in captions)
+    assert "**Below paper scale.**" in md and "S (trials per evaluation) 2 (paper 100)" in md
+    assert "statistical power" in md
+    flagged = md.split("## Flagged strategies")[1]
+    d = frame(r)
+    bad = d[d.fit_failed | d.extrapolated].strategy.unique()
+    assert len(bad) and all(f"| {s} |" in flagged for s in bad)
+    assert "p < (Bonferroni)" in md and f"| 20 | 3 | {0.05 / 3:.2g} |" in md
     csv = (tmp_path / "report" / "lmcrw_sweep.csv").read_text().splitlines()
     assert len(csv) == 1 + len(s.rho) * len(s.alpha)
 
@@ -112,8 +133,87 @@ def test_results_of_another_config_are_refused_and_kept(tmp_path, capsys):
     assert "differs in seed" in capsys.readouterr().err
     assert main(["study", "status", "--scale", "tiny", "--world", "trial_length_s=60",
                  "--results", str(tmp_path)]) == 0
-    assert "lmcrw-sweep: 6 of 6 units done, 0 left" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "lmcrw-sweep: 6 of 6 units done, 0 left" in out
+    assert "CPU-hours" in out
     assert units() == before and len(before) == 6
+
+
+def test_a_tiny_folder_never_feeds_a_quick_run(tmp_path, capsys):
+    """Scales never mix: a quick run in a tiny run's folder is refused in one line and reuses
+    nothing, and so is a changed S under the same scale name; a unit's key names its S and a
+    digest of everything that makes its numbers."""
+    world = ["--world", "trial_length_s=60", "--no-progress", "--results", str(tmp_path)]
+    assert main(["study", "lmcrw-sweep", "--scale", "tiny", *world]) == 0
+    con = sqlite3.connect(tmp_path / "results.sqlite")
+    before = con.execute("SELECT key, result FROM units ORDER BY key").fetchall()
+    assert all("/S=2/id=" in k for k, _ in before)
+    capsys.readouterr()
+    assert main(["study", "lmcrw-sweep", "--scale", "quick", *world]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "differs in scale" in err
+    assert main(["study", "lmcrw-sweep", "--scale", "tiny", "--set", "trials=3", *world]) == 2
+    assert "scale keys trials" in capsys.readouterr().err
+    assert con.execute("SELECT key, result FROM units ORDER BY key").fetchall() == before
+    # the same request with another S is another unit, never the stored one
+    from kilobot_sim.studies.runner import unit_identity
+
+    r = runner(tmp_path / "other")
+    job = r.job({"name": "lmcrw", "rho": 0.75, "alpha": 1.8}, 0, 2)
+    world_cfg = r.cfg.to_dict()
+    assert unit_identity(job, world_cfg) != unit_identity(r.job(job["controller"], 0, 3), world_cfg)
+    assert unit_identity(job, world_cfg) != unit_identity({**job, "seed": 2}, world_cfg)
+    assert unit_identity(job, world_cfg) != unit_identity(
+        job, {**world_cfg, "trial_length_s": 61.0})
+
+
+def test_results_default_to_a_folder_per_scale(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["study", "lmcrw-sweep", "--scale", "tiny", "--set", "rho=[0.75]", "--world",
+                 "trial_length_s=30", "--no-progress"]) == 0
+    assert (tmp_path / "runs" / "study-tiny" / "results.sqlite").is_file()
+    assert not (tmp_path / "runs" / "study").exists()
+
+
+def test_status_of_a_missing_folder_and_report_of_an_empty_store_fail(tmp_path, capsys):
+    missing = tmp_path / "nothing"
+    assert main(["study", "status", "--scale", "tiny", "--results", str(missing)]) == 1
+    assert "no results in" in capsys.readouterr().err and not missing.exists()
+    runner(tmp_path / "empty")  # a store with its settings and no unit
+    for cmd in ("report", "export"):
+        assert main(["study", cmd, "--scale", "tiny", "--world", "trial_length_s=120",
+                     "--results", str(tmp_path / "empty")]) == 1
+        assert "no units in" in capsys.readouterr().err
+    assert not (tmp_path / "empty" / "report").exists()
+
+
+@pytest.mark.parametrize("fmt", ["csv", "parquet"])
+def test_export_is_one_tidy_row_per_unit(tmp_path, capsys, fmt):
+    import pandas as pd
+
+    r = runner(tmp_path, rho=[0.75])
+    r.lmcrw_sweep()
+    r.rbn()
+    assert main(["study", "export", "--scale", "tiny", "--set", "rho=[0.75]", "--world",
+                 "trial_length_s=120", "--format", fmt, "--results", str(tmp_path)]) == 0
+    path = tmp_path / f"units.{fmt}"
+    assert f"export: {path}" in capsys.readouterr().out
+    df = pd.read_csv(path) if fmt == "csv" else pd.read_parquet(path)
+    units = {u["key"]: u for s in ("lmcrw-sweep", "baseline", "rbn") for u in r.store.units(s)}
+    assert len(df) == len(units) and set(df.key) == set(units)
+    for col in ("rho", "alpha", "nodes", "network_index", "evaluation", "trials", "t_f_paper_s",
+                "t_f_s", "lambda_paper_s", "k", "capped_t_f_paper_s", "capped_k", "mle_t_f_s",
+                "fraction_found", "extrapolated", "fit_failed", "delta", "d_bar_kilo_ticks"):
+        assert col in df.columns
+    row = df[df.study == "rbn"].iloc[0]
+    unit = units[row.key]
+    steps = np.array(unit["result"]["first_passage_steps"])
+    assert row.trials == steps.shape[0] == 2 and row.nodes == 20
+    assert row.fraction_found == pytest.approx((steps >= 0).mean())
+    # t_f in both units: the paper's (kilo-ticks / 32) is simulated seconds x 31/32 under argos
+    if np.isfinite(row.t_f_s):
+        assert row.t_f_paper_s == pytest.approx(row.t_f_s * 31 / 32)
+        assert row.t_f_s == pytest.approx(unit["t_f"], rel=1e-3)
 
 
 def test_headline_study_through_ros_workers(tmp_path, capsys):

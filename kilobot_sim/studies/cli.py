@@ -8,14 +8,19 @@ from pathlib import Path
 
 from kilobot_sim.config import ConfigError
 
-CHOICES = ("lmcrw-sweep", "rbn", "evolve", "behaviour", "report", "all", "headline", "status")
+CHOICES = ("lmcrw-sweep", "rbn", "evolve", "behaviour", "report", "all", "headline", "status",
+           "export", "reproduction")
 
 
 def add_study_parser(sub):
     st = sub.add_parser("study", help="run one of the paper's studies (resumable)")
     st.add_argument("study", help="one of: " + ", ".join(CHOICES))
-    st.add_argument("--scale", default="quick", help="quick, paper or tiny")
-    st.add_argument("--results", default="runs/study", help="results folder (SQLite store inside)")
+    st.add_argument("--scale", default=None,
+                    help="quick (the default), paper, tiny, or reference (the default of "
+                         "`reproduction`: the docs/reproduction run)")
+    st.add_argument("--results", default=None,
+                    help="results folder (SQLite store inside); default runs/study-<scale>, "
+                         "docs/reproduction for `reproduction`")
     st.add_argument("--profile", default="argos", help="world profile (default argos, to set "
                                                         "results beside the paper's)")
     st.add_argument("--seed", type=int, default=1)
@@ -25,41 +30,95 @@ def add_study_parser(sub):
                     help="override a profile key, e.g. --world trial_length_s=600")
     st.add_argument("--workers", type=int, default=0,
                     help="run units on this many ROS simulator workers (0: in this process)")
+    st.add_argument("--baseline", default=None, metavar="RHO,ALPHA",
+                    help="the LMCRW baseline (default the paper's 0.75,1.8)")
+    st.add_argument("--format", default="csv", help="export: csv or parquet")
+    st.add_argument("--out", default=None, help="export: the file to write "
+                                                "(default <results>/units.<format>)")
     st.add_argument("--no-progress", action="store_true")
+
+
+def _baseline(text):
+    if text is None:
+        return None
+    try:
+        rho, alpha = (float(x) for x in text.split(","))
+    except ValueError:
+        raise ConfigError("baseline", text, "RHO,ALPHA, e.g. 0.75,1.8") from None
+    if not (0 <= rho < 1 and 0 < alpha <= 2):
+        raise ConfigError("baseline", text, "0 <= rho < 1 and 0 < alpha <= 2")
+    return rho, alpha
 
 
 def run_study(args) -> int:
     from kilobot_sim.config import parse_overrides
-    from kilobot_sim.studies.runner import StudyRunner, make_scale
+    from kilobot_sim.studies.runner import StudyRunner, default_results, make_scale
 
     if args.study not in CHOICES:
         raise ConfigError("study", args.study, "one of " + ", ".join(CHOICES))
-    scale = make_scale(args.scale, parse_overrides(args.set))
+    scale_name = args.scale or ("reference" if args.study == "reproduction" else "quick")
+    scale = make_scale(scale_name, parse_overrides(args.set))
     world = parse_overrides(args.world)
+    baseline = _baseline(args.baseline)
     if args.workers < 0 or args.workers > 64:
         raise ConfigError("workers", args.workers, "an integer from 0 to 64")
+    if args.format not in ("csv", "parquet"):
+        raise ConfigError("format", args.format, "csv or parquet")
+    results = Path(args.results) if args.results else (
+        Path("docs/reproduction") if args.study == "reproduction" else default_results(scale_name))
     if args.study == "headline":
         import dataclasses
 
         scale = dataclasses.replace(scale, sizes=(20,))
+    if args.study in ("status", "report", "export") and not (results / "results.sqlite").is_file():
+        print(f"no results in {results} (run a study there first, or name the folder with "
+              "--results)", file=sys.stderr)
+        return 1
+
+    def make(backend, progress, readonly=False):
+        return StudyRunner(results, scale, scale_name, args.profile, args.seed, backend, progress,
+                           world, baseline, readonly=readonly)
+
     if args.study == "status":
-        runner = StudyRunner(Path(args.results), scale, args.scale, args.profile, args.seed,
-                             backend=None, progress=False, overrides=world)
+        runner = make(None, False, readonly=True)
+        if runner.differs:
+            print(f"{results} holds another study (it differs in {', '.join(runner.differs)}): "
+                  f"none of its units count at scale {scale_name}; the rate below is measured on "
+                  "them")
         for name, s in runner.status().items():
             left = f", {s['of'] - s['done']} left" if "of" in s else ""
             print(f"{name}: {s['done']}{' of ' + str(s['of']) if 'of' in s else ''} units done{left}")
+        est = runner.estimate(max(args.workers, 1))
+        if est is None:
+            print("time left: no unit has run here yet, so no rate to estimate from")
+        else:
+            print(f"time left at scale {scale_name}: about {est['cpu_hours']:.1f} CPU-hours, "
+                  f"{est['wall_hours']:.1f} h wall on {max(args.workers, 1)} worker(s) like the "
+                  f"ones measured ({est['rate_robot_steps_per_cpu_s']:.3g} robot-steps per "
+                  f"CPU-second over this store's units)")
         return 0
+    if args.study in ("report", "export"):
+        from kilobot_sim.studies.runner import Local
+
+        runner = make(Local(), False)
+        if not any(v["done"] for v in runner.status().values()):
+            print(f"no units in {results}: nothing to {args.study}", file=sys.stderr)
+            return 1
+        if args.study == "export":
+            from kilobot_sim.studies.export import export
+
+            path = export(runner, args.format, Path(args.out) if args.out else None)
+            print(f"export: {path}")
+            return 0
     t0 = time.perf_counter()
     if args.workers:
         with ros_workers(args.workers, args.profile) as backend:
-            runner = StudyRunner(Path(args.results), scale, args.scale, args.profile, args.seed,
-                                 backend, not args.no_progress, world)
+            runner = make(backend, not args.no_progress)
             path = _run(runner, args.study)
     else:
         from kilobot_sim.studies.runner import Local
 
-        runner = StudyRunner(Path(args.results), scale, args.scale, args.profile, args.seed,
-                             Local(), not args.no_progress, world)
+        runner = make(Local(), not args.no_progress)
         path = _run(runner, args.study)
     print(f"{args.study} done in {time.perf_counter() - t0:.0f} s; units: "
           f"{json.dumps(runner.store.counts())}")
@@ -74,11 +133,17 @@ def _run(runner, study):
     steps = {"lmcrw-sweep": ["lmcrw_sweep"], "rbn": ["rbn"], "evolve": ["evolve"],
              "behaviour": ["behaviour"], "report": [],
              "all": ["lmcrw_sweep", "rbn", "evolve", "behaviour"],
-             "headline": ["baseline_units", "rbn", "evolve", "behaviour"]}[study]
+             "headline": ["baseline_units", "rbn", "evolve", "behaviour"],
+             "reproduction": ["lmcrw_sweep", "rbn", "behaviour"]}[study]
     for step in steps:
         getattr(runner, step)()
-    if study in ("report", "all", "headline"):
-        return Report(runner).write()
+    if study in ("report", "all", "headline", "reproduction"):
+        path = Report(runner).write()
+        if study == "reproduction":
+            from kilobot_sim.studies.export import export
+
+            export(runner, "csv", runner.results / "report" / "units.csv")
+        return path
     return None
 
 

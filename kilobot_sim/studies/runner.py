@@ -11,6 +11,7 @@ behaviour (Fig. 5 regressions, Fig. 6 rasters); `report` assembles what has been
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import math
 import time
@@ -51,18 +52,69 @@ SCALES = {
     "quick": Scale(evaluations=5, trials=20, rho=(0.0, 0.45, 0.75, 0.9), alpha=(1.4, 1.8, 2.0),
                    sizes=(20, 24), networks=8, ga_runs=1, generations=5, population=20,
                    ga_trials=4, post_trials=20, chaos_samples=50, chaos_steps=2000),
+    # docs/reproduction: what fits about two hours on two cores (the sweep at paper scale, and
+    # RBNs at N = 20 and 30 with 20 networks each)
+    "reference": Scale(evaluations=20, trials=100, sizes=(20, 30), networks=20, ga_runs=1,
+                       generations=1),
     # for tests
     "tiny": Scale(evaluations=3, trials=2, rho=(0.45, 0.75), alpha=(1.8,), sizes=(20,), networks=2,
                   ga_runs=1, generations=2, population=4, ga_trials=2, post_trials=2,
                   chaos_samples=5, chaos_steps=200),
 }
 
+#: the scale keys that change a unit's numbers (the others only say how many units there are);
+#: a results folder is made for one set of them
+SCALE_NUMBERS = ("trials", "post_trials", "generations", "population", "ga_trials",
+                 "chaos_samples", "chaos_steps")
+
 #: the paper's published values to set results beside (MODEL.md), in the paper's "s"
 PAPER = {
     "lmcrw_best": (0.75, 1.8), "lmcrw_t_f": 988.0, "lmcrw_sd": 31.25,
     "rbn_mean": {20: 1300.0, 30: 2016.0}, "rbn_sd": {20: 492.0, 30: 209.0},
     "ebn_best_n": 20, "ebn_t_f": 913.0, "ebn_sd": 28.06,
+    # Table I (RBNs) and Table II (EBNs): worse / similar / better %, per N
+    "table1": {18: (87, 12, 1), 20: (65, 33, 2), 22: (91, 8, 1), 24: (98, 2, 0), 26: (100, 0, 0),
+               28: (100, 0, 0), 30: (100, 0, 0)},
+    "table2": {18: (0, 50, 50), 20: (0, 16.7, 83.3), 22: (33.3, 33.3, 33.3), 24: (33.3, 16.7, 50.0),
+               26: (33.3, 33.3, 33.3), 28: (100, 0, 0), 30: (100, 0, 0)},
+    "table1_threshold": 0.0005, "table2_threshold": 0.0083,
 }
+
+
+def default_results(scale_name: str) -> Path:
+    """Each scale its own folder by default, so scales never share a store."""
+    return Path("runs") / f"study-{scale_name}"
+
+
+def unit_identity(job: dict, world: dict) -> str:
+    """A digest of everything that changes a unit's numbers: the controller, seed, evaluation,
+    trial indices (so S), fixed initial states, profile and world config."""
+    # the overrides are in the world config, spelt one way (120 and 120.0 are one config)
+    job = {k: v for k, v in job.items() if k != "overrides"}
+    text = json.dumps({"job": job, "world": world}, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def records_of(result: dict, cfg):
+    """A unit's stored first passage steps as TrialRecords (no poses)."""
+    from kilobot_sim.engine import TrialRecords
+
+    steps = np.asarray(result["first_passage_steps"], np.int64)
+    f = cfg.kilo_ticks_per_step
+    seg = result.get("segments")
+    return TrialRecords(np.arange(steps.shape[0]), steps, np.zeros(steps.shape + (3,)),
+                        np.zeros((steps.shape[0], 2)), float(result["step_s"]),
+                        int(result["n_steps"]), (f.numerator, f.denominator),
+                        None if seg is None else np.asarray(seg, np.int64))
+
+
+def unit_fits(result: dict, cfg) -> dict:
+    """Every fit of a unit in the paper's unit (kilo-ticks / 32), recomputed from its stored first
+    passage steps, whoever ran it: ours (least squares on the KM CDF), the censored MLE and the
+    authors' capped fit, with the fraction found and the extrapolation flag."""
+    from kilobot_sim.survival import fit_records
+
+    return fit_records(records_of(result, cfg), unit="paper_s", mle=True).summary(json_safe=True)
 
 
 def make_scale(name: str, overrides: dict) -> Scale:
@@ -109,8 +161,11 @@ def _run_job_locally(job: dict) -> dict:
     t0 = time.perf_counter()
     rec = simulate(cfg, spec, job["seed"], np.asarray(job["trial_indices"]), job["evaluation"],
                    None if job.get("initial_states") is None else np.asarray(job["initial_states"]))
+    import numba
+
     return {"ok": True, "first_passage_steps": rec.first_passage_steps.tolist(),
-            "step_s": rec.step_s, "n_steps": rec.n_steps,
+            "step_s": rec.step_s, "n_steps": rec.n_steps, "segments": rec.segments.tolist(),
+            "threads": numba.get_num_threads(),
             "fit": fit_records(rec, mle=False).summary(json_safe=True),
             "engine_s": time.perf_counter() - t0}
 
@@ -146,23 +201,38 @@ class OverRos:
 # ---- the runner ---------------------------------------------------------------------------------
 class StudyRunner:
     def __init__(self, results: Path, scale: Scale, scale_name: str, profile: str, seed: int,
-                 backend, progress: bool = True, overrides: dict | None = None):
+                 backend, progress: bool = True, overrides: dict | None = None,
+                 baseline: tuple[float, float] | None = None, readonly: bool = False):
         self.results = Path(results)
         self.scale, self.scale_name, self.profile, self.seed = scale, scale_name, profile, seed
         self.overrides = overrides or {}
         self.cfg = load_profile(profile, **self.overrides)
         self.backend = backend
         self.progress = progress
+        self.baseline_choice = tuple(baseline) if baseline is not None else PAPER["lmcrw_best"]
         self.store = ResultsStore(self.results / "results.sqlite")
         settings = {"profile": profile, "seed": seed, "overrides": self.overrides,
-                    "config": self.cfg.to_dict()}
-        if not self.store.claim("settings", settings):
-            old = self.store.meta("settings")
-            differs = [k for k in settings if old.get(k) != settings[k]]
+                    "config": self.cfg.to_dict(), "scale": scale_name,
+                    "scale_numbers": {k: getattr(scale, k) for k in SCALE_NUMBERS}}
+        settings = json.loads(json.dumps(settings))  # as stored (tuples become lists)
+        self.version = code_version()
+        self.differs: list[str] = []
+        old = self.store.meta("settings")
+        if readonly and old is None:
+            self.differs = ["everything (it holds no settings)"]
+        elif (old != settings) if readonly else not self.store.claim(
+                "settings", settings):
+            differs = [k for k in settings if k != "scale_numbers" and old.get(k) != settings[k]]
+            if old.get("scale_numbers") != settings["scale_numbers"]:
+                changed = [k for k in SCALE_NUMBERS
+                           if (old.get("scale_numbers") or {}).get(k) != getattr(scale, k)]
+                differs.append("scale keys " + "/".join(changed))
+            self.differs = differs
+            if readonly:
+                return
             raise ConfigError("results", str(self.results),
                               "a new folder or one made with these same settings (it differs in "
                               + ", ".join(differs) + ")")
-        self.version = code_version()
 
     def job(self, controller: dict, evaluation: int, trials, initial_states=None,
             seed: int | None = None) -> dict:
@@ -176,7 +246,9 @@ class StudyRunner:
         """units: (key, strategy, evaluation, job). Runs and stores those not done yet."""
         from tqdm import tqdm
 
-        units = [(f"{study}/{key}", strategy, e, job) for key, strategy, e, job in units]
+        world = self.cfg.to_dict()
+        units = [(f"{study}/{key}/S={len(job['trial_indices'])}/id={unit_identity(job, world)}",
+                  strategy, e, job) for key, strategy, e, job in units]
         done = self.store.done_keys(study)
         todo = [u for u in units if u[0] not in done]
         if not todo:
@@ -187,8 +259,10 @@ class StudyRunner:
 
         def store(i, result):
             key, strategy, evaluation, job = todo[i]
-            config = {**job, "world": self.cfg.to_dict(), "scale": self.scale_name,
+            config = {**job, "world": world, "scale": self.scale_name,
                       "scale_values": dataclasses.asdict(self.scale)}
+            if result.get("first_passage_steps") is not None:
+                result = {**result, "fits_paper_s": unit_fits(result, self.cfg)}
             self.store.put(key, study, strategy, evaluation, job["seed"], result.get("fit", {}),
                            result, config, self.version)
             bar.update(1)
@@ -215,16 +289,13 @@ class StudyRunner:
         self.run_units("lmcrw-sweep", units)
 
     def baseline(self) -> tuple[float, float]:
-        """The best (rho, alpha) of the sweep if it ran, else the paper's."""
-        rows = self.store.units("lmcrw-sweep")
-        if not rows:
-            return PAPER["lmcrw_best"]
-        means = {}
-        for r in rows:
-            means.setdefault(r["strategy"], []).append(r["t_f"] if r["t_f"] is not None else math.inf)
-        best = min(means, key=lambda k: np.mean(means[k]))
-        rho, alpha = best[len("lmcrw("):-1].split(",")
-        return float(rho), float(alpha)
+        """The baseline (rho, alpha): the paper's LMCRW(0.75, 1.8) unless the user named one. The
+        sweep's best never replaces it silently (the report says whether it is a tie)."""
+        return tuple(float(x) for x in self.baseline_choice)
+
+    def baseline_strategy(self) -> str:
+        rho, alpha = self.baseline()
+        return f"lmcrw({rho},{alpha})"
 
     def baseline_units(self) -> None:
         rho, alpha = self.baseline()
@@ -283,20 +354,38 @@ class StudyRunner:
                 self.run_units("evolve", units)
 
     def behaviour(self) -> None:
-        """Delta and D-bar of every RBN and EBN that has been evaluated."""
+        """Delta (chaos runs) and D-bar (exploration trials) of every RBN and EBN evaluated.
+
+        D-bar is the mean straight duration the robots' networks decided during the network's
+        stored exploration trials (the engine's segment tallies). Units from workers that do not
+        report the tallies are re-run here for evaluation 0 (the same seed gives the same trials)."""
         from kilobot_controllers.boolean_network import chaos_measure
 
         s = self.scale
         done = self.store.done_keys("behaviour")
-        for name, net in self._networks():
+        for name, net, study, strategy in self._networks():
             key = f"behaviour/{name}"
             if key in done:
                 continue
             m = chaos_measure(net, seed=self.seed, samples=s.chaos_samples, steps=s.chaos_steps)
-            result = {"delta": m.delta, "mean_straight_kilo_ticks": m.mean_straight_kilo_ticks,
-                      "nodes": net.n_nodes}
+            decisions, decided = self._exploration_tallies(study, strategy)
+            result = {"delta": m.delta, "nodes": net.n_nodes,
+                      "mean_straight_kilo_ticks": decided / decisions if decisions else None,
+                      "decisions": decisions,
+                      "chaos_mean_straight_kilo_ticks": m.mean_straight_kilo_ticks}
             self.store.put(key, "behaviour", name, 0, self.seed, {}, result,
                            {"samples": s.chaos_samples, "steps": s.chaos_steps}, self.version)
+
+    def _exploration_tallies(self, study: str, strategy: str) -> tuple[int, int]:
+        units = self.store.units(study, strategy)
+        segs = [np.asarray(u["result"]["segments"]) for u in units if u["result"].get("segments")]
+        if not segs and units:
+            job = json.loads(self.store.config(units[0]["key"]))
+            segs = [np.asarray(_run_job_locally(job)["segments"])]
+        if not segs:
+            return 0, 0
+        total = np.concatenate(segs).sum(axis=0)
+        return int(total[0]), int(total[1])
 
     def _networks(self):
         from kilobot_controllers.boolean_network import BooleanNetwork
@@ -307,7 +396,7 @@ class StudyRunner:
             key = f"rbn/N={n}/m={m}"
             if key not in seen:
                 seen.add(key)
-                yield key, BooleanNetwork.random(n, network_seed(self.seed, n, m))
+                yield key, BooleanNetwork.random(n, network_seed(self.seed, n, m)), "rbn", u["strategy"]
         for u in self.store.units("evolve"):
             key = "ebn/" + u["strategy"][4:-1].replace(",", "/")
             if key not in seen:
@@ -316,20 +405,54 @@ class StudyRunner:
                 n, run = (int(x.split("=")[1]) for x in u["strategy"][4:-1].split(","))
                 lines = (ck / f"N{n}_run{run}.jsonl").read_text().splitlines()
                 genome = json.loads(lines[-1])["best_genome"]
-                yield key, BooleanNetwork.from_genome(np.array(genome))
+                yield key, BooleanNetwork.from_genome(np.array(genome)), "evolve", u["strategy"]
 
-    def status(self) -> dict:
+    def expected_units(self) -> dict[str, int]:
         s = self.scale
-        expected = {
+        return {
             "lmcrw-sweep": len(s.rho) * len(s.alpha) * s.evaluations,
             "baseline": s.evaluations,
             "rbn": len(s.sizes) * s.networks * s.evaluations,
             "evolve": len(s.sizes) * s.ga_runs * s.evaluations,
         }
-        counts = self.store.counts()
-        return {k: {"done": counts.get(k, 0), "of": v} for k, v in expected.items()} | {
+
+    def status(self) -> dict:
+        counts = {} if self.differs else self.store.counts()
+        return {k: {"done": counts.get(k, 0), "of": v} for k, v in self.expected_units().items()} | {
             "behaviour": {"done": counts.get("behaviour", 0)}}
 
+    def estimate(self, workers: int = 1) -> dict | None:
+        """The work left, in CPU-hours and wall hours, at the rate measured on this store's units
+        (robot-steps per engine second and per CPU second); None before any unit has run here."""
+        rows = self.store.db.execute("SELECT result FROM units WHERE study != 'behaviour'")
+        work = wall = cpu = 0.0
+        for (text,) in rows:
+            r = json.loads(text)
+            if "engine_s" not in r or not r.get("first_passage_steps"):
+                continue
+            w = len(r["first_passage_steps"]) * len(r["first_passage_steps"][0]) * r["n_steps"]
+            work += w
+            wall += r["engine_s"]
+            cpu += r["engine_s"] * r.get("threads", 1)
+        if work == 0 or wall <= 0:
+            return None
+        s, robots, steps = self.scale, self.cfg.robots, self.cfg.n_steps
+        counts = {} if self.differs else self.store.counts()
+        left_units = {k: max(v - counts.get(k, 0), 0) for k, v in self.expected_units().items()}
+        per_unit = {"lmcrw-sweep": s.trials, "baseline": s.trials, "rbn": s.trials,
+                    "evolve": s.post_trials}
+        trials = sum(left_units[k] * per_unit[k] for k in left_units)
+        # evolution: every generation of every run not finished yet
+        for n in s.sizes:
+            for run in range(s.ga_runs):
+                path = self.results / "evolve" / f"N{n}_run{run}.jsonl"
+                done = (max(len(path.read_text().splitlines()) - 1, 0)
+                        if path.is_file() and not self.differs else 0)
+                trials += max(s.generations - done, 0) * s.population * s.ga_trials
+        left = trials * robots * steps
+        return {"robot_steps_left": left, "cpu_hours": left / (work / cpu) / 3600,
+                "wall_hours": left / (work / wall) / 3600 / max(workers, 1),
+                "rate_robot_steps_per_cpu_s": work / cpu, "measured_on_units": counts}
 
 def _parse_strategy(strategy: str) -> tuple[int, int]:
     inner = strategy[strategy.index("(") + 1:-1]

@@ -48,10 +48,12 @@ class ResultsStore:
         return None if row is None else json.loads(row[0])
 
     def claim(self, key: str, value) -> bool:
-        """Record value under key if absent; True if what is recorded equals value."""
+        """Record value under key if absent; True if what is recorded equals value (as JSON
+        values: 120 and 120.0 are equal)."""
         text = json.dumps(value, sort_keys=True)
         self.db.execute("INSERT OR IGNORE INTO meta VALUES (?, ?)", (key, text))
-        return self.db.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()[0] == text
+        stored = self.db.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()[0]
+        return json.loads(stored) == json.loads(text)
 
     # ---- units ---------------------------------------------------------------------------------
     def done_keys(self, study: str | None = None) -> set[str]:
@@ -82,6 +84,14 @@ class ResultsStore:
             d["result"] = json.loads(d["result"])
             out.append(d)
         return out
+
+    def config(self, key: str) -> str:
+        """A unit's stored request (JSON text)."""
+        return self.db.execute("SELECT config FROM units WHERE key = ?", (key,)).fetchone()[0]
+
+    def set_result(self, key: str, result: dict) -> None:
+        """Replace a unit's result (to add what is derived from it, e.g. fits of old units)."""
+        self.db.execute("UPDATE units SET result = ? WHERE key = ?", (json.dumps(result), key))
 
     def counts(self) -> dict[str, int]:
         return dict(self.db.execute("SELECT study, COUNT(*) FROM units GROUP BY study").fetchall())

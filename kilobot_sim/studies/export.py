@@ -1,0 +1,114 @@
+"""The store as one tidy table: a row per unit (one evaluation of one strategy), parameters as
+columns, units in the column names. `kilobot-swarm study export` writes it as CSV or Parquet, and
+the report builds every table and figure from it.
+
+Times are in the paper's unit, kilo-ticks / 32 (`_paper_s`), and in simulated seconds (`_s`).
+Every fit is recomputed from the unit's stored first passage steps (and kept with the unit), so a
+unit reads the same whichever worker ran it: ours (least squares on the Kaplan-Meier CDF), the
+censored MLE, and the authors' capped fit (lambda <= 75 000 kilo-ticks).
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+STUDIES = ("baseline", "lmcrw-sweep", "rbn", "evolve")
+
+
+def parse_strategy(strategy: str) -> dict:
+    """lmcrw(0.75,1.8) / rbn(N=20,m=3) / ebn(N=20,run=0) as columns."""
+    inner = strategy[strategy.index("(") + 1:-1]
+    if strategy.startswith("lmcrw("):
+        rho, alpha = (float(x) for x in inner.split(","))
+        return {"controller": "lmcrw", "rho": rho, "alpha": alpha}
+    parts = dict(p.split("=") for p in inner.split(","))
+    out = {"controller": strategy[:strategy.index("(")], "nodes": int(parts["N"])}
+    if "m" in parts:
+        out["network_index"] = int(parts["m"])
+    if "run" in parts:
+        out["run"] = int(parts["run"])
+    return out
+
+
+def behaviour_name(strategy: str) -> str:
+    p = parse_strategy(strategy)
+    if p["controller"] == "rbn":
+        return f"rbn/N={p['nodes']}/m={p['network_index']}"
+    return f"ebn/N={p['nodes']}/run={p['run']}"
+
+
+def unit_fits(runner, unit: dict) -> dict:
+    """The unit's fits in the paper's unit; computed and stored once for units that lack them."""
+    from kilobot_sim.studies.runner import unit_fits as compute
+
+    result = unit["result"]
+    if "fits_paper_s" not in result:
+        result = {**result, "fits_paper_s": compute(result, runner.cfg)}
+        runner.store.set_result(unit["key"], result)
+        unit["result"] = result
+    return result["fits_paper_s"]
+
+
+def _num(v):
+    return math.nan if v is None else float(v)
+
+
+def rows(runner) -> list[dict]:
+    to_s = 32.0 / runner.cfg.kilo_ticks_per_s  # paper "s" -> simulated seconds
+    behaviour = {u["strategy"]: u["result"] for u in runner.store.units("behaviour")}
+    out = []
+    for study in STUDIES:
+        for u in runner.store.units(study):
+            f = unit_fits(runner, u)
+            res = u["result"]
+            steps = res.get("first_passage_steps") or [[]]
+            row = {"study": study, "strategy": u["strategy"], "controller": None, "rho": math.nan,
+                   "alpha": math.nan, "nodes": math.nan, "network_index": math.nan,
+                   "run": math.nan, **parse_strategy(u["strategy"]),
+                   "evaluation": u["evaluation"], "trials": len(steps), "robots": len(steps[0])}
+            for name, key in (("t_f", "t_f"), ("lambda", "lambda"), ("capped_t_f", "capped_t_f"),
+                              ("capped_lambda", "capped_lambda"), ("mle_t_f", "mle_t_f"),
+                              ("mle_lambda", "mle_lambda")):
+                value = _num(f.get(key))
+                if f.get(key) is None and key.endswith("t_f") and f.get("n_found") == 0:
+                    value = math.inf
+                row[f"{name}_paper_s"] = value
+                row[f"{name}_s"] = value * to_s
+            row["k"], row["capped_k"], row["mle_k"] = (_num(f.get("k")), _num(f.get("capped_k")),
+                                                       _num(f.get("mle_k")))
+            row["fraction_found"] = _num(f.get("fraction_found"))
+            row["extrapolated"] = bool(f.get("extrapolated"))
+            row["fit_failed"] = not math.isfinite(row["t_f_paper_s"])
+            row["horizon_paper_s"] = _num(f.get("horizon"))
+            seg = res.get("segments")
+            row["decisions"] = sum(s[0] for s in seg) if seg else math.nan
+            row["d_bar_unit_kilo_ticks"] = (sum(s[1] for s in seg) / row["decisions"]
+                                            if seg and row["decisions"] else math.nan)
+            b = behaviour.get(behaviour_name(u["strategy"])) if study in ("rbn", "evolve") else None
+            row["delta"] = _num(b["delta"]) if b else math.nan
+            row["d_bar_kilo_ticks"] = _num(b.get("mean_straight_kilo_ticks")) if b else math.nan
+            row.update({"scale": runner.scale_name, "profile": runner.profile,
+                        "seed": u["seed"], "key": u["key"]})
+            out.append(row)
+    return out
+
+
+def frame(runner):
+    import pandas as pd
+
+    return pd.DataFrame(rows(runner))
+
+
+def export(runner, fmt: str = "csv", path: Path | None = None) -> Path:
+    path = Path(path) if path else runner.results / f"units.{fmt}"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    df = frame(runner)
+    tmp = path.with_name(path.name + ".tmp")
+    if fmt == "csv":
+        df.to_csv(tmp, index=False)
+    elif fmt == "parquet":
+        df.to_parquet(tmp, index=False)
+    else:
+        raise ValueError(f"expected format csv or parquet, got {fmt!r}")
+    tmp.replace(path)
+    return path
