@@ -74,6 +74,9 @@ def build_parser() -> argparse.ArgumentParser:
     nw.add_argument("--fold", choices=("pairwise", "left"), default="pairwise")
     nw.add_argument("--out", required=True)
 
+    from kilobot_sim.trajectories import add_parser as add_trajectories_parser
+
+    add_trajectories_parser(sub, _int, _float)
     from kilobot_sim.nodes.launcher import add_launch_parser
 
     add_launch_parser(sub, _Parser)
@@ -230,8 +233,14 @@ def cmd_study(args) -> int:
     return run_study(args)
 
 
+def cmd_trajectories(args) -> int:
+    from kilobot_sim.trajectories import run
+
+    return run(args)
+
+
 COMMANDS = {"evaluate": cmd_evaluate, "chaos": cmd_chaos, "network": cmd_network,
-            "launch": cmd_launch, "study": cmd_study}
+            "launch": cmd_launch, "study": cmd_study, "trajectories": cmd_trajectories}
 
 
 def main(argv=None) -> int:

@@ -1,0 +1,249 @@
+"""Trajectories: one trial drawn, a coverage heatmap over many, and an animation.
+
+Poses are recorded every k steps from the engine's own step kernel (`world.advance`, called for k
+steps at a time, with the controller arrays built as `engine.run_trial` builds them), so trial k
+of a seed is the same trial that `evaluate` and every study simulate: the same first passage
+times and the same final poses.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+
+from kilobot_sim import world as W
+from kilobot_sim.config import ConfigError, WorldConfig
+
+
+@dataclasses.dataclass
+class Trajectory:
+    """Poses of one trial every `every` steps: poses[i] is after step i * every (the last one is
+    after the final step)."""
+
+    steps: np.ndarray  # (F,) step index of each frame
+    poses: np.ndarray  # (F, R, 3) reference point x, y (m) and heading (rad)
+    target: np.ndarray  # (2,)
+    first_passage_steps: np.ndarray  # (R,) -1 = not found
+    step_s: float
+
+    def found_poses(self) -> np.ndarray:
+        """(R, 2) where each robot was at the first frame at or after its first passage (nan if
+        it never found the target)."""
+        out = np.full((self.poses.shape[1], 2), np.nan)
+        for r, s in enumerate(self.first_passage_steps):
+            if s >= 0:
+                i = min(int(np.searchsorted(self.steps, s)), len(self.steps) - 1)
+                out[r] = self.poses[i, r, :2]
+        return out
+
+
+def record(cfg: WorldConfig, spec, seed: int, trial: int, evaluation: int = 0, every: int = 10,
+           initial_states: np.ndarray | None = None) -> Trajectory:
+    """Run one trial with the engine's kernel, keeping the poses every `every` steps."""
+    from kilobot_controllers import kernels as K
+    from kilobot_controllers.specs import timing_vector
+    from kilobot_sim.rng import STREAM_CONTROLLER, STREAM_WORLD, WORLD, stream_seed
+
+    if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
+        raise ConfigError("every", every, "an integer number of steps >= 1")
+    n = cfg.robots
+    wp, wi = W.pack_world(cfg)
+    rng, tgt, fs, ist, pairs, tc = W.new_trial_arrays(n)
+    rng[0] = stream_seed(seed, evaluation, trial, WORLD, STREAM_WORLD)
+    W.init_trial(wp, wi, rng, tgt, fs, ist, tc)
+    # the controller arrays, as engine.run_trial builds them
+    cs = np.zeros((n, K.CS_SIZE), np.int64)
+    crng = np.empty(n, np.uint64)
+    n_nodes = spec.n_nodes
+    nn = max(n_nodes, 1)
+    bn_state = np.zeros((n, nn), np.uint8)
+    for r in range(n):
+        crng[r] = stream_seed(seed, evaluation, trial, r, STREAM_CONTROLLER)
+        if n_nodes > 0:
+            if initial_states is not None:
+                bn_state[r, :] = np.asarray(initial_states, np.uint8)[r, :]
+            else:
+                K.bn_init_state(bn_state[r], seed, evaluation, trial, r)
+    bn_next = np.zeros(nn, np.uint8)
+    scratch = np.zeros(2 * nn, np.uint8)
+    inputs, neg, k, gates, left_fold = spec.network_arrays()
+    cf, ct = spec.params(), timing_vector(cfg)
+    frames, steps = [W.poses_of(fs)], [0]
+    while tc[W.T_STEP] < cfg.n_steps:
+        W.advance(wp, wi, rng, tgt, fs, ist, pairs, tc, every, False, spec.kind, cf, ct, cs, crng,
+                  bn_state, bn_next, inputs, neg, k, gates, left_fold, scratch)
+        frames.append(W.poses_of(fs))
+        steps.append(int(tc[W.T_STEP]))
+    return Trajectory(np.array(steps), np.array(frames), tgt.copy(), ist[:, W.I_FOUND].copy(),
+                      cfg.step_s)
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _arena(ax, cfg: WorldConfig, target):
+    plt = _plt()
+    ax.add_patch(plt.Circle((0, 0), cfg.arena_radius_m, fill=False, color="k", lw=1.2))
+    ax.add_patch(plt.Circle(tuple(target), cfg.detection_range_m, color="tab:red", alpha=0.15,
+                            label=f"detection range {100 * cfg.detection_range_m:.0f} cm"))
+    if cfg.target_is_obstacle:
+        ax.add_patch(plt.Circle(tuple(target), cfg.target_obstacle_radius_m, color="tab:red",
+                                alpha=0.5))
+    ax.plot(*target, marker="*", color="tab:red", ms=12, ls="", label="target")
+    r = cfg.arena_radius_m * 1.04
+    ax.set_xlim(-r, r)
+    ax.set_ylim(-r, r)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+
+
+def draw_trial(cfg: WorldConfig, traj: Trajectory, title: str, path: Path) -> list[Path]:
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.4, 6))
+    _arena(ax, cfg, traj.target)
+    for r in range(traj.poses.shape[1]):
+        ax.plot(traj.poses[:, r, 0], traj.poses[:, r, 1], lw=0.5, color=f"C{r % 10}", alpha=0.6)
+    ax.plot(traj.poses[0, :, 0], traj.poses[0, :, 1], "o", ms=4, mfc="white", mec="k",
+            label="start")
+    found = traj.found_poses()
+    ax.plot(found[:, 0], found[:, 1], "X", ms=8, color="k",
+            label=f"found the target ({int(np.isfinite(found[:, 0]).sum())} of "
+                  f"{traj.poses.shape[1]})")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1))
+    ax.set_title(title, fontsize=9)
+    return _save(fig, path)
+
+
+def coverage(cfg: WorldConfig, trajs: list[Trajectory], title: str, path: Path,
+             bins: int = 60) -> list[Path]:
+    """Occupancy: the fraction of recorded robot poses in each cell, over all trials."""
+    plt = _plt()
+    xy = np.concatenate([t.poses[1:, :, :2].reshape(-1, 2) for t in trajs])
+    r = cfg.arena_radius_m
+    h, xe, ye = np.histogram2d(xy[:, 0], xy[:, 1], bins=bins, range=[[-r, r], [-r, r]])
+    h = h / max(h.sum(), 1)
+    cx, cy = np.meshgrid(0.5 * (xe[1:] + xe[:-1]), 0.5 * (ye[1:] + ye[:-1]), indexing="ij")
+    h[cx ** 2 + cy ** 2 > r ** 2] = np.nan
+    fig, ax = plt.subplots(figsize=(6.4, 5.6))
+    im = ax.imshow(h.T, origin="lower", extent=[-r, r, -r, r], cmap="magma_r")
+    ax.add_patch(plt.Circle((0, 0), r, fill=False, color="k", lw=1.2))
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    fig.colorbar(im, label="fraction of robot-time in the cell")
+    ax.set_title(title, fontsize=9)
+    return _save(fig, path)
+
+
+def animate(cfg: WorldConfig, traj: Trajectory, title: str, path: Path, fps: int = 20,
+            max_frames: int = 300, tail: int = 30) -> Path:
+    """A GIF (matplotlib's PillowWriter): robots as dots with a short trail."""
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    plt = _plt()
+    stride = max(1, math.ceil(len(traj.steps) / max_frames))
+    idx = np.arange(0, len(traj.steps), stride)
+    fig, ax = plt.subplots(figsize=(5, 5))
+    _arena(ax, cfg, traj.target)
+    n = traj.poses.shape[1]
+    trails = [ax.plot([], [], lw=0.8, color=f"C{r % 10}")[0] for r in range(n)]
+    dots = ax.scatter(traj.poses[0, :, 0], traj.poses[0, :, 1], s=18, c="k")
+    label = ax.set_title(title, fontsize=8)
+
+    def frame(i):
+        f = idx[i]
+        lo = max(0, f - tail * stride)
+        for r, line in enumerate(trails):
+            line.set_data(traj.poses[lo:f + 1, r, 0], traj.poses[lo:f + 1, r, 1])
+        dots.set_offsets(traj.poses[f, :, :2])
+        found = (traj.first_passage_steps >= 0) & (traj.first_passage_steps <= traj.steps[f])
+        dots.set_color(np.where(found, "tab:red", "k"))
+        label.set_text(f"{title}\nt = {traj.steps[f] * traj.step_s:.0f} s, found "
+                       f"{int(found.sum())} of {n}")
+        return [*trails, dots, label]
+
+    anim = FuncAnimation(fig, frame, frames=len(idx), blit=False)
+    path = Path(path).with_suffix(".gif")
+    anim.save(path, writer=PillowWriter(fps=fps))
+    plt.close(fig)
+    return path
+
+
+def _save(fig, path: Path) -> list[Path]:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    out = []
+    for ext in (".png", ".svg"):
+        p = path.with_suffix(ext)
+        fig.savefig(p, dpi=110, bbox_inches="tight")
+        out.append(p)
+    _plt().close(fig)
+    return out
+
+
+# ---- the command --------------------------------------------------------------------------------
+def add_parser(sub, int_type, float_type):
+    from kilobot_sim.config import DEFAULT_PROFILE
+
+    tr = sub.add_parser("trajectories", help="draw one trial's paths, a coverage heatmap over "
+                                             "many trials, or an animation")
+    tr.add_argument("--controller", choices=("lmcrw", "bn", "rbn"), default="lmcrw")
+    tr.add_argument("--rho", type=float_type, default=0.75)
+    tr.add_argument("--alpha", type=float_type, default=1.8)
+    tr.add_argument("--network", help="Boolean network JSON file (controller bn)")
+    tr.add_argument("--nodes", type=int_type, default=20)
+    tr.add_argument("--network-seed", type=int_type)
+    tr.add_argument("--fold", choices=("pairwise", "left"), default="pairwise")
+    tr.add_argument("--seed", type=int_type, default=1)
+    tr.add_argument("--evaluation", type=int_type, default=0)
+    tr.add_argument("--trial", type=int_type, default=0, help="the trial to draw (default 0)")
+    tr.add_argument("--every", type=int_type, default=10, help="record poses every k steps")
+    tr.add_argument("--coverage-trials", type=int_type, default=0,
+                    help="also draw a coverage heatmap over this many trials (0..M-1)")
+    tr.add_argument("--animate", action="store_true", help="also write an animated GIF")
+    tr.add_argument("--profile", default=DEFAULT_PROFILE)
+    tr.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    tr.add_argument("--out", default="runs/trajectories", help="folder for the figures")
+
+
+def run(args) -> int:
+    from kilobot_sim.cli import _check_range, make_spec
+    from kilobot_sim.config import load_profile, parse_overrides
+
+    cfg = load_profile(args.profile, **parse_overrides(args.set))
+    spec = make_spec(args)
+    _check_range("seed", args.seed, 0, 2**63 - 1)
+    _check_range("evaluation", args.evaluation, 0, 2**63 - 1)
+    _check_range("trial", args.trial, 0, 2**63 - 1)
+    _check_range("every", args.every, 1, cfg.n_steps)
+    _check_range("coverage-trials", args.coverage_trials, 0, 10_000)
+    out = Path(args.out)
+    name = spec.name if args.controller != "rbn" else f"rbn{args.nodes}"
+    label = (f"LMCRW(ρ={args.rho:g}, α={args.alpha:g})" if args.controller == "lmcrw"
+             else f"{args.controller.upper()} N={spec.n_nodes}")
+    traj = record(cfg, spec, args.seed, args.trial, args.evaluation, args.every)
+    where = f"seed {args.seed}, evaluation {args.evaluation}"
+    written = draw_trial(cfg, traj, f"{label}: trial {args.trial}\n({where}), {cfg.profile} "
+                                    f"profile, {cfg.trial_length_s:g} s", out / f"{name}_trial{args.trial}")
+    if args.coverage_trials:
+        trajs = [record(cfg, spec, args.seed, t, args.evaluation, args.every)
+                 for t in range(args.coverage_trials)]
+        written += coverage(cfg, trajs, f"{label}: coverage over trials 0–{args.coverage_trials - 1}"
+                                        f"\n({where}), {cfg.trial_length_s:g} s each, poses "
+                                        f"every {args.every} steps",
+                            out / f"{name}_coverage")
+    if args.animate:
+        written.append(animate(cfg, traj, f"{label}: trial {args.trial}",
+                               out / f"{name}_trial{args.trial}"))
+    for p in written:
+        print(p)
+    return 0
