@@ -230,3 +230,23 @@ def test_headline_study_through_ros_workers(tmp_path, capsys):
     con = sqlite3.connect(tmp_path / "results.sqlite")
     ros = dict(con.execute("SELECT key, t_f FROM units WHERE study='rbn'").fetchall())
     assert ros == {u["key"]: u["t_f"] for u in local.store.units("rbn")}
+
+
+def test_reproduction_command_writes_report_and_tidy_csv(tmp_path, capsys):
+    """`study reproduction` (docs/reproduction at the `reference` scale) checked at tiny scale."""
+    assert main(["study", "reproduction", "--scale", "tiny", "--set", "rho=[0.75]", "--world",
+                 "trial_length_s=60", "--no-progress", "--results", str(tmp_path)]) == 0
+    report = tmp_path / "report"
+    assert f"report: {report / 'report.html'}" in capsys.readouterr().out
+    import pandas as pd
+
+    df = pd.read_csv(report / "units.csv")
+    assert set(df.study) == {"lmcrw-sweep", "baseline", "rbn"}
+    md = (report / "report.md").read_text()
+    assert "## LMCRW sweep (Fig. 2)" in md and "Table I" in md and "Fig. 5" in md
+
+
+def test_reference_scale_is_what_docs_reproduction_promises():
+    s = make_scale("reference", {})
+    assert (s.evaluations, s.trials, len(s.rho), len(s.alpha)) == (20, 100, 7, 5)
+    assert s.sizes == (20, 30) and s.networks == 20

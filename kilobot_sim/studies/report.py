@@ -300,7 +300,7 @@ class Report:
             ax.set_yscale("log")
             ax.set_title("the authors' capped fit (as the paper)" if fit == "capped"
                          else "our fit (unbounded)", fontsize=9)
-            ax.legend(fontsize=7, loc="upper left")
+            ax.legend(fontsize=7, loc="best")
         axes[0].set_ylabel("t_f per evaluation (paper's s)")
         fig.suptitle(title)
         return self._save(fig, name)
@@ -324,7 +324,7 @@ class Report:
                    f"{self._scale_note()}. Paper: Fig. 3.")
         lines, ours, capped = self._class_table("rbn", "table1", "networks")
         means = ["| N | fit | mean of network means [95% CI] | median | paper mean (sd) | "
-                 "ours minus the paper [95% CI] |", "|---|---|---|---|---|---|"]
+                 "minus the paper's mean [95% CI] |", "|---|---|---|---|---|---|"]
         nodes_of = dict(zip(d.strategy, d.nodes.astype(int)))
         by_fit = {fit: self._by_strategy("rbn", fit) for fit in ("capped", "ours")}
         for n in sizes:
