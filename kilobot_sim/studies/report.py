@@ -467,7 +467,7 @@ class Report:
         if not pts:
             return
         sizes = sorted({p[1] for p in pts})
-        fig, axes = plt.subplots(2, len(sizes), figsize=(3.6 * len(sizes) + 0.5, 6.6),
+        fig, axes = plt.subplots(2, len(sizes), figsize=(3.8 * len(sizes) + 0.5, 7.4),
                                  squeeze=False)
         table = ["| N | networks | regressor | correlation (log t_f) |", "|---|---|---|---|"]
         for col, n in enumerate(sizes):
@@ -496,9 +496,7 @@ class Report:
                 ax.set_xlabel(label, fontsize=8)
                 if col == 0:
                     ax.set_ylabel("mean t_f (paper's s, our fit)")
-                ax.set_title(f"N = {n}", fontsize=9)
-                ax.text(0.02, 0.02, "\n".join(texts), transform=ax.transAxes, fontsize=6,
-                        va="bottom")
+                ax.set_title("\n".join([f"N = {n}", *texts]), fontsize=7)
                 ax.legend(fontsize=6, loc="upper right")
         fig.suptitle("t_f against chaos (top) and mean straight duration (bottom) (Fig. 5)")
         fig.tight_layout()
@@ -526,7 +524,10 @@ class Report:
             if not len(d):
                 continue
             sizes = sorted({int(x) for x in d.nodes})
-            pick = [n for n in sizes if n in (20, 30)] or sizes[:2]
+            # the paper shows N = 20 and 30; other sizes fill in, largest first
+            pick = [n for n in sizes if n in (20, 30)]
+            pick += [n for n in sorted(sizes, reverse=True) if n not in pick][:2 - len(pick)]
+            pick.sort()
             for n in pick:
                 m = d[d.nodes == n].groupby("strategy").t_f_paper_s.mean()
                 best = m.idxmin()
