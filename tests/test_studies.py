@@ -36,6 +36,19 @@ def test_every_study_stores_units_of_the_right_shape_and_the_report_has_every_fi
     for unit in r.store.units("rbn"):
         assert len(unit["result"]["first_passage_steps"]) == s.trials
         assert len(unit["result"]["first_passage_steps"][0]) == 20
+    # D-bar of a network is the mean straight duration its robots decided in its exploration
+    # trials: the same as the engine's tallies over those trials
+    from kilobot_controllers.specs import rbn_spec
+    from kilobot_sim.engine import simulate
+    from kilobot_sim.studies.runner import network_seed
+
+    beh = {u["strategy"]: u["result"] for u in r.store.units("behaviour")}
+    recs = [simulate(r.cfg, rbn_spec(20, network_seed(1, 20, 1)), 1, s.trials, e)
+            for e in range(s.evaluations)]
+    decisions = sum(int(x.segments[:, 0].sum()) for x in recs)
+    decided = sum(int(x.segments[:, 1].sum()) for x in recs)
+    assert beh["rbn/N=20/m=1"]["decisions"] == decisions > 0
+    assert beh["rbn/N=20/m=1"]["mean_straight_kilo_ticks"] == pytest.approx(decided / decisions)
     from kilobot_sim.studies.report import Report
 
     html = Report(r).write()

@@ -226,9 +226,13 @@ class Report:
         name = self._save(fig, "fig2_lmcrw_heatmap")
         best = (rhos[bi], alphas[bj])
         best_ci = S.bootstrap_ci(cells[best])
+        capped_best = d[(d.rho == best[0]) & (d.alpha == best[1])].capped_t_f_paper_s.to_numpy(float)
         text = (f"Best (ρ, α) here = ({best[0]:g}, {best[1]:g}): mean t_f {best_ci.text()} s "
-                f"(median {np.median(cells[best]):.0f}). The paper's best is (0.75, 1.8) at "
-                f"{PAPER['lmcrw_t_f']:.0f} s.")
+                f"(median {np.median(cells[best]):.0f}; capped fit "
+                f"{S.bootstrap_ci(capped_best).text()} s, minus the paper's "
+                f"{PAPER['lmcrw_t_f']:.0f}: "
+                f"{_signed(S.bootstrap_ci(capped_best, shift=PAPER['lmcrw_t_f']))} s). The paper's "
+                f"best is (0.75, 1.8) at {PAPER['lmcrw_t_f']:.0f} s.")
         paper_cell = cells.get(PAPER["lmcrw_best"])
         if best == PAPER["lmcrw_best"]:
             text += " Our best cell is the paper's."
