@@ -1,8 +1,10 @@
 """The paper's studies (Section III) as units of work in a results store.
 
-A unit is one evaluation (S trials) of one strategy. Every unit has a key; a study runs the units
-its store does not hold yet and stores each as soon as it finishes, so it resumes after any
-interruption and ends with the same numbers. Units run on a backend: the batch engine in this
+A unit is one evaluation (S trials) of one strategy. Every unit has a key that names its S and a
+digest of everything that makes its numbers, so units of different scales or configs never stand
+for one another; a study runs the units its store does not hold yet and stores each as soon as it
+finishes (with its three fits, recomputed here from its first passage steps, whoever ran it), so it
+resumes after any interruption and ends with the same numbers. Units run on a backend: the batch engine in this
 process, or simulator workers over ROS services (the same requests, the same results).
 
 Studies: lmcrw-sweep (Fig. 2), rbn (Fig. 3, Table I), evolve (Table II, Fig. 4, fitness curves),
