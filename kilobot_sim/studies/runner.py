@@ -56,8 +56,7 @@ SCALES = {
                    ga_trials=4, post_trials=20, chaos_samples=50, chaos_steps=2000),
     # docs/reproduction: what fits about two hours on two cores (the sweep at paper scale, and
     # RBNs at N = 20 and 30 with 20 networks each)
-    "reference": Scale(evaluations=20, trials=100, sizes=(20, 30), networks=20, ga_runs=1,
-                       generations=1),
+    "reference": Scale(evaluations=20, trials=100, sizes=(20, 30), networks=20, ga_runs=0),
     # for tests
     "tiny": Scale(evaluations=3, trials=2, rho=(0.45, 0.75), alpha=(1.8,), sizes=(20,), networks=2,
                   ga_runs=1, generations=2, population=4, ga_trials=2, post_trials=2,
@@ -132,8 +131,9 @@ def make_scale(name: str, overrides: dict) -> Scale:
     for key in ("evaluations", "trials", "networks", "ga_runs", "generations", "population",
                 "ga_trials", "post_trials", "chaos_samples", "chaos_steps"):
         value = getattr(scale, key)
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise ConfigError(key, value, "an integer >= 1")
+        low = 0 if key == "ga_runs" else 1  # ga_runs = 0: no evolution at this scale
+        if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            raise ConfigError(key, value, f"an integer >= {low}")
     if scale.evaluations < 3:
         raise ConfigError("evaluations", scale.evaluations, "at least 3 (the comparisons need them)")
     for rho in scale.rho:
@@ -160,7 +160,7 @@ def _run_job_locally(job: dict) -> dict:
 
     cfg = load_profile(job["profile"], **job.get("overrides", {}))
     spec = spec_from_dict(job["controller"])
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     rec = simulate(cfg, spec, job["seed"], np.asarray(job["trial_indices"]), job["evaluation"],
                    None if job.get("initial_states") is None else np.asarray(job["initial_states"]))
     import numba
@@ -169,7 +169,7 @@ def _run_job_locally(job: dict) -> dict:
             "step_s": rec.step_s, "n_steps": rec.n_steps, "segments": rec.segments.tolist(),
             "threads": numba.get_num_threads(),
             "fit": fit_records(rec, mle=False).summary(json_safe=True),
-            "engine_s": time.perf_counter() - t0}
+            "engine_s": time.perf_counter() - t0, "engine_cpu_s": time.process_time() - c0}
 
 
 class Local:
@@ -425,7 +425,9 @@ class StudyRunner:
 
     def estimate(self, workers: int = 1) -> dict | None:
         """The work left, in CPU-hours and wall hours, at the rate measured on this store's units
-        (robot-steps per engine second and per CPU second); None before any unit has run here."""
+        (robot-steps per CPU second, and per wall second of a unit, which is as loaded as the
+        machine was); None before any unit has run here. The fits and the GA's bookkeeping are
+        not counted."""
         rows = self.store.db.execute("SELECT result FROM units WHERE study != 'behaviour'")
         work = wall = cpu = 0.0
         for (text,) in rows:
@@ -435,7 +437,8 @@ class StudyRunner:
             w = len(r["first_passage_steps"]) * len(r["first_passage_steps"][0]) * r["n_steps"]
             work += w
             wall += r["engine_s"]
-            cpu += r["engine_s"] * r.get("threads", 1)
+            # CPU time where the unit measured it (a loaded machine stretches wall time only)
+            cpu += r.get("engine_cpu_s", r["engine_s"] * r.get("threads", 1))
         if work == 0 or wall <= 0:
             return None
         s, robots, steps = self.scale, self.cfg.robots, self.cfg.n_steps
