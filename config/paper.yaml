@@ -30,3 +30,5 @@ start_spacing_min_m: 0.0
 start_spacing_max_m: 0.0
 lmcrw_step_scale_kilo_ticks: 80
 collision_iterations: 6
+wall_friction_coefficient: 0.25   # Coulomb friction robot-wall (ARGoS dynamics2d): sliding along the wall
+robot_friction_coefficient: 6.25  # Coulomb friction robot-robot (ARGoS): touching robots carry each other

@@ -45,6 +45,9 @@ class BooleanNetwork:
     connections: np.ndarray  # (N, N) int8
     gates: np.ndarray  # (N, N-1) int8
     left_fold: bool = False
+    #: (robots, N) uint8: every robot's fixed initial state (from an authors' file), or None
+    #: for states drawn per robot and trial
+    initial_states: np.ndarray | None = None
 
     def __post_init__(self):
         c = np.asarray(self.connections)
@@ -63,6 +66,14 @@ class BooleanNetwork:
         object.__setattr__(self, "connections", c.astype(np.int8))
         object.__setattr__(self, "gates", g.astype(np.int8))
         object.__setattr__(self, "left_fold", bool(self.left_fold))
+        if self.initial_states is not None:
+            st = np.asarray(self.initial_states)
+            if st.ndim != 2 or st.shape[1] != n or st.shape[0] < 1:
+                raise ConfigError("initial_states", f"shape {st.shape}",
+                                  f"one row of {n} states per robot")
+            if ((st != 0) & (st != 1)).any():
+                raise ConfigError("initial_states", "entries other than 0 and 1", "0 or 1")
+            object.__setattr__(self, "initial_states", st.astype(np.uint8))
 
     @property
     def n_nodes(self) -> int:
@@ -85,6 +96,9 @@ class BooleanNetwork:
         g = genes[n * n:].reshape(n, n - 1)
         return cls(c, g, left_fold)
 
+    def replace(self, **changes) -> "BooleanNetwork":
+        return dataclasses.replace(self, **changes)
+
     def to_genome(self) -> np.ndarray:
         return np.concatenate([self.connections.ravel(), self.gates.ravel()]).astype(np.int8)
 
@@ -106,6 +120,8 @@ class BooleanNetwork:
             "gates": self.gates.tolist(),
             "legend": {"connections": "0 none, 1 input j, 2 input NOT j",
                        "gates": "0 AND, 1 OR, 2 XOR"},
+            **({} if self.initial_states is None
+               else {"initial_states": self.initial_states.tolist()}),
         }
 
     @classmethod
@@ -124,7 +140,13 @@ class BooleanNetwork:
             g = np.array(data["gates"], dtype=float).reshape(len(data["gates"]), -1)
         except (TypeError, ValueError):
             raise ConfigError("connections", "ragged or non-numeric", "integer matrices") from None
-        return cls(c, g, reduction == "left_fold")
+        states = data.get("initial_states")
+        if states is not None:
+            try:
+                states = np.array(states, dtype=float)
+            except (TypeError, ValueError):
+                raise ConfigError("initial_states", "ragged or non-numeric", "rows of 0 and 1") from None
+        return cls(c, g, reduction == "left_fold", states)
 
     def save(self, path) -> None:
         Path(path).write_text(json.dumps(self.to_dict(), indent=1) + "\n")
@@ -135,7 +157,7 @@ class BooleanNetwork:
         net = cls._load(path)
         if left_fold is None or left_fold == net.left_fold:
             return net
-        return cls(net.connections, net.gates, left_fold)
+        return net.replace(left_fold=left_fold)
 
     @classmethod
     def _load(cls, path) -> "BooleanNetwork":
@@ -147,6 +169,56 @@ class BooleanNetwork:
         except (json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise ConfigError("network", str(path), f"valid JSON ({exc.msg if hasattr(exc, 'msg') else exc})") from None
         return cls.from_dict(data)
+
+    # ---- the authors' text format (parameters_rbn.txt) -----------------------------------------
+    @classmethod
+    def from_authors_text(cls, text: str, source: str = "network", min_robots: int = 1,
+                          left_fold: bool = False) -> "BooleanNetwork":
+        """N; N rows of N connection digits; N rows of N-1 gate digits; then one initial-state
+        row of N binary digits per robot. Digits without separators, one row a line."""
+        lines = [ln.strip() for ln in text.splitlines()]
+        while lines and not lines[-1]:
+            lines.pop()
+        if not lines or not lines[0].isdigit():
+            raise ConfigError(source, lines[0] if lines else "an empty file",
+                              "a first line giving the number of nodes N")
+        n = check_nodes(int(lines[0]), key=f"{source} line 1 (N)")
+
+        def rows(start, count, width, digits, what):
+            out = []
+            for r in range(count):
+                no = start + r
+                if no >= len(lines):
+                    raise ConfigError(source, f"{len(lines)} lines",
+                                      f"at least {no + 1} lines: {what} row {r + 1} is missing")
+                row = lines[no]
+                if len(row) != width:
+                    raise ConfigError(f"{source} line {no + 1}", row,
+                                      f"a {what} row of exactly {width} digits")
+                bad = [ch for ch in row if ch not in digits]
+                if bad:
+                    raise ConfigError(f"{source} line {no + 1}", row,
+                                      f"{what} digits {', '.join(digits)} only (found {bad[0]!r})")
+                out.append([int(ch) for ch in row])
+            return np.array(out, np.int64).reshape(count, width)
+
+        c = rows(1, n, n, "012", "connection")
+        g = rows(1 + n, n, n - 1, "012", "gate")
+        n_states = len(lines) - (1 + 2 * n)
+        if n_states < min_robots:
+            raise ConfigError(source, f"{max(n_states, 0)} initial-state lines",
+                              f"at least {min_robots} (one per robot)")
+        states = rows(1 + 2 * n, n_states, n, "01", "initial-state")
+        return cls(c, g, left_fold, states)
+
+    def to_authors_text(self) -> str:
+        """The authors' format; initial-state lines only if the network carries them."""
+        out = [str(self.n_nodes)]
+        out += ["".join(map(str, row)) for row in self.connections.tolist()]
+        out += ["".join(map(str, row)) for row in self.gates.tolist()]
+        if self.initial_states is not None:
+            out += ["".join(map(str, row)) for row in self.initial_states.tolist()]
+        return "\n".join(out) + "\n"
 
     # ---- compiled form --------------------------------------------------------------------------
     def compiled(self):

@@ -100,6 +100,8 @@ SCHEMA: dict[str, tuple[Callable[[Any], Any], str]] = {
     "start_spacing_max_m": _number(0, 10),
     "lmcrw_step_scale_kilo_ticks": _number(0, 1e6, lo_open=True),
     "collision_iterations": _number(1, 100, integer=True),
+    "wall_friction_coefficient": _number(0, 100),
+    "robot_friction_coefficient": _number(0, 100),
 }
 
 
@@ -138,6 +140,8 @@ class WorldConfig:
     start_spacing_max_m: float
     lmcrw_step_scale_kilo_ticks: float
     collision_iterations: int
+    wall_friction_coefficient: float
+    robot_friction_coefficient: float
 
     # ---- derived quantities -------------------------------------------------------------------
     @property

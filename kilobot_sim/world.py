@@ -25,7 +25,7 @@ from kilobot_sim.rng import normal, normal_pair, uniform
 
 (WP_DT, WP_ARENA_R, WP_BODY_R, WP_BODY_OFF, WP_WHEEL_BASE, WP_V, WP_TURN_V, WP_BIAS_MEAN,
  WP_BIAS_SD, WP_FACTOR_SD, WP_OBST_R, WP_TARGET_MARGIN, WP_DET_RANGE, WP_DET_NOISE,
- WP_SPACING_MIN, WP_SPACING_MAX, WP_SIZE) = range(17)
+ WP_SPACING_MIN, WP_SPACING_MAX, WP_WALL_MU, WP_ROBOT_MU, WP_SIZE) = range(19)
 (WI_ROBOTS, WI_STEPS, WI_KT_NUM, WI_KT_DEN, WI_TARGET_OBST, WI_TARGET_PLACE, WI_DETECT,
  WI_BEACON_PERIOD, WI_START_PLACE, WI_COLL_ITERS, WI_SIZE) = range(11)
 
@@ -51,6 +51,8 @@ def pack_world(cfg: WorldConfig):
     wp[WP_DET_NOISE] = cfg.detection_noise_sd_m
     wp[WP_SPACING_MIN] = cfg.start_spacing_min_m
     wp[WP_SPACING_MAX] = cfg.start_spacing_max_m
+    wp[WP_WALL_MU] = cfg.wall_friction_coefficient
+    wp[WP_ROBOT_MU] = cfg.robot_friction_coefficient
     wi = np.zeros(WI_SIZE, np.int64)
     wi[WI_ROBOTS] = cfg.robots
     wi[WI_STEPS] = cfg.n_steps
@@ -162,11 +164,12 @@ def wheel_speeds(mode, bl, br, v, turn_v):
 # A trial's state lives in a few arrays so the step loop runs inside one kernel call (numba
 # reference-counts every array argument of a call; few arrays and few calls keep that off the
 # hot path):
-#   fs[r, F_*]  float64 per robot: pose, body centre, motion constants, wheel bias, Verlet anchor
+#   fs[r, F_*]  float64 per robot: pose, body centre, motion constants, wheel bias, Verlet anchor,
+#               body centre at the start of the step (what friction measures displacement from)
 #   ist[r, I_*] int64 per robot: motor mode, last mode, contact bookkeeping, first passage step
 #   tc[T_*]     int64 per trial: steps done, candidate-pair count, last beacon kilo-tick
 (F_X, F_Y, F_C, F_S, F_BX, F_BY, F_RCOS, F_RSIN, F_HCOS, F_HSIN, F_CHORD, F_BIAS_L, F_BIAS_R,
- F_ANCHOR_X, F_ANCHOR_Y, F_SIZE) = range(16)
+ F_ANCHOR_X, F_ANCHOR_Y, F_PBX, F_PBY, F_SIZE) = range(18)
 I_MODE, I_LAST_MODE, I_STAMP, I_PINNED, I_FOUND, I_SIZE = range(6)
 T_STEP, T_NPAIRS, T_BEACON_KT, T_SIZE = range(4)
 
@@ -218,18 +221,14 @@ def motion_constants(vl, vr, dt, base):
 
 
 @kernel()
-def _separation(dx, dy, diam):
-    """Half the correction that moves two overlapping bodies apart along their centre line."""
-    d = np.sqrt(dx * dx + dy * dy)
-    push = 0.5 * (diam - d)
-    if d > 1e-12:
-        return push * dx / d, push * dy / d
-    return push, 0.0
+def _contain(bxi, byi, pbx, pby, tx, ty, obstacle, reach, wall, mu):
+    """Body centre moved out of the target obstacle and back inside the wall.
 
-
-@kernel()
-def _contain(bxi, byi, tx, ty, obstacle, reach, wall):
-    """Body centre moved out of the target obstacle and back inside the wall."""
+    With mu > 0 the wall has Coulomb friction: the projection onto the wall pushes with a normal
+    displacement (the penetration), and friction takes back up to mu times that much of the
+    tangential displacement since the step started at (pbx, pby). Sliding at an angle a to the
+    wall thus keeps 1 - mu * tan(a) of the tangential motion, and stops for tan(a) >= 1 / mu.
+    """
     if obstacle:
         dx, dy = bxi - tx, byi - ty
         d2 = dx * dx + dy * dy
@@ -241,9 +240,30 @@ def _contain(bxi, byi, tx, ty, obstacle, reach, wall):
                 bxi = tx + reach
     r2 = bxi * bxi + byi * byi
     if r2 > wall * wall:
-        k = wall / np.sqrt(r2)
-        bxi, byi = bxi * k, byi * k
+        r = np.sqrt(r2)
+        nx, ny = bxi / r, byi / r
+        bxi, byi = nx * wall, ny * wall
+        if mu > 0.0:
+            slide = (bxi - pbx) * -ny + (byi - pby) * nx
+            cut = min(abs(slide), mu * (r - wall))
+            cut = cut if slide > 0.0 else -cut
+            bxi, byi = bxi + cut * ny, byi - cut * nx
+            k = wall / np.sqrt(bxi * bxi + byi * byi)  # back onto the circle from its tangent
+            bxi, byi = bxi * k, byi * k
     return bxi, byi
+
+
+@kernel()
+def _held_normal(bxi, byi, tx, ty, obstacle, reach, wall):
+    """Unit normal of what holds a body: the target obstacle it touches, else the wall."""
+    if obstacle:
+        dx, dy = bxi - tx, byi - ty
+        d2 = dx * dx + dy * dy
+        if d2 < (reach * (1.0 + 1e-9)) ** 2 and d2 > 0.0:
+            d = np.sqrt(d2)
+            return dx / d, dy / d
+    r = max(np.sqrt(bxi * bxi + byi * byi), 1e-300)
+    return bxi / r, byi / r
 
 
 @kernel()
@@ -275,10 +295,17 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
 
     Contacts are resolved by projection, in Gauss-Seidel passes over a Verlet list of candidate
     pairs: every body is first kept inside the wall (and out of an obstacle target); the first
-    pass checks every candidate pair, later passes only pairs with a body moved since. Two
-    bodies share a correction, except that a body held by the wall or the target gives way to
-    none (the other takes it all), so a robot pushing along the wall slides rather than shoves.
-    Each correction is followed by containment, so no robot ever ends a step outside the arena.
+    pass checks every candidate pair, later passes only pairs with a body moved since. Contacts
+    have Coulomb friction on displacements (position-based): a projection that removes a
+    penetration depth d may also take back up to mu * d of the displacement across the contact
+    normal made since the step began. At the wall (wall_friction_coefficient) that slows a
+    robot sliding along it; between robots (robot_friction_coefficient) it holds the slip
+    between the touching bodies, so that the two share the pusher's motion and move together
+    instead of glancing off. Two free bodies share a correction equally (equal masses and equal
+    motor forces: a pushed, stopped robot and its pusher move at half speed); a body held by the
+    wall or the target moves only along it, the other takes the rest. Each correction is
+    followed by containment, so no robot ever ends a step outside the arena. Contacts never
+    turn a robot: they move its body, never its heading.
     """
     n = fs.shape[0]
     jitter = wp[WP_FACTOR_SD]
@@ -296,6 +323,7 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
     beacon = wi[WI_DETECT] != 0
     det2 = wp[WP_DET_RANGE] * wp[WP_DET_RANGE]
     iterations = wi[WI_COLL_ITERS]
+    mu_wall, mu_robot = wp[WP_WALL_MU], wp[WP_ROBOT_MU]
     kt_num, kt_den = wi[WI_KT_NUM], wi[WI_KT_DEN]
     v, turn_v, dt, base = wp[WP_V], wp[WP_TURN_V], wp[WP_DT], wp[WP_WHEEL_BASE]
     next_due = -1
@@ -331,6 +359,8 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
                  fs[i, F_CHORD]) = motion_constants(vl, vr, dt, base)
             ist[i, I_LAST_MODE] = m
             ci, si = fs[i, F_C], fs[i, F_S]
+            fs[i, F_PBX] = fs[i, F_X] + off * ci
+            fs[i, F_PBY] = fs[i, F_Y] + off * si
             if m != STOP:
                 chord, hc, hs = fs[i, F_CHORD], fs[i, F_HCOS], fs[i, F_HSIN]
                 fs[i, F_X] += chord * (ci * hc - si * hs)
@@ -349,7 +379,8 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
                 held |= (bxi - tx) * (bxi - tx) + (byi - ty) * (byi - ty) < reach2
             ist[i, I_STAMP] = 0
             if held:
-                bxi, byi = _contain(bxi, byi, tx, ty, obstacle, reach, wall)
+                bxi, byi = _contain(bxi, byi, fs[i, F_PBX], fs[i, F_PBY], tx, ty, obstacle, reach,
+                                    wall, mu_wall)
                 ist[i, I_STAMP] = 1
                 any_moved = True
             ist[i, I_PINNED] = held
@@ -369,15 +400,37 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
                 if p > 1 and ist[i, I_STAMP] < p - 1 and ist[j, I_STAMP] < p - 1:
                     continue  # neither body moved since this pair was last checked
                 dx, dy = fs[j, F_BX] - fs[i, F_BX], fs[j, F_BY] - fs[i, F_BY]
-                if dx * dx + dy * dy < diam2:
-                    px, py = _separation(dx, dy, diam)
-                    share_i = 1.0
-                    if ist[i, I_PINNED] != ist[j, I_PINNED]:
-                        share_i = 0.0 if ist[i, I_PINNED] else 2.0
-                    ux, uy = fs[i, F_BX] - share_i * px, fs[i, F_BY] - share_i * py
-                    vx, vy = fs[j, F_BX] + (2.0 - share_i) * px, fs[j, F_BY] + (2.0 - share_i) * py
-                    fs[i, F_BX], fs[i, F_BY] = _contain(ux, uy, tx, ty, obstacle, reach, wall)
-                    fs[j, F_BX], fs[j, F_BY] = _contain(vx, vy, tx, ty, obstacle, reach, wall)
+                d2 = dx * dx + dy * dy
+                if d2 < diam2:
+                    d = np.sqrt(d2)
+                    nx, ny = (dx / d, dy / d) if d > 1e-12 else (1.0, 0.0)
+                    depth = diam - d
+                    # slip: j's displacement relative to i since the step began, across the
+                    # centre line; friction holds up to mu * depth of it (Coulomb)
+                    slip = ((fs[j, F_BX] - fs[j, F_PBX] - fs[i, F_BX] + fs[i, F_PBX]) * -ny
+                            + (fs[j, F_BY] - fs[j, F_PBY] - fs[i, F_BY] + fs[i, F_PBY]) * nx)
+                    hold = min(abs(slip), mu_robot * depth)
+                    hold = hold if slip > 0.0 else -hold
+                    # (gx, gy): the change of B_j - B_i that ends the overlap and the held slip
+                    gx, gy = depth * nx + hold * ny, depth * ny - hold * nx
+                    # a free body takes half; a body held by the wall or target moves only
+                    # along it (the least total displacement that satisfies the contact)
+                    wx, wy = 0.5 * gx, 0.5 * gy
+                    pin_i, pin_j = ist[i, I_PINNED], ist[j, I_PINNED]
+                    if pin_i != pin_j:
+                        bx_h, by_h = (fs[i, F_BX], fs[i, F_BY]) if pin_i else (fs[j, F_BX], fs[j, F_BY])
+                        mx, my = _held_normal(bx_h, by_h, tx, ty, obstacle, reach, wall)
+                        gm = gx * mx + gy * my
+                        wx, wy = 0.5 * (gx - gm * mx), 0.5 * (gy - gm * my)
+                        if pin_i:
+                            wx, wy = gx - wx, gy - wy
+                    # i moves by (wx, wy) - g, j by (wx, wy)
+                    ux, uy = fs[i, F_BX] + wx - gx, fs[i, F_BY] + wy - gy
+                    vx, vy = fs[j, F_BX] + wx, fs[j, F_BY] + wy
+                    fs[i, F_BX], fs[i, F_BY] = _contain(ux, uy, 0.0, 0.0, tx, ty, obstacle,
+                                                        reach, wall, 0.0)
+                    fs[j, F_BX], fs[j, F_BY] = _contain(vx, vy, 0.0, 0.0, tx, ty, obstacle,
+                                                        reach, wall, 0.0)
                     if fs[i, F_BX] != ux or fs[i, F_BY] != uy:
                         ist[i, I_PINNED] = 1
                     if fs[j, F_BX] != vx or fs[j, F_BY] != vy:

@@ -171,3 +171,81 @@ def test_argos_target_blocks_robots():
     centre = w.body_centres()[0]
     assert np.linalg.norm(centre) >= cfg.body_radius_m + cfg.target_obstacle_radius_m - 1e-12
     assert w.first_passage_steps[0] > 0
+
+
+# ---- contacts with friction (MODEL.md "Collisions", measured in ARGoS) ---------------------------
+def push_world(profile, offset, **over):
+    """A pusher driving +x into a stopped robot whose body touches it, `offset` to the side."""
+    cfg = free_space(profile, robots=2, wheel_speed_factor_sd=0.0, **over)
+    off, diam = cfg.body_offset_m, 2 * cfg.body_radius_m
+    ahead = math.sqrt(diam * diam - offset * offset)
+    return cfg, placed_world(cfg, [[-off, 0.0, 0.0], [ahead - off, offset, 0.0]])
+
+
+@pytest.mark.parametrize("profile", ["paper", "argos"])
+@pytest.mark.parametrize("offset", [0.0, 0.005, 0.01])
+def test_a_push_carries_the_stopped_robot_at_half_speed(profile, offset):
+    cfg, w = push_world(profile, offset)
+    start = w.body_centres()
+    steps_per_s = round(1 / cfg.step_s)
+    for second in range(1, 21):
+        for _ in range(steps_per_s):
+            w.step([STRAIGHT, STOP])
+        moved = w.body_centres() - start
+        # both bodies move together along the pusher's heading at half its speed
+        assert moved[:, 0] == pytest.approx([0.005 * second] * 2, abs=2e-4)
+    assert moved[1, 0] == pytest.approx(0.10, abs=0.01)  # ARGoS: 9.97-9.99 cm in 20 s
+    assert abs(moved[1, 1]) < 0.005  # no lateral deflection
+    assert np.array_equal(w.poses()[:, 2], [0.0, 0.0])  # no rotation on contact
+    d = np.linalg.norm(w.body_centres()[0] - w.body_centres()[1])
+    assert d >= 2 * cfg.body_radius_m - 1e-9
+
+
+def test_without_robot_friction_an_off_centre_pusher_slides_past():
+    """The mechanism: a frictionless split along the centre line lets the pusher glance off
+    (ARGoS-measured defect of the earlier model: 1.5 cm forward, 1.2 cm sideways)."""
+    cfg, w = push_world("argos", 0.01, robot_friction_coefficient=0.0)
+    start = w.body_centres()
+    for _ in range(200):
+        w.step([STRAIGHT, STOP])
+    moved = w.body_centres()[1] - start[1]
+    assert moved[0] < 0.03 and moved[1] > 0.005
+
+
+def wall_slide(profile, angle_deg, seconds=10.0, **over):
+    """Tangential speed along a (nearly flat) wall, as a fraction of v cos(angle), and the
+    robot's heading change, for a robot without bias driving at `angle_deg` to the wall."""
+    cfg = free_space(profile, wheel_speed_factor_sd=0.0, **over)
+    wall = cfg.arena_radius_m - cfg.body_radius_m
+    heading = math.pi / 2 - math.radians(angle_deg)  # the wall tangent at (wall, 0) is +y
+    off = cfg.body_offset_m
+    w = placed_world(cfg, [[wall - off * math.cos(heading), -off * math.sin(heading), heading]])
+    for _ in range(round(seconds / cfg.step_s)):
+        w.step([STRAIGHT])
+    b = w.body_centres()[0]
+    along = math.atan2(b[1], b[0]) * wall
+    assert np.linalg.norm(b) <= wall + 1e-12
+    expected = cfg.straight_speed_m_per_s * math.cos(math.radians(angle_deg)) * seconds
+    return along / expected if angle_deg < 90 else along, w.poses()[0, 2] - heading
+
+
+@pytest.mark.parametrize("profile", ["paper", "argos"])
+@pytest.mark.parametrize("angle, argos_fraction", [(35, 0.83), (45, 0.74), (65, 0.45)])
+def test_wall_sliding_follows_the_argos_table(profile, angle, argos_fraction):
+    fraction, turned = wall_slide(profile, angle)
+    assert fraction == pytest.approx(argos_fraction, abs=0.03)
+    assert turned == pytest.approx(0.0, abs=1e-12)  # no rotation on contact with the wall
+    # Coulomb friction: 1 - mu tan(angle) of the tangential motion is kept
+    assert fraction == pytest.approx(1 - 0.25 * math.tan(math.radians(angle)), abs=0.012)
+
+
+def test_head_on_to_the_wall_the_robot_stays_pressed():
+    along, turned = wall_slide("argos", 90)
+    assert abs(along) < 1e-12 and turned == pytest.approx(0.0, abs=1e-12)
+    # beyond tan(angle) = 1 / mu the robot sticks: it creeps to a halt at about 76 degrees
+    assert wall_slide("argos", 80)[0] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_frictionless_wall_keeps_the_whole_tangential_motion():
+    fraction, _ = wall_slide("argos", 65, wall_friction_coefficient=0.0)
+    assert fraction == pytest.approx(1.0, abs=0.02)
