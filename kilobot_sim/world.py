@@ -98,8 +98,9 @@ def _fits(wp, wi, i, bx, by, x, y, c, s, target):
 def place_trial(wp, wi, rng, x, y, c, s, target):
     """Draw the target, then every robot's start pose, from the trial's world stream."""
     arena = wp[WP_ARENA_R]
+    # the target's centre at least target_wall_margin_m inside the wall, in both placements
     if wi[WI_TARGET_PLACE] == 0:
-        rt = arena * np.sqrt(uniform(rng, 0))
+        rt = (arena - wp[WP_TARGET_MARGIN]) * np.sqrt(uniform(rng, 0))
     else:
         rt = (arena - wp[WP_TARGET_MARGIN]) * uniform(rng, 0)
     at = np.pi * (2.0 * uniform(rng, 0) - 1.0)

@@ -249,3 +249,10 @@ def test_head_on_to_the_wall_the_robot_stays_pressed():
 def test_frictionless_wall_keeps_the_whole_tangential_motion():
     fraction, _ = wall_slide("argos", 65, wall_friction_coefficient=0.0)
     assert fraction == pytest.approx(1.0, abs=0.02)
+
+
+@pytest.mark.parametrize("profile", ["paper", "argos"])
+def test_target_wall_margin_holds_in_both_placements(profile):
+    cfg = load_profile(profile, target_wall_margin_m=0.4)
+    r = np.array([np.linalg.norm(W.TrialWorld(cfg, 2, 0, t).target) for t in range(200)])
+    assert r.max() <= cfg.arena_radius_m - 0.4
