@@ -47,6 +47,7 @@ class LMCRWSpec:
         object.__setattr__(self, "alpha", float(alpha))
 
     n_nodes = 0
+    initial_states = None
 
     def params(self) -> np.ndarray:
         return np.array([self.rho, self.alpha])
@@ -77,6 +78,11 @@ class BNSpec:
     def network_arrays(self):
         return self.network.compiled()
 
+    @property
+    def initial_states(self):
+        """(robots, N) fixed initial states the network file carries, or None."""
+        return self.network.initial_states
+
     def describe(self) -> dict:
         return {"controller": self.name, "source": self.source, **self.network.to_dict()}
 
@@ -86,6 +92,14 @@ REGISTRY = {"lmcrw": LMCRWSpec, "bn": BNSpec}
 
 def rbn_spec(n_nodes: int, seed: int, left_fold: bool = False) -> BNSpec:
     return BNSpec(BooleanNetwork.random(n_nodes, seed, left_fold), source=f"rbn(N={n_nodes}, seed={seed})")
+
+
+def network_file_spec(path, fold: str | None = None) -> BNSpec:
+    """A network file as a spec. The file's reduction holds unless fold ("pairwise" or "left")
+    is given; one rule for the command line and the nodes, so one file is one network."""
+    if fold not in (None, "", "pairwise", "left"):
+        raise ConfigError("fold", fold, "pairwise or left (or unset: the file's own reduction)")
+    return BNSpec(BooleanNetwork.load(path, None if not fold else fold == "left"), source=str(path))
 
 
 def spec_from_dict(controller) -> "LMCRWSpec | BNSpec":
@@ -139,6 +153,8 @@ class RobotController:
                              np.uint64)
         self.bn_state = np.zeros((1, n), np.uint8)
         if spec.n_nodes:
+            if initial_state is None and spec.initial_states is not None:
+                initial_state = spec.initial_states[robot]  # the network file's fixed states
             if initial_state is None:
                 initial_state = initial_bn_state(spec.n_nodes, seed, evaluation, trial, robot)
             self.bn_state[0] = initial_state

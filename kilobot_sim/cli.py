@@ -47,8 +47,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--network", help="Boolean network JSON file (controller bn)")
     ev.add_argument("--nodes", type=_int, default=20, help="RBN size N (controller rbn)")
     ev.add_argument("--network-seed", type=_int, help="RBN generator seed (default: --seed)")
-    ev.add_argument("--fold", choices=("pairwise", "left"), default="pairwise",
-                    help="gate reduction of the network (default: the authors' pairwise)")
+    ev.add_argument("--fold", choices=("pairwise", "left"),
+                    help="gate reduction of the network (default: a file's own, else the "
+                         "authors' pairwise)")
     ev.add_argument("--trials", type=_int, default=100, help="trials S (default 100)")
     ev.add_argument("--seed", type=_int, default=1, help="experiment seed")
     ev.add_argument("--evaluation", type=_int, default=0, help="evaluation index within the seed")
@@ -63,16 +64,30 @@ def build_parser() -> argparse.ArgumentParser:
     ch.add_argument("--network", help="Boolean network JSON file")
     ch.add_argument("--nodes", type=_int, help="make an RBN of N nodes instead")
     ch.add_argument("--network-seed", type=_int, default=0, help="RBN generator seed")
-    ch.add_argument("--fold", choices=("pairwise", "left"), default="pairwise")
+    ch.add_argument("--fold", choices=("pairwise", "left"),
+                    help="gate reduction (default: a file's own, else pairwise)")
     ch.add_argument("--samples", type=_int, default=100, help="random initial states (default 100)")
     ch.add_argument("--steps", type=_int, default=10_000, help="steps per run (default 10^4)")
     ch.add_argument("--seed", type=_int, default=0, help="seed of the initial states and flips")
 
-    nw = sub.add_parser("network", help="write a random Boolean network to a JSON file")
-    nw.add_argument("--nodes", type=_int, required=True)
+    nw = sub.add_parser("network", help="write a Boolean network file: a random one, or one "
+                                        "imported from the authors' parameters_rbn.txt format")
+    src = nw.add_mutually_exclusive_group(required=True)
+    src.add_argument("--nodes", type=_int, help="make an RBN of N nodes")
+    src.add_argument("--import", dest="import_authors", metavar="TXT",
+                     help="read the authors' format (N, C rows, G rows, initial-state rows); "
+                          "its initial states become the robots' fixed states")
+    src.add_argument("--network", help="read a network JSON file")
     nw.add_argument("--network-seed", type=_int, default=0)
-    nw.add_argument("--fold", choices=("pairwise", "left"), default="pairwise")
-    nw.add_argument("--out", required=True)
+    nw.add_argument("--robots", type=_int, default=20,
+                    help="--import: the file must hold at least this many initial-state lines")
+    nw.add_argument("--fold", choices=("pairwise", "left"))
+    nw.add_argument("--fixed-states", type=_int, metavar="ROBOTS",
+                    help="also draw fixed initial states for this many robots (--states-seed)")
+    nw.add_argument("--states-seed", type=_int, default=0)
+    nw.add_argument("--out", help="network JSON file to write")
+    nw.add_argument("--export-authors", metavar="TXT",
+                    help="write the authors' format (initial-state lines need fixed states)")
 
     from kilobot_sim.nodes.launcher import add_launch_parser
 
@@ -89,17 +104,16 @@ def _check_range(key, value, lo, hi):
 
 
 def make_spec(args):
-    from kilobot_controllers.boolean_network import BooleanNetwork
-    from kilobot_controllers.specs import BNSpec, spec_from_dict
+    from kilobot_controllers.specs import network_file_spec, spec_from_dict
 
     if args.controller == "bn":
         if not args.network:
             raise ConfigError("network", None, "a network JSON file (--network FILE) for controller bn")
-        net = BooleanNetwork.load(args.network, True if args.fold == "left" else None)
-        return BNSpec(net, source=str(args.network))
+        return network_file_spec(args.network, args.fold)
     seed = args.seed if args.network_seed is None else args.network_seed
     return spec_from_dict({"name": args.controller, "rho": args.rho, "alpha": args.alpha,
-                           "nodes": args.nodes, "network_seed": seed, "fold": args.fold})
+                           "nodes": args.nodes, "network_seed": seed,
+                           "fold": args.fold or "pairwise"})
 
 
 def cmd_evaluate(args) -> int:
@@ -114,6 +128,9 @@ def cmd_evaluate(args) -> int:
     # ---- check everything before writing anything
     cfg = load_profile(args.profile, **parse_overrides(args.set))
     spec = make_spec(args)
+    if spec.initial_states is not None and spec.initial_states.shape[0] != cfg.robots:
+        raise ConfigError("network", args.network, f"fixed initial states for {cfg.robots} robots "
+                          f"(the file has {spec.initial_states.shape[0]})")
     _check_range("trials", args.trials, 1, MAX_TRIALS)
     _check_range("seed", args.seed, 0, 2**63 - 1)
     _check_range("evaluation", args.evaluation, 0, 2**63 - 1)
@@ -182,7 +199,7 @@ def _load_or_make_network(args):
     from kilobot_controllers.boolean_network import BooleanNetwork
 
     if args.network:
-        return BooleanNetwork.load(args.network, True if args.fold == "left" else None)
+        return BooleanNetwork.load(args.network, None if args.fold is None else args.fold == "left")
     if args.nodes is None:
         raise ConfigError("network", None, "a network JSON file (--network) or a size (--nodes)")
     _check_range("network-seed", args.network_seed, 0, 2**63 - 1)
@@ -205,16 +222,51 @@ def cmd_chaos(args) -> int:
 
 
 def cmd_network(args) -> int:
+    import numpy as np
+
     from kilobot_controllers.boolean_network import BooleanNetwork
     from kilobot_sim.runs import atomic_write_text
 
-    _check_range("network-seed", args.network_seed, 0, 2**63 - 1)
-    net = BooleanNetwork.random(args.nodes, args.network_seed, args.fold == "left")
-    out = Path(args.out)
-    if out.is_dir():
-        raise ConfigError("out", str(out), "a file path, not a folder")
-    atomic_write_text(out, json.dumps(net.to_dict(), indent=1) + "\n")
-    print(f"wrote an RBN of {net.n_nodes} nodes (seed {args.network_seed}) to {out}")
+    left = None if args.fold is None else args.fold == "left"
+    if args.import_authors:
+        path = Path(args.import_authors)
+        if not path.is_file():
+            raise ConfigError("import", str(path), "an existing parameters_rbn.txt file")
+        try:
+            text = path.read_text()
+        except UnicodeDecodeError:
+            raise ConfigError("import", str(path), "a text file of digits") from None
+        _check_range("robots", args.robots, 1, 200)
+        net = BooleanNetwork.from_authors_text(text, source=path.name, min_robots=args.robots,
+                                               left_fold=bool(left))
+        what = f"the authors' network {path.name} ({net.initial_states.shape[0]} initial states)"
+    elif args.network:
+        net = BooleanNetwork.load(args.network, left)
+        what = f"the network {args.network}"
+    else:
+        _check_range("network-seed", args.network_seed, 0, 2**63 - 1)
+        net = BooleanNetwork.random(args.nodes, args.network_seed, bool(left))
+        what = f"an RBN of {net.n_nodes} nodes (seed {args.network_seed})"
+    if args.fixed_states is not None:
+        _check_range("fixed-states", args.fixed_states, 1, 200)
+        _check_range("states-seed", args.states_seed, 0, 2**63 - 1)
+        rng = np.random.default_rng(args.states_seed)
+        net = net.replace(initial_states=rng.integers(0, 2, (args.fixed_states, net.n_nodes)))
+    if not args.out and not args.export_authors:
+        raise ConfigError("out", None, "--out FILE.json and/or --export-authors FILE.txt")
+    for key, target in (("out", args.out), ("export-authors", args.export_authors)):
+        if target and Path(target).is_dir():
+            raise ConfigError(key, target, "a file path, not a folder")
+    if args.export_authors and net.initial_states is None:
+        raise ConfigError("export-authors", args.export_authors,
+                          "a network with fixed initial states (the format ends with them): "
+                          "import one, or add --fixed-states ROBOTS")
+    if args.out:
+        atomic_write_text(Path(args.out), json.dumps(net.to_dict(), indent=1) + "\n")
+        print(f"wrote {what} to {args.out}")
+    if args.export_authors:
+        atomic_write_text(Path(args.export_authors), net.to_authors_text())
+        print(f"wrote {what} in the authors' format to {args.export_authors}")
     return 0
 
 

@@ -122,7 +122,8 @@ def simulate(cfg: WorldConfig, spec, seed: int, trials: Iterable[int] | int, eva
     """Run the given trials (indices, or a count meaning 0..n-1) of (seed, evaluation).
 
     initial_states (robots, N) fixes every robot's initial network state for all trials (the GA
-    uses this); by default each robot of each trial draws its own.
+    uses this); by default those the spec's network file carries, else each robot of each trial
+    draws its own.
     """
     seed = _check_int("seed", seed, 0, 2**63 - 1)
     evaluation = _check_int("evaluation", evaluation, 0, 2**63 - 1)
@@ -138,6 +139,8 @@ def simulate(cfg: WorldConfig, spec, seed: int, trials: Iterable[int] | int, eva
 
     n_robots = cfg.robots
     n_nodes = spec.n_nodes
+    if initial_states is None:
+        initial_states = getattr(spec, "initial_states", None)  # a network file's fixed states
     if initial_states is not None:
         initial_states = np.asarray(initial_states, np.uint8)
         expected = (n_robots, n_nodes)

@@ -119,3 +119,34 @@ def test_chaos_of_frozen_and_parity_networks():
     assert odd.hamming == pytest.approx(7 / 8) and odd.delta == pytest.approx(6 / 8)
     even = chaos_measure(parity, seed=1, samples=50, steps=100)
     assert even.delta == pytest.approx(0.0)
+
+
+# ---- the authors' text format (parameters_rbn.txt) ----------------------------------------------
+AUTHORS_4 = "4\n0120\n2001\n0000\n1110\n012\n210\n000\n222\n0101\n1111\n0000\n"
+
+
+def test_authors_format_reads_matrices_and_fixed_states():
+    net = BooleanNetwork.from_authors_text(AUTHORS_4, min_robots=3)
+    assert net.connections.tolist() == [[0, 1, 2, 0], [2, 0, 0, 1], [0, 0, 0, 0], [1, 1, 1, 0]]
+    assert net.gates.tolist() == [[0, 1, 2], [2, 1, 0], [0, 0, 0], [2, 2, 2]]
+    assert net.initial_states.tolist() == [[0, 1, 0, 1], [1, 1, 1, 1], [0, 0, 0, 0]]
+    assert net.to_authors_text() == AUTHORS_4
+    again = BooleanNetwork.from_dict(json.loads(json.dumps(net.to_dict())))
+    assert np.array_equal(again.initial_states, net.initial_states)
+    assert BooleanNetwork.random(4, 1).to_dict().get("initial_states") is None
+
+
+@pytest.mark.parametrize("text, where, what", [
+    ("4\n012\n2001\n0000\n1110\n012\n210\n000\n222\n0101\n", "line 2", "exactly 4 digits"),
+    ("4\n0120\n2001\n0000\n1110\n012\n210\n0030\n222\n0101\n", "line 8", "exactly 3 digits"),
+    ("4\n0130\n2001\n0000\n1110\n012\n210\n000\n222\n0101\n", "line 2", "0, 1, 2 only"),
+    ("4\n0120\n2001\n0000\n1110\n012\n210\n000\n222\n0201\n0000\n", "line 10", "0, 1 only"),
+    ("4\n0120\n2001\n0000\n1110\n012\n210\n000\n222\n0101\n", "", "at least 2"),
+    ("4\n0120\n2001\n", "", "row 3 is missing"),
+    ("five\n", "", "number of nodes"),
+])
+def test_bad_authors_files_get_one_line(text, where, what):
+    with pytest.raises(ConfigError) as err:
+        BooleanNetwork.from_authors_text(text, source="p.txt", min_robots=2)
+    message = str(err.value)
+    assert "\n" not in message and "p.txt" in message and where in message and what in message

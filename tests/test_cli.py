@@ -111,3 +111,42 @@ def test_records_match_the_engine(tmp_path):
     rows = np.loadtxt(out / "records.csv", delimiter=",", skiprows=1)
     assert np.array_equal(rows[:, 2].astype(bool), rec.found.ravel())
     assert np.allclose(rows[:, 3], rec.first_passage_s().ravel())
+
+
+def test_network_import_export_and_evaluate_with_the_files_states(tmp_path, capsys):
+    from kilobot_controllers.boolean_network import BooleanNetwork
+
+    rng = np.random.default_rng(0)
+    net = BooleanNetwork.random(6, 2).replace(initial_states=rng.integers(0, 2, (20, 6)))
+    txt = tmp_path / "parameters_rbn.txt"
+    txt.write_text(net.to_authors_text())
+    js, back = tmp_path / "net.json", tmp_path / "back.txt"
+    assert main(["network", "--import", str(txt), "--out", str(js)]) == 0
+    assert main(["network", "--network", str(js), "--export-authors", str(back)]) == 0
+    assert back.read_text() == txt.read_text()
+    stored = json.loads(js.read_text())["initial_states"]
+    assert stored == net.initial_states.tolist()
+    # evaluate runs the robots from the file's states: the engine given them says the same
+    out = tmp_path / "run"
+    assert main(["evaluate", "--controller", "bn", "--network", str(js), "--trials", "4",
+                 "--seed", "2", "--out", str(out), *QUICK]) == 0
+    from kilobot_controllers.specs import BNSpec
+    from kilobot_sim.config import load_profile
+    from kilobot_sim.engine import simulate
+
+    cfg = load_profile("paper", trial_length_s=60)
+    plain = BNSpec(net.replace(initial_states=None))
+    rec = simulate(cfg, plain, 2, 4, initial_states=net.initial_states)
+    assert not np.array_equal(rec.final_poses, simulate(cfg, plain, 2, 4).final_poses)
+    rows = [r.split(",") for r in (out / "records.csv").read_text().splitlines()[1:]]
+    by_robot = {(int(r[0]), int(r[1])): r[2] for r in rows}
+    assert [by_robot[t, r] in ("1", "True", "true") for t in range(4) for r in range(20)] \
+        == rec.found.ravel().tolist()
+    res = json.loads((out / "results.json").read_text())
+    assert res["fit_s"]["fraction_found"] == pytest.approx(rec.found.mean())
+    # too few states for the robots: one line, exit 2
+    capsys.readouterr()
+    assert main(["network", "--import", str(txt), "--robots", "21", "--out", str(tmp_path / "x.json")]) == 2
+    assert "at least 21" in capsys.readouterr().err and not (tmp_path / "x.json").exists()
+    assert main(["network", "--nodes", "6", "--export-authors", str(tmp_path / "y.txt")]) == 2
+    assert "--fixed-states" in capsys.readouterr().err

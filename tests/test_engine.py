@@ -85,3 +85,37 @@ def test_records_units():
 def test_bad_trial_counts(bad):
     with pytest.raises(ConfigError):
         simulate(short("paper"), LMCRWSpec(0.5, 1.5), 1, bad)
+
+
+def test_a_left_fold_file_is_one_network_in_the_node_and_the_engine(tmp_path):
+    """The controller node builds its spec from its parameters (spec_from_parameters); for a
+    left-fold network file it must keep the file's reduction, as the command line does, so the
+    node's robots and the engine give the same first passage times."""
+    from kilobot_controllers.specs import network_file_spec
+    from kilobot_sim.nodes.controller import spec_from_parameters
+
+    class Parameters:  # the part of rclpy's Node that spec_from_parameters uses
+        def __init__(self, **given):
+            self.given = given
+
+        def declare_parameter(self, name, default):
+            return type("Parameter", (), {"value": self.given.get(name, default)})
+
+    net = BooleanNetwork.random(20, 3, left_fold=True)
+    path = tmp_path / "left.json"
+    net.save(path)
+    spec = spec_from_parameters(Parameters(controller="bn", network_file=str(path)))
+    assert spec.network.left_fold
+    cfg = short("argos", 300.0)
+    engine = simulate(cfg, network_file_spec(path), 7, [0])
+    w = TrialWorld(cfg, 7, 0, 0)
+    ctrls = [RobotController(spec, cfg, 7, 0, 0, r) for r in range(cfg.robots)]
+    while not w.done:
+        w.step([c.mode_at(w.step_index) for c in ctrls])
+    assert np.array_equal(w.first_passage_steps, engine.first_passage_steps[0])
+    assert np.array_equal(w.poses(), engine.final_poses[0])
+    # the reduction matters for this network: pairwise is another trajectory
+    pairwise = simulate(cfg, network_file_spec(path, "pairwise"), 7, [0])
+    assert not np.array_equal(pairwise.final_poses, engine.final_poses)
+    forced = spec_from_parameters(Parameters(controller="bn", network_file=str(path), fold="pairwise"))
+    assert not forced.network.left_fold

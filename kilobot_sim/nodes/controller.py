@@ -17,22 +17,23 @@ import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
-from kilobot_controllers.boolean_network import BooleanNetwork
 from kilobot_controllers.kernels import STOP
-from kilobot_controllers.specs import BNSpec, RobotController, spec_from_dict
+from kilobot_controllers.specs import RobotController, network_file_spec, spec_from_dict
 from kilobot_sim.config import ConfigError, load_profile
 from msg_tools import contract as C
 
 
 def spec_from_parameters(node: Node):
     p = node.declare_parameter
-    controller = {"name": p("controller", "lmcrw").value, "fold": p("fold", "pairwise").value,
+    # fold "" (the default): a network file keeps its own reduction, anything else is pairwise
+    fold = p("fold", "").value
+    controller = {"name": p("controller", "lmcrw").value, "fold": fold or "pairwise",
                   "rho": p("rho", 0.75).value, "alpha": p("alpha", 1.8).value,
                   "genome": list(p("genome", [0]).value), "nodes": p("nodes", 20).value,
                   "network_seed": p("network_seed", 0).value}
     network_file = p("network_file", "").value
     if controller["name"] == "bn" and network_file:
-        return BNSpec(BooleanNetwork.load(network_file, controller["fold"] == "left"), network_file)
+        return network_file_spec(network_file, fold)
     return spec_from_dict(controller)
 
 
