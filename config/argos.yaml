@@ -16,7 +16,6 @@ turn_kilo_ticks_per_pi: 160
 wheel_bias_mean_m_per_s: 0.00015
 wheel_bias_sd_m_per_s: 0.0027
 wheel_speed_factor_sd: 0.0001
-target_radius_m: 0.015
 target_is_obstacle: true
 target_obstacle_radius_m: 0.021
 target_placement: radius_uniform

@@ -1,4 +1,7 @@
 # The model as the paper's text states it (the default profile). See shared MODEL.md.
+# Keys that act only in other modes (the beacon's noise and period, the start spacing, the
+# obstacle target's radius, argos_160's ticks per pi) are left out: set where they have no
+# effect, they are refused. The target is a disk robots pass over; "found" is detection_range_m.
 profile: paper
 robots: 20
 trial_length_s: 3000.0
@@ -12,22 +15,15 @@ wheel_base_m: 0.025
 straight_speed_m_per_s: 0.01
 turn_rate_deg_per_s: 45.0       # pivot on one wheel
 turn_duration: exact_angle      # turn for |theta| / turn rate
-turn_kilo_ticks_per_pi: 160     # only used by turn_duration: argos_160
 wheel_bias_mean_m_per_s: 0.00015
 wheel_bias_sd_m_per_s: 0.0027
 wheel_speed_factor_sd: 0.0      # argos multiplies wheel speeds by N(1, sd) every step
-target_radius_m: 0.015
 target_is_obstacle: false
-target_obstacle_radius_m: 0.021
 target_placement: area_uniform
 target_wall_margin_m: 0.0
 detection: proximity            # reference point within detection_range_m, checked every step
 detection_range_m: 0.03
-detection_noise_sd_m: 0.0
-beacon_period_kilo_ticks: 32
 start_placement: area_uniform   # body inside the arena, no overlap, heading U(-pi, pi)
-start_spacing_min_m: 0.0
-start_spacing_max_m: 0.0
 lmcrw_step_scale_kilo_ticks: 80
 collision_iterations: 6
 wall_friction_coefficient: 0.25   # Coulomb friction robot-wall (ARGoS dynamics2d): sliding along the wall

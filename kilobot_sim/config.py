@@ -86,7 +86,6 @@ SCHEMA: dict[str, tuple[Callable[[Any], Any], str]] = {
     "wheel_bias_mean_m_per_s": _number(-1, 1),
     "wheel_bias_sd_m_per_s": _number(0, 1),
     "wheel_speed_factor_sd": _number(0, 1),
-    "target_radius_m": _number(0, 10),
     "target_is_obstacle": _boolean(),
     "target_obstacle_radius_m": _number(0, 10),
     "target_placement": _choice("area_uniform", "radius_uniform"),
@@ -105,9 +104,29 @@ SCHEMA: dict[str, tuple[Callable[[Any], Any], str]] = {
 }
 
 
+#: keys that act in one mode only: key -> (the mode's key, the values under which it acts).
+#: Elsewhere such a key is refused, and it is None in the WorldConfig.
+ACTIVE_WHEN: dict[str, tuple[str, tuple]] = {
+    "turn_kilo_ticks_per_pi": ("turn_duration", ("argos_160",)),
+    "target_obstacle_radius_m": ("target_is_obstacle", (True,)),
+    "detection_noise_sd_m": ("detection", ("beacon",)),
+    "beacon_period_kilo_ticks": ("detection", ("beacon",)),
+    "start_spacing_min_m": ("start_placement", ("argos_spacing",)),
+    "start_spacing_max_m": ("start_placement", ("argos_spacing",)),
+}
+
+
+def _acts(key: str, modes: Mapping[str, Any]) -> bool:
+    if key not in ACTIVE_WHEN:
+        return True
+    mode, values = ACTIVE_WHEN[key]
+    return modes.get(mode) in values
+
+
 @dataclasses.dataclass(frozen=True)
 class WorldConfig:
-    """One validated profile. Field names are the YAML keys."""
+    """One validated profile. Field names are the YAML keys; a key that has no effect in the
+    profile's modes (ACTIVE_WHEN) is None."""
 
     profile: str
     robots: int
@@ -122,22 +141,21 @@ class WorldConfig:
     straight_speed_m_per_s: float
     turn_rate_deg_per_s: float
     turn_duration: str
-    turn_kilo_ticks_per_pi: float
+    turn_kilo_ticks_per_pi: float | None
     wheel_bias_mean_m_per_s: float
     wheel_bias_sd_m_per_s: float
     wheel_speed_factor_sd: float
-    target_radius_m: float
     target_is_obstacle: bool
-    target_obstacle_radius_m: float
+    target_obstacle_radius_m: float | None
     target_placement: str
     target_wall_margin_m: float
     detection: str
     detection_range_m: float
-    detection_noise_sd_m: float
-    beacon_period_kilo_ticks: int
+    detection_noise_sd_m: float | None
+    beacon_period_kilo_ticks: int | None
     start_placement: str
-    start_spacing_min_m: float
-    start_spacing_max_m: float
+    start_spacing_min_m: float | None
+    start_spacing_max_m: float | None
     lmcrw_step_scale_kilo_ticks: float
     collision_iterations: int
     wall_friction_coefficient: float
@@ -168,10 +186,18 @@ class WorldConfig:
         return f.numerator, f.denominator
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        """The keys that act in this profile (those that have no effect are left out)."""
+        d = dataclasses.asdict(self)
+        return {k: v for k, v in d.items() if _acts(k, d)}
 
     def replace(self, **overrides: Any) -> "WorldConfig":
-        return validate_config({**self.to_dict(), **overrides}, source="override")
+        """This profile with some keys changed. A key inherited from it that the new modes
+        leave without effect is dropped; one given here where it has no effect is refused."""
+        raw = {**self.to_dict(), **overrides}
+        for key in ACTIVE_WHEN:
+            if key in raw and key not in overrides and not _acts(key, raw):
+                del raw[key]
+        return validate_config(raw, source="override")
 
 
 def validate_config(raw: Mapping[str, Any], source: str = "config") -> WorldConfig:
@@ -181,11 +207,22 @@ def validate_config(raw: Mapping[str, Any], source: str = "config") -> WorldConf
     if unknown:
         raise ConfigError(unknown[0], raw[unknown[0]], "not a known key; known keys are "
                           + ", ".join(SCHEMA))
-    missing = [k for k in SCHEMA if k not in raw]
-    if missing:
-        raise ConfigError(missing[0], None, "the key is required")
+    modes = {mode for mode, _ in ACTIVE_WHEN.values()}
     clean = {}
-    for key, (check, text) in SCHEMA.items():
+    for key in sorted(SCHEMA, key=lambda k: k not in modes):  # the modes first
+        check, text = SCHEMA[key]
+        if not _acts(key, clean):
+            mode, values = ACTIVE_WHEN[key]
+            if raw.get(key) is not None:
+                raise ConfigError(key, raw[key], f"no effect while {mode} is {clean[mode]!r} "
+                                  f"(it acts only with {mode}: {', '.join(map(str, values))}); "
+                                  "leave it out")
+            clean[key] = None
+            continue
+        if key not in raw:
+            needs = f" when {ACTIVE_WHEN[key][0]} is {clean[ACTIVE_WHEN[key][0]]!r}" \
+                if key in ACTIVE_WHEN else ""
+            raise ConfigError(key, None, f"the key is required{needs}")
         value = check(raw[key])
         if value is None:
             raise ConfigError(key, raw[key], text)
@@ -199,7 +236,7 @@ def _check_consistency(cfg: WorldConfig) -> None:
     if cfg.body_radius_m * 4 >= cfg.arena_radius_m:
         raise ConfigError("arena_radius_m", cfg.arena_radius_m,
                           f"more than 4 body radii ({4 * cfg.body_radius_m:g} m)")
-    if cfg.start_spacing_max_m < cfg.start_spacing_min_m:
+    if cfg.start_spacing_max_m is not None and cfg.start_spacing_max_m < cfg.start_spacing_min_m:
         raise ConfigError("start_spacing_max_m", cfg.start_spacing_max_m,
                           f">= start_spacing_min_m ({cfg.start_spacing_min_m:g})")
     if cfg.target_wall_margin_m >= cfg.arena_radius_m:
@@ -268,9 +305,8 @@ def _load_profile(name_or_path: str, **overrides: Any) -> WorldConfig:
     raw = read_yaml(path, key="profile")
     if not isinstance(raw, Mapping):
         raise ConfigError("profile", str(path), "a YAML mapping of key: value")
-    raw = dict(raw)
-    raw.update(overrides)
-    return validate_config(raw, source=str(path))
+    cfg = validate_config(dict(raw), source=str(path))
+    return cfg.replace(**overrides) if overrides else cfg
 
 
 def parse_overrides(items: list[str]) -> dict:

@@ -45,12 +45,12 @@ def pack_world(cfg: WorldConfig):
     wp[WP_BIAS_MEAN] = cfg.wheel_bias_mean_m_per_s
     wp[WP_BIAS_SD] = cfg.wheel_bias_sd_m_per_s
     wp[WP_FACTOR_SD] = cfg.wheel_speed_factor_sd
-    wp[WP_OBST_R] = cfg.target_obstacle_radius_m
+    wp[WP_OBST_R] = cfg.target_obstacle_radius_m or 0
     wp[WP_TARGET_MARGIN] = cfg.target_wall_margin_m
     wp[WP_DET_RANGE] = cfg.detection_range_m
-    wp[WP_DET_NOISE] = cfg.detection_noise_sd_m
-    wp[WP_SPACING_MIN] = cfg.start_spacing_min_m
-    wp[WP_SPACING_MAX] = cfg.start_spacing_max_m
+    wp[WP_DET_NOISE] = cfg.detection_noise_sd_m or 0
+    wp[WP_SPACING_MIN] = cfg.start_spacing_min_m or 0
+    wp[WP_SPACING_MAX] = cfg.start_spacing_max_m or 0
     wp[WP_WALL_MU] = cfg.wall_friction_coefficient
     wp[WP_ROBOT_MU] = cfg.robot_friction_coefficient
     wi = np.zeros(WI_SIZE, np.int64)
@@ -61,7 +61,7 @@ def pack_world(cfg: WorldConfig):
     wi[WI_TARGET_OBST] = cfg.target_is_obstacle
     wi[WI_TARGET_PLACE] = cfg.target_placement == "radius_uniform"
     wi[WI_DETECT] = cfg.detection == "beacon"
-    wi[WI_BEACON_PERIOD] = cfg.beacon_period_kilo_ticks
+    wi[WI_BEACON_PERIOD] = cfg.beacon_period_kilo_ticks or 0
     wi[WI_START_PLACE] = cfg.start_placement == "argos_spacing"
     wi[WI_COLL_ITERS] = cfg.collision_iterations
     return wp, wi

@@ -1,7 +1,11 @@
-"""Profiles load, and bad values are refused with one sentence naming key, value and range."""
+"""Profiles load; bad values are refused with one sentence naming key, value and range; every
+key changes the model, or is refused where it has no effect."""
+import numpy as np
 import pytest
 
-from kilobot_sim.config import SCHEMA, ConfigError, load_profile
+from kilobot_controllers.specs import LMCRWSpec
+from kilobot_sim.config import ACTIVE_WHEN, SCHEMA, ConfigError, load_profile
+from kilobot_sim.engine import simulate
 
 
 def test_profiles_load_with_their_numbers():
@@ -11,7 +15,8 @@ def test_profiles_load_with_their_numbers():
     assert argos.kilo_ticks_at(11) == 34 and paper.kilo_ticks_at(11) == 11
     assert paper.arena_radius_m == 0.45 and argos.arena_radius_m == 0.47
     assert argos.target_is_obstacle and not paper.target_is_obstacle
-    assert set(paper.to_dict()) == set(SCHEMA)  # every key of the schema is used
+    assert set(argos.to_dict()) == set(SCHEMA)  # argos uses every mode that has keys
+    assert set(SCHEMA) - set(paper.to_dict()) == set(ACTIVE_WHEN)
 
 
 @pytest.mark.parametrize("key, value", [
@@ -39,3 +44,97 @@ def test_unknown_key_and_missing_file(tmp_path):
         load_profile(str(bad))
     with pytest.raises(ConfigError):
         load_profile("gazebo")
+
+
+# ---- every key does what it says --------------------------------------------------------------
+# (profile, key, new value, other keys the new value needs); the run must come out different
+CHANGES = [
+    ("paper", "robots", 12, {}),
+    ("paper", "trial_length_s", 90.0, {}),
+    ("paper", "kilo_ticks_per_s", 31, {}),
+    ("paper", "step_s", 0.0625, {}),
+    ("argos", "segment_end", "exact", {}),
+    ("paper", "arena_radius_m", 0.3, {}),
+    ("paper", "body_radius_m", 0.02, {}),
+    ("paper", "body_offset_m", 0.0, {}),
+    ("paper", "wheel_base_m", 0.03, {}),
+    ("paper", "straight_speed_m_per_s", 0.012, {}),
+    ("paper", "turn_rate_deg_per_s", 60.0, {}),
+    ("paper", "turn_duration", "argos_160", {"turn_kilo_ticks_per_pi": 160}),
+    ("argos", "turn_kilo_ticks_per_pi", 100, {}),
+    ("paper", "wheel_bias_mean_m_per_s", 0.001, {}),
+    ("paper", "wheel_bias_sd_m_per_s", 0.001, {}),
+    ("paper", "wheel_speed_factor_sd", 0.01, {}),
+    ("paper", "target_is_obstacle", True, {"target_obstacle_radius_m": 0.021}),
+    ("argos", "target_obstacle_radius_m", 0.04, {}),
+    ("paper", "target_placement", "radius_uniform", {}),
+    ("paper", "target_wall_margin_m", 0.2, {}),
+    ("paper", "detection", "beacon", {"detection_noise_sd_m": 0.0, "beacon_period_kilo_ticks": 32}),
+    ("paper", "detection_range_m", 0.1, {}),
+    ("argos", "detection_noise_sd_m", 0.05, {}),
+    ("argos", "beacon_period_kilo_ticks", 5, {}),
+    ("paper", "start_placement", "argos_spacing", {"start_spacing_min_m": 0.08,
+                                                    "start_spacing_max_m": 0.25}),
+    ("argos", "start_spacing_min_m", 0.15, {}),
+    ("argos", "start_spacing_max_m", 0.15, {}),
+    ("paper", "lmcrw_step_scale_kilo_ticks", 400, {}),
+    ("paper", "collision_iterations", 1, {}),
+    ("argos", "wall_friction_coefficient", 0.0, {}),
+    ("argos", "robot_friction_coefficient", 0.0, {}),
+]
+
+
+def outcome(cfg):
+    """Everything a run reports: targets, final poses, first passage steps (3 trials)."""
+    rec = simulate(cfg, LMCRWSpec(0.75, 1.8), 1, 3)
+    return rec.targets, rec.final_poses, rec.first_passage_steps
+
+
+def differs(a, b):
+    return any(x.shape != y.shape or not np.array_equal(x, y) for x, y in zip(a, b))
+
+
+def test_every_key_is_covered_by_a_change_or_is_a_label():
+    assert {key for _, key, _, _ in CHANGES} | {"profile"} == set(SCHEMA)
+
+
+@pytest.mark.parametrize("profile, key, value, needs", CHANGES, ids=[c[1] for c in CHANGES])
+def test_every_key_changes_the_run(profile, key, value, needs):
+    base = load_profile(profile, trial_length_s=120.0)
+    changed = base.replace(**{key: value, **needs})
+    assert getattr(changed, key) == value
+    assert differs(outcome(base), outcome(changed))
+
+
+@pytest.mark.parametrize("key", sorted(ACTIVE_WHEN))
+def test_a_key_is_refused_where_it_has_no_effect(key):
+    mode, values = ACTIVE_WHEN[key]
+    argos = load_profile("argos")
+    with pytest.raises(ConfigError) as err:
+        load_profile("paper", **{key: getattr(argos, key)})
+    assert err.value.key == key and mode in str(err.value) and "no effect" in str(err.value)
+    # switching the mode off drops the profile's own value of the key; naming it is refused
+    off = {"turn_duration": "exact_angle", "target_is_obstacle": False, "detection": "proximity",
+           "start_placement": "area_uniform"}[mode]
+    assert getattr(argos.replace(**{mode: off}), key) is None
+    with pytest.raises(ConfigError):
+        argos.replace(**{mode: off, key: getattr(argos, key)})
+
+
+def test_the_profile_key_is_the_unit_of_the_report(tmp_path, capsys):
+    """`profile` names the model a run stands for: argos results are also given in the
+    paper's unit (kilo-ticks / 32)."""
+    from kilobot_sim.cli import main
+
+    yaml_file = tmp_path / "mine.yaml"
+    import yaml
+
+    yaml_file.write_text(yaml.safe_dump({**load_profile("paper").to_dict(), "profile": "argos",
+                                         "trial_length_s": 30.0}))
+    assert main(["evaluate", "--profile", str(yaml_file), "--trials", "2", "--no-progress",
+                 "--out", str(tmp_path / "run")]) == 0
+    assert "paper unit" in capsys.readouterr().out
+    yaml_file.write_text(yaml.safe_dump({**load_profile("paper").to_dict(), "trial_length_s": 30.0}))
+    assert main(["evaluate", "--profile", str(yaml_file), "--trials", "2", "--no-progress",
+                 "--out", str(tmp_path / "run2")]) == 0
+    assert "paper unit" not in capsys.readouterr().out
