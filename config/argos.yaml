@@ -31,3 +31,4 @@ lmcrw_step_scale_kilo_ticks: 80
 collision_iterations: 6
 wall_friction_coefficient: 0.25   # Coulomb friction robot-wall (ARGoS dynamics2d): sliding along the wall
 robot_friction_coefficient: 6.25  # Coulomb friction robot-robot (ARGoS): touching robots carry each other
+compat: none                      # original-code: the authors' BN left-turn abs() defect (README)

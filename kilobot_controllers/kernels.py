@@ -37,8 +37,8 @@ PHASE_DECIDE, PHASE_TURN, PHASE_STRAIGHT = 0, 1, 2
 CS_PHASE, CS_DUE, CS_TURN_MODE, CS_STRAIGHT_KT, CS_SIZE = 0, 1, 2, 3, 4
 
 # controller timing vector `ct` (profile-dependent, see timing_vector)
-CT_SEGMENT_AFTER, CT_TURN_ARGOS, CT_TURN_KT_PER_RAD, CT_TURN_KT_PER_PI, CT_STEP_SCALE, CT_SIZE = (
-    0, 1, 2, 3, 4, 5)
+(CT_SEGMENT_AFTER, CT_TURN_ARGOS, CT_TURN_KT_PER_RAD, CT_TURN_KT_PER_PI, CT_STEP_SCALE,
+ CT_LEFT_INT_ABS, CT_SIZE) = range(7)
 # LMCRW parameter vector `cf`
 CF_RHO, CF_ALPHA = 0, 1
 
@@ -182,6 +182,10 @@ def controller_tick(r, kt, kind, cf, ct, cs, crng, bn_state, bn_next, inputs, ne
                                      gates, left_fold, scratch)
             decided = True
             cs[r, CS_TURN_MODE] = LEFT if theta < 0.0 else RIGHT
+            if theta < 0.0 and kind == KIND_BN and ct[CT_LEFT_INT_ABS] != 0.0:
+                # the authors' BN controller took C's integer abs() of the left angle as a
+                # fraction of pi: 0 (a zero-length turn) unless it is the extreme code, -pi
+                theta = -np.pi * np.floor(-theta / np.pi + 1e-9)
             cs[r, CS_STRAIGHT_KT] = straight
             cs[r, CS_PHASE] = PHASE_TURN
             cs[r, CS_DUE] = kt + turn_kilo_ticks(abs(theta), ct) + after

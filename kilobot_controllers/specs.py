@@ -20,6 +20,7 @@ def timing_vector(cfg: WorldConfig) -> np.ndarray:
     ct[K.CT_TURN_KT_PER_RAD] = cfg.kilo_ticks_per_s / cfg.turn_rate_rad_per_s
     ct[K.CT_TURN_KT_PER_PI] = cfg.turn_kilo_ticks_per_pi or 0.0
     ct[K.CT_STEP_SCALE] = cfg.lmcrw_step_scale_kilo_ticks
+    ct[K.CT_LEFT_INT_ABS] = cfg.compat == "original-code"
     return ct
 
 

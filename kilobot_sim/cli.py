@@ -56,6 +56,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--profile", default=DEFAULT_PROFILE, help="paper, argos or a YAML file")
     ev.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a profile key, e.g. --set trial_length_s=600")
+    ev.add_argument("--compat", choices=("original-code",),
+                    help="run the authors' original behaviour on purpose (never the default): "
+                         "their BN controller's left-turn abs() defect (README)")
     ev.add_argument("--threads", type=_int, help="worker threads (default: all cores)")
     ev.add_argument("--out", help="run folder (default: runs/<controller>-<profile>-seed<seed>)")
     ev.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -126,7 +129,10 @@ def cmd_evaluate(args) -> int:
     from kilobot_sim.survival import fit_records
 
     # ---- check everything before writing anything
-    cfg = load_profile(args.profile, **parse_overrides(args.set))
+    overrides = parse_overrides(args.set)
+    if args.compat:
+        overrides["compat"] = args.compat
+    cfg = load_profile(args.profile, **overrides)
     spec = make_spec(args)
     if spec.initial_states is not None and spec.initial_states.shape[0] != cfg.robots:
         raise ConfigError("network", args.network, f"fixed initial states for {cfg.robots} robots "

@@ -101,6 +101,7 @@ SCHEMA: dict[str, tuple[Callable[[Any], Any], str]] = {
     "collision_iterations": _number(1, 100, integer=True),
     "wall_friction_coefficient": _number(0, 100),
     "robot_friction_coefficient": _number(0, 100),
+    "compat": _choice("none", "original-code"),
 }
 
 
@@ -160,6 +161,7 @@ class WorldConfig:
     collision_iterations: int
     wall_friction_coefficient: float
     robot_friction_coefficient: float
+    compat: str
 
     # ---- derived quantities -------------------------------------------------------------------
     @property

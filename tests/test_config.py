@@ -81,12 +81,16 @@ CHANGES = [
     ("paper", "collision_iterations", 1, {}),
     ("argos", "wall_friction_coefficient", 0.0, {}),
     ("argos", "robot_friction_coefficient", 0.0, {}),
+    ("argos", "compat", "original-code", {}),  # a BN controller's left turns
 ]
 
 
-def outcome(cfg):
+def outcome(cfg, key):
     """Everything a run reports: targets, final poses, first passage steps (3 trials)."""
-    rec = simulate(cfg, LMCRWSpec(0.75, 1.8), 1, 3)
+    from kilobot_controllers.specs import rbn_spec
+
+    spec = rbn_spec(20, 3) if key == "compat" else LMCRWSpec(0.75, 1.8)
+    rec = simulate(cfg, spec, 1, 3)
     return rec.targets, rec.final_poses, rec.first_passage_steps
 
 
@@ -103,7 +107,7 @@ def test_every_key_changes_the_run(profile, key, value, needs):
     base = load_profile(profile, trial_length_s=120.0)
     changed = base.replace(**{key: value, **needs})
     assert getattr(changed, key) == value
-    assert differs(outcome(base), outcome(changed))
+    assert differs(outcome(base, key), outcome(changed, key))
 
 
 @pytest.mark.parametrize("key", sorted(ACTIVE_WHEN))

@@ -82,11 +82,11 @@ def test_lmcrw_parameters_validated(rho, alpha):
         LMCRWSpec(rho, alpha)
 
 
-def bn_controller_modes(profile, state, steps):
+def bn_controller_modes(profile, state, steps, **over):
     """A BN whose state never changes (all K = 0): the same decision every time."""
     n = len(state)
     net = BooleanNetwork(np.zeros((n, n), int), np.zeros((n, n - 1), int))
-    cfg = load_profile(profile)
+    cfg = load_profile(profile, **over)
     ctrl = RobotController(BNSpec(net), cfg, 0, 0, 0, 0, initial_state=np.array(state, np.uint8))
     return [ctrl.mode_at(s) for s in range(steps)]
 
@@ -126,6 +126,24 @@ def test_empty_decisions_stop_for_one_step_each():
     assert bn_controller_modes("paper", state, 5) == [K.STOP] * 5
     # in argos every segment lasts at least one step: turn 0, straight 0 -> alternate
     assert bn_controller_modes("argos", state, 4) == [K.RIGHT, K.STRAIGHT, K.RIGHT, K.STRAIGHT]
+
+
+@pytest.mark.parametrize("profile", ["paper", "argos"])
+def test_compat_original_code_zeroes_left_turns_but_the_extreme_one(profile):
+    """The authors' controller took C's integer abs() of the left angle (a fraction of pi)."""
+    compat = {"compat": "original-code"}
+    left = [1, 0, 0, 0, 1, 0, 1, 0]  # a = 1, half = 7: theta = -6 pi / 7; straight 5
+    normal = bn_controller_modes(profile, left, 120)
+    zeroed = bn_controller_modes(profile, left, 120, **compat)
+    assert normal.count(K.LEFT) > 60
+    # argos: a zero-length turn still lasts one step; paper: none
+    assert zeroed.count(K.LEFT) == (0 if profile == "paper" else zeroed.count(K.STRAIGHT) // 2)
+    extreme = [0, 0, 0, 0, 1, 0, 1, 0]  # a = 0: theta = -pi, integer abs 1: a full pi turn
+    assert bn_controller_modes(profile, extreme, 300, **compat) == \
+        bn_controller_modes(profile, extreme, 300)
+    right = [1, 1, 0, 1, 1, 0, 1, 0]
+    assert bn_controller_modes(profile, right, 300, **compat) == \
+        bn_controller_modes(profile, right, 300)
 
 
 def test_argos_turn_is_160_ticks_per_pi():
