@@ -177,13 +177,15 @@ def cmd_evaluate(args) -> int:
     records = TrialRecords.concatenate(parts)
     sim_s = time.perf_counter() - t0 - compile_s
 
-    fit = fit_records(records, "s")
+    one_short = cfg.compat == "original-code"  # the authors' Kaplan-Meier, on purpose
+    fit = fit_records(records, "s", at_risk_one_short=one_short)
     results = {"command": "evaluate", **manifest, "key": folder.manifest["key"],
                "fit_s": fit.summary(), "wall_s": {"compile_or_cache_load": compile_s,
                                                  "simulate": sim_s}}
     paper_unit = cfg.profile == "argos" or cfg.kilo_ticks_per_s != 32
     if paper_unit:
-        results["fit_paper_s"] = fit_records(records, "paper_s").summary()
+        results["fit_paper_s"] = fit_records(records, "paper_s",
+                                             at_risk_one_short=one_short).summary()
     folder.write_results(records, results, config_yaml(cfg.to_dict()), paper_unit)
 
     def line(label, s):

@@ -58,9 +58,12 @@ class FirstPassageFit:
     the target, or the unbounded fit's lambda lies beyond the horizon.
     """
 
-    def __init__(self, mle: bool = True, kilo_ticks_per_unit: float | None = None):
+    def __init__(self, mle: bool = True, kilo_ticks_per_unit: float | None = None,
+                 at_risk_one_short: bool = False):
         self.mle = mle
         self.kilo_ticks_per_unit = kilo_ticks_per_unit
+        #: compat original-code: the authors' Kaplan-Meier began with n - 1 robots at risk
+        self.at_risk_one_short = at_risk_one_short
 
     def fit(self, times, found, horizon: float) -> "FirstPassageFit":
         times = np.asarray(times, dtype=float).ravel()
@@ -97,6 +100,13 @@ class FirstPassageFit:
         keep = np.isin(timeline, event_times)
         self.km_times_ = timeline[keep]
         self.km_cdf_ = cdf[keep]
+        if self.at_risk_one_short:
+            # the product-limit estimate with one robot fewer at risk at every event time
+            at_risk = np.array([(durations >= t).sum() for t in self.km_times_], float) - 1.0
+            deaths = np.array([(durations[found] == t).sum() for t in self.km_times_], float)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                factor = np.where(at_risk > 0, 1.0 - deaths / at_risk, 0.0)
+            self.km_cdf_ = 1.0 - np.cumprod(np.clip(factor, 0.0, 1.0))
 
     def _initial_guess(self):
         t, f = self.km_times_, self.km_cdf_
@@ -173,15 +183,16 @@ class FirstPassageFit:
         return out
 
 
-def fit_records(records, unit: str = "s", mle: bool = True) -> FirstPassageFit:
+def fit_records(records, unit: str = "s", mle: bool = True,
+                at_risk_one_short: bool = False) -> FirstPassageFit:
     """Fit a TrialRecords in simulated seconds ('s') or the paper's unit ('paper_s' = kilo-ticks/32)."""
     num, den = records.kilo_ticks_per_step
     if unit == "s":
         per = num / den / records.step_s
-        return FirstPassageFit(mle, per).fit(records.first_passage_s(), records.found,
-                                             records.trial_length_s)
+        return FirstPassageFit(mle, per, at_risk_one_short).fit(
+            records.first_passage_s(), records.found, records.trial_length_s)
     if unit == "paper_s":
         horizon = (records.n_steps * num // den) / 32.0
-        return FirstPassageFit(mle, 32.0).fit(records.first_passage_kilo_ticks() / 32.0,
-                                              records.found, horizon)
+        return FirstPassageFit(mle, 32.0, at_risk_one_short).fit(
+            records.first_passage_kilo_ticks() / 32.0, records.found, horizon)
     raise ValueError(f"expected unit 's' or 'paper_s', got {unit!r}")

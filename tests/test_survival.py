@@ -18,6 +18,14 @@ def test_kaplan_meier_by_hand():
     assert fit.fraction_found_ == 0.75
 
 
+def test_compat_kaplan_meier_one_short_of_the_population_at_risk():
+    # the authors' estimator: 3, 2 and 1 at risk, so S = 2/3, 1/3, 0
+    fit = FirstPassageFit(at_risk_one_short=True).fit([1, 2, 3, 4], [True, True, False, True],
+                                                       horizon=5)
+    assert fit.km_times_.tolist() == [1, 2, 4]
+    assert fit.km_cdf_ == pytest.approx([1 / 3, 2 / 3, 1.0])
+
+
 @pytest.mark.parametrize("lam, k", [(1000.0, 0.8), (600.0, 1.5)])
 def test_weibull_recovered_from_censored_samples(lam, k):
     rng = np.random.default_rng(7)
