@@ -81,8 +81,10 @@ class BooleanNetwork:
 
     # ---- genome ---------------------------------------------------------------------------------
     @classmethod
-    def from_genome(cls, genome, left_fold: bool = False) -> "BooleanNetwork":
-        """C first, row-major, then G, row-major."""
+    def from_genome(cls, genome, left_fold: bool = False, hankel: bool = False) -> "BooleanNetwork":
+        """C first, row-major, then G, row-major. hankel=True decodes as the authors' code did
+        (compat original-code, on purpose only): C[i][j] = genes[i + j] and
+        G[i][m] = genes[N^2 + i + m], so only 2N - 1 + 2N - 2 of the genes matter."""
         genes = np.asarray(genome)
         if genes.ndim != 1:
             raise ConfigError("genome", f"shape {genes.shape}", "a flat vector of genes")
@@ -92,6 +94,11 @@ class BooleanNetwork:
         if bad.any():
             raise ConfigError("genome", int(genes[bad][0]), "genes 0, 1 or 2")
         n = nodes_for_genome_length(genes.size)
+        if hankel:
+            i = np.arange(n)[:, None]
+            c = genes[i + np.arange(n)[None, :]]
+            g = genes[n * n + i + np.arange(n - 1)[None, :]]
+            return cls(c, g, left_fold)
         c = genes[: n * n].reshape(n, n)
         g = genes[n * n:].reshape(n, n - 1)
         return cls(c, g, left_fold)

@@ -105,7 +105,7 @@ def network_file_spec(path, fold: str | None = None) -> BNSpec:
 
 def spec_from_dict(controller) -> "LMCRWSpec | BNSpec":
     """A spec from its JSON form: {"name": "lmcrw", "rho", "alpha"} | {"name": "bn", "genome",
-    "fold"} | {"name": "rbn", "nodes", "network_seed", "fold"}; ConfigError names a bad field."""
+    "fold", "decoding" (row-major, or hankel for compat original-code)} | {"name": "rbn", "nodes", "network_seed", "fold"}; ConfigError names a bad field."""
     if not isinstance(controller, dict):
         raise ConfigError("controller", controller, "an object with a name (lmcrw, bn, rbn)")
     name = controller.get("name")
@@ -119,8 +119,13 @@ def spec_from_dict(controller) -> "LMCRWSpec | BNSpec":
         if not isinstance(genome, list) or not all(
                 isinstance(g, (int, np.integer)) and not isinstance(g, bool) for g in genome):
             raise ConfigError("genome", "not a list of integers", "a list of integers 0, 1 or 2")
-        return BNSpec(BooleanNetwork.from_genome(np.array(genome, np.int64), fold == "left"),
-                      source="genome")
+        decoding = controller.get("decoding", "row-major")
+        if decoding not in ("row-major", "hankel"):
+            raise ConfigError("decoding", decoding, "row-major, or hankel (the authors' defect, "
+                                                    "on purpose only)")
+        return BNSpec(BooleanNetwork.from_genome(np.array(genome, np.int64), fold == "left",
+                                                 hankel=decoding == "hankel"),
+                      source="genome" if decoding == "row-major" else "genome (hankel decoding)")
     if name == "rbn":
         seed = controller.get("network_seed", 0)
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**63:

@@ -68,6 +68,29 @@ def test_genome_roundtrip_is_row_major_not_hankel():
     assert nodes_for_genome_length(780) == 20
 
 
+def test_compat_hankel_decoding_reads_genes_i_plus_j():
+    """The authors' decoding (on purpose only): C[i][j] = genes[i + j], G[i][m] = genes[N^2 + i + m]."""
+    from kilobot_controllers.specs import spec_from_dict
+
+    n = 6
+    genome = np.random.default_rng(1).integers(0, 3, genome_length(n))
+    net = BooleanNetwork.from_genome(genome, hankel=True)
+    assert net.connections[1, 2] == genome[3] and net.connections[5, 5] == genome[10]
+    assert net.gates[2, 3] == genome[n * n + 5]
+    assert np.array_equal(net.connections, net.connections.T)  # constant anti-diagonals
+    # the genes past index 2N - 2 of C (and past N^2 + 2N - 3 of G) do nothing
+    changed = genome.copy()
+    changed[2 * n: n * n] = (changed[2 * n: n * n] + 1) % 3
+    changed[n * n + 2 * n - 2:] = (changed[n * n + 2 * n - 2:] + 1) % 3
+    again = BooleanNetwork.from_genome(changed, hankel=True)
+    assert np.array_equal(again.connections, net.connections)
+    assert np.array_equal(again.gates, net.gates)
+    spec = spec_from_dict({"name": "bn", "genome": genome.tolist(), "decoding": "hankel"})
+    assert np.array_equal(spec.network.connections, net.connections)
+    with pytest.raises(ConfigError):
+        spec_from_dict({"name": "bn", "genome": genome.tolist(), "decoding": "diagonal"})
+
+
 @pytest.mark.parametrize("genome, key", [
     (np.zeros(10, int), "genome"),          # no even N has length 10
     (np.full(66, 3), "genome"),             # value out of {0,1,2}
