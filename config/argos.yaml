@@ -29,6 +29,6 @@ start_spacing_min_m: 0.08
 start_spacing_max_m: 0.25
 lmcrw_step_scale_kilo_ticks: 80
 collision_iterations: 6
-wall_friction_coefficient: 0.25   # Coulomb friction robot-wall (ARGoS dynamics2d): sliding along the wall
-robot_friction_coefficient: 6.25  # Coulomb friction robot-robot (ARGoS): touching robots carry each other
-compat: none                      # original-code: the authors' BN left-turn abs() defect (README)
+wall_friction_coefficient: 0.25   # Coulomb, robot-wall (ARGoS): sliding along the wall slows
+robot_friction_coefficient: 6.25  # Coulomb, robot-robot (ARGoS): touching robots carry each other
+compat: none                      # original-code: the authors' defects, on purpose (README)

@@ -26,6 +26,6 @@ detection_range_m: 0.03
 start_placement: area_uniform   # body inside the arena, no overlap, heading U(-pi, pi)
 lmcrw_step_scale_kilo_ticks: 80
 collision_iterations: 6
-wall_friction_coefficient: 0.25   # Coulomb friction robot-wall (ARGoS dynamics2d): sliding along the wall
-robot_friction_coefficient: 6.25  # Coulomb friction robot-robot (ARGoS): touching robots carry each other
-compat: none                      # original-code: the authors' BN left-turn abs() defect (README)
+wall_friction_coefficient: 0.25   # Coulomb, robot-wall (ARGoS): sliding along the wall slows
+robot_friction_coefficient: 6.25  # Coulomb, robot-robot (ARGoS): touching robots carry each other
+compat: none                      # original-code: the authors' defects, on purpose (README)

@@ -419,8 +419,9 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
                     wx, wy = 0.5 * gx, 0.5 * gy
                     pin_i, pin_j = ist[i, I_PINNED], ist[j, I_PINNED]
                     if pin_i != pin_j:
-                        bx_h, by_h = (fs[i, F_BX], fs[i, F_BY]) if pin_i else (fs[j, F_BX], fs[j, F_BY])
-                        mx, my = _held_normal(bx_h, by_h, tx, ty, obstacle, reach, wall)
+                        h = i if pin_i else j
+                        mx, my = _held_normal(fs[h, F_BX], fs[h, F_BY], tx, ty, obstacle, reach,
+                                              wall)
                         gm = gx * mx + gy * my
                         wx, wy = 0.5 * (gx - gm * mx), 0.5 * (gy - gm * my)
                         if pin_i:
