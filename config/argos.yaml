@@ -16,7 +16,6 @@ turn_kilo_ticks_per_pi: 160
 wheel_bias_mean_m_per_s: 0.00015
 wheel_bias_sd_m_per_s: 0.0027
 wheel_speed_factor_sd: 0.0001
-target_radius_m: 0.015
 target_is_obstacle: true
 target_obstacle_radius_m: 0.021
 target_placement: radius_uniform
@@ -30,3 +29,6 @@ start_spacing_min_m: 0.08
 start_spacing_max_m: 0.25
 lmcrw_step_scale_kilo_ticks: 80
 collision_iterations: 6
+wall_friction_coefficient: 0.25   # Coulomb, robot-wall (ARGoS): sliding along the wall slows
+robot_friction_coefficient: 6.25  # Coulomb, robot-robot (ARGoS): touching robots carry each other
+compat: none                      # original-code: the authors' defects, on purpose (README)

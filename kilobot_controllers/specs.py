@@ -18,8 +18,9 @@ def timing_vector(cfg: WorldConfig) -> np.ndarray:
     ct[K.CT_SEGMENT_AFTER] = cfg.segment_end == "after"
     ct[K.CT_TURN_ARGOS] = cfg.turn_duration == "argos_160"
     ct[K.CT_TURN_KT_PER_RAD] = cfg.kilo_ticks_per_s / cfg.turn_rate_rad_per_s
-    ct[K.CT_TURN_KT_PER_PI] = cfg.turn_kilo_ticks_per_pi
+    ct[K.CT_TURN_KT_PER_PI] = cfg.turn_kilo_ticks_per_pi or 0.0
     ct[K.CT_STEP_SCALE] = cfg.lmcrw_step_scale_kilo_ticks
+    ct[K.CT_LEFT_INT_ABS] = cfg.compat == "original-code"
     return ct
 
 
@@ -47,6 +48,7 @@ class LMCRWSpec:
         object.__setattr__(self, "alpha", float(alpha))
 
     n_nodes = 0
+    initial_states = None
 
     def params(self) -> np.ndarray:
         return np.array([self.rho, self.alpha])
@@ -77,6 +79,11 @@ class BNSpec:
     def network_arrays(self):
         return self.network.compiled()
 
+    @property
+    def initial_states(self):
+        """(robots, N) fixed initial states the network file carries, or None."""
+        return self.network.initial_states
+
     def describe(self) -> dict:
         return {"controller": self.name, "source": self.source, **self.network.to_dict()}
 
@@ -88,9 +95,17 @@ def rbn_spec(n_nodes: int, seed: int, left_fold: bool = False) -> BNSpec:
     return BNSpec(BooleanNetwork.random(n_nodes, seed, left_fold), source=f"rbn(N={n_nodes}, seed={seed})")
 
 
+def network_file_spec(path, fold: str | None = None) -> BNSpec:
+    """A network file as a spec. The file's reduction holds unless fold ("pairwise" or "left")
+    is given; one rule for the command line and the nodes, so one file is one network."""
+    if fold not in (None, "", "pairwise", "left"):
+        raise ConfigError("fold", fold, "pairwise or left (or unset: the file's own reduction)")
+    return BNSpec(BooleanNetwork.load(path, None if not fold else fold == "left"), source=str(path))
+
+
 def spec_from_dict(controller) -> "LMCRWSpec | BNSpec":
     """A spec from its JSON form: {"name": "lmcrw", "rho", "alpha"} | {"name": "bn", "genome",
-    "fold"} | {"name": "rbn", "nodes", "network_seed", "fold"}; ConfigError names a bad field."""
+    "fold", "decoding" (row-major, or hankel for compat original-code)} | {"name": "rbn", "nodes", "network_seed", "fold"}; ConfigError names a bad field."""
     if not isinstance(controller, dict):
         raise ConfigError("controller", controller, "an object with a name (lmcrw, bn, rbn)")
     name = controller.get("name")
@@ -104,8 +119,13 @@ def spec_from_dict(controller) -> "LMCRWSpec | BNSpec":
         if not isinstance(genome, list) or not all(
                 isinstance(g, (int, np.integer)) and not isinstance(g, bool) for g in genome):
             raise ConfigError("genome", "not a list of integers", "a list of integers 0, 1 or 2")
-        return BNSpec(BooleanNetwork.from_genome(np.array(genome, np.int64), fold == "left"),
-                      source="genome")
+        decoding = controller.get("decoding", "row-major")
+        if decoding not in ("row-major", "hankel"):
+            raise ConfigError("decoding", decoding, "row-major, or hankel (the authors' defect, "
+                                                    "on purpose only)")
+        return BNSpec(BooleanNetwork.from_genome(np.array(genome, np.int64), fold == "left",
+                                                 hankel=decoding == "hankel"),
+                      source="genome" if decoding == "row-major" else "genome (hankel decoding)")
     if name == "rbn":
         seed = controller.get("network_seed", 0)
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**63:
@@ -139,6 +159,8 @@ class RobotController:
                              np.uint64)
         self.bn_state = np.zeros((1, n), np.uint8)
         if spec.n_nodes:
+            if initial_state is None and spec.initial_states is not None:
+                initial_state = spec.initial_states[robot]  # the network file's fixed states
             if initial_state is None:
                 initial_state = initial_bn_state(spec.n_nodes, seed, evaluation, trial, robot)
             self.bn_state[0] = initial_state

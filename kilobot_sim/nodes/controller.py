@@ -17,9 +17,8 @@ import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
-from kilobot_controllers.boolean_network import BooleanNetwork
 from kilobot_controllers.kernels import STOP
-from kilobot_controllers.specs import BNSpec, RobotController, spec_from_dict
+from kilobot_controllers.specs import RobotController, network_file_spec, spec_from_dict
 from kilobot_sim.config import ConfigError, load_profile
 from msg_tools import contract as C
 
@@ -28,10 +27,12 @@ def spec_from_parameters(node: Node):
     def p(name, default, description, lo=None, hi=None, choices=None):
         return C.declare_read_only(node, name, default, description, lo, hi, choices)
 
+    # fold "" (the default): a network file keeps its own reduction, anything else is pairwise
+    fold = p("fold", "", "gate reduction of a network (empty: a network file keeps its own)",
+             choices=("", "pairwise", "left"))
     controller = {"name": p("controller", "lmcrw", "controller kind",
                             choices=("lmcrw", "bn", "rbn")),
-                  "fold": p("fold", "pairwise", "gate reduction of a network",
-                            choices=("pairwise", "left")),
+                  "fold": fold or "pairwise",
                   "rho": p("rho", 0.75, "LMCRW turn concentration, 0 <= rho < 1", 0.0, 1.0),
                   "alpha": p("alpha", 1.8, "LMCRW stability index, 0 < alpha <= 2", 0.0, 2.0),
                   "genome": list(p("genome", [0], "BN genome (controller bn, no network_file)")),
@@ -39,7 +40,7 @@ def spec_from_parameters(node: Node):
                   "network_seed": p("network_seed", 0, "RBN generator seed", 0, 2**63 - 1)}
     network_file = p("network_file", "", "network JSON file (controller bn)")
     if controller["name"] == "bn" and network_file:
-        return BNSpec(BooleanNetwork.load(network_file, controller["fold"] == "left"), network_file)
+        return network_file_spec(network_file, fold)
     return spec_from_dict(controller)
 
 
