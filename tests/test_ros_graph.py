@@ -157,7 +157,9 @@ def test_a_running_request_is_cancelled_and_the_node_answers_meanwhile(tmp_path)
         client.wait_ready(60, [worker])
         client.send(request_text("long", LMCRW, seed=1, trials=1000,
                                  overrides={"trial_length_s": 300.0}))
-        assert spin_until(ex, lambda: client.of("long", "progress"), 120, [worker])
+        # a chunk done (the heartbeat's progress may still say 0 trials on a loaded machine)
+        assert spin_until(ex, lambda: any(m["trials_done"] > 0 for m in client.of("long", "progress")),
+                          120, [worker])
         # while it runs: parameter services answer, read-only parameters say so and refuse
         req = DescribeParameters.Request(names=["seed"])
         desc = call(node, ex, DescribeParameters, "/worker_1/describe_parameters", req, 30)
