@@ -193,30 +193,39 @@ def resume(evolution: Evolution, done: list[dict]) -> list[str]:
     return digests
 
 
+def genome_controller(genome, cfg) -> dict:
+    """The controller request of a genome: row-major decoding, or the authors' Hankel decoding
+    when the world is run with compat original-code (on purpose only)."""
+    controller = {"name": "bn", "genome": [int(g) for g in genome]}
+    if cfg.compat == "original-code":
+        controller["decoding"] = "hankel"
+    return controller
+
+
 def evaluate_locally(cfg, batch: Batch):
     """Evaluate a batch on this machine's engine: (t_f, found fraction) per genome."""
-    from kilobot_controllers.boolean_network import BooleanNetwork
-    from kilobot_controllers.specs import BNSpec
+    from kilobot_controllers.specs import spec_from_dict
     from kilobot_sim.engine import simulate
     from kilobot_sim.survival import fit_records
 
     t_f, found = [], []
     for genome in batch.genomes:
-        spec = BNSpec(BooleanNetwork.from_genome(genome))
+        spec = spec_from_dict(genome_controller(genome, cfg))
         rec = simulate(cfg, spec, batch.seed, batch.trials, batch.evaluation, batch.initial_states)
-        fit = fit_records(rec, mle=False)
+        fit = fit_records(rec, mle=False, at_risk_one_short=cfg.compat == "original-code")
         t_f.append(fit.t_f_)
         found.append(fit.fraction_found_)
     return np.array(t_f), np.array(found)
 
 
-def fitness_from_steps(first_passage_steps, step_s: float, n_steps: int):
+def fitness_from_steps(first_passage_steps, step_s: float, n_steps: int,
+                       at_risk_one_short: bool = False):
     """(t_f, found fraction) from a worker's first passage steps, as evaluate_locally fits them."""
     from kilobot_sim.survival import FirstPassageFit
 
     steps = np.asarray(first_passage_steps)
     found = steps >= 0
-    fit = FirstPassageFit(mle=False).fit(np.where(found, steps, n_steps) * step_s, found,
+    fit = FirstPassageFit(mle=False, at_risk_one_short=at_risk_one_short).fit(np.where(found, steps, n_steps) * step_s, found,
                                          n_steps * step_s)
     return fit.t_f_, fit.fraction_found_
 

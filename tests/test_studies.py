@@ -354,3 +354,34 @@ def test_reference_scale_is_what_docs_reproduction_promises():
     s = make_scale("reference", {})
     assert (s.evaluations, s.trials, len(s.rho), len(s.alpha)) == (20, 100, 7, 5)
     assert s.sizes == (20, 30) and s.networks == 20
+
+
+def test_compat_original_code_reaches_the_studies_and_the_ga(tmp_path):
+    """--world compat=original-code: the GA and its post-evaluation decode genomes as the authors'
+    code did (Hankel) and every fit uses their Kaplan-Meier (one robot short at risk)."""
+    import numpy as np
+
+    from kilobot_controllers.specs import spec_from_dict
+    from kilobot_sim.engine import simulate
+    from kilobot_sim.survival import fit_records
+
+    world = {"trial_length_s": 300.0, "compat": "original-code"}
+    r = StudyRunner(tmp_path, make_scale("tiny", {}), "tiny", "argos", 1, Local(), progress=False,
+                    overrides=world)
+    r.evolve()
+    genome = json.loads((tmp_path / "evolve" / "N20_run0.jsonl").read_text()
+                        .splitlines()[-1])["best_genome"]
+    unit = r.store.units("evolve")[0]
+    steps = np.array(unit["result"]["first_passage_steps"])
+    job = r.job({"name": "bn", "genome": genome}, unit["evaluation"], r.scale.post_trials)
+
+    def run(decoding):
+        spec = spec_from_dict({"name": "bn", "genome": genome, "decoding": decoding})
+        return simulate(r.cfg, spec, job["seed"], job["trial_indices"], job["evaluation"])
+
+    hankel, row_major = run("hankel"), run("row-major")
+    assert np.array_equal(steps, hankel.first_passage_steps)
+    assert not np.array_equal(hankel.final_poses, row_major.final_poses)
+    one_short = fit_records(hankel, mle=False, at_risk_one_short=True)
+    assert unit["result"]["fit"]["t_f"] == pytest.approx(one_short.t_f_)
+    assert fit_records(hankel, mle=False).km_cdf_[-1] != pytest.approx(one_short.km_cdf_[-1])

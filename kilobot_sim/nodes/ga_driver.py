@@ -19,7 +19,7 @@ from rclpy.node import Node
 
 from kilobot_sim.config import ConfigError, load_profile
 from kilobot_sim.evolution import (Checkpoint, Evolution, EvolutionSettings, fitness_from_steps,
-                                   resume)
+                                   genome_controller, resume)
 from kilobot_sim.nodes.worker_pool import WorkerPool
 from msg_tools import contract as C
 from msg_tools.evaluate import request_text
@@ -54,14 +54,15 @@ class GADriverNode(Node):
         self._pool = None
 
     def evaluate(self, executor, batch):
-        requests = [request_text(f"g{batch.generation}-i{i}", {"name": "bn", "genome": g.tolist()},
+        requests = [request_text(f"g{batch.generation}-i{i}", genome_controller(g, self.cfg),
                                  seed=batch.seed, trial_indices=batch.trials,
                                  evaluation=batch.evaluation, profile=self.profile,
                                  overrides=self.overrides, initial_states=batch.initial_states)
                     for i, g in enumerate(batch.genomes)]
         results = self.pool(executor).run(requests)
-        fitness = [fitness_from_steps(r["first_passage_steps"], r["step_s"], r["n_steps"])
-                   for r in results]
+        one_short = self.cfg.compat == "original-code"
+        fitness = [fitness_from_steps(r["first_passage_steps"], r["step_s"], r["n_steps"],
+                                      one_short) for r in results]
         return [f[0] for f in fitness], [f[1] for f in fitness]
 
     def pool(self, executor) -> WorkerPool:

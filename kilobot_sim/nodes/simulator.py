@@ -354,7 +354,8 @@ class EvaluateWorker:
                 self._send(E.reply_text(job.id, "progress", job.sha256, trials_done=done, trials=n))
         records = TrialRecords.concatenate(parts)
         engine_s = time.perf_counter() - t0
-        return E.done_text(job, records, fit_records(records, mle=False), engine_s)
+        fit = fit_records(records, mle=False, at_risk_one_short=job.cfg.compat == "original-code")
+        return E.done_text(job, records, fit, engine_s)
 
     def stop(self) -> None:
         with self.cond:

@@ -543,7 +543,8 @@ class Report:
                 else:
                     path = self.runner.results / "evolve" / f"N{n}_run{int(g.run)}.jsonl"
                     genome = json.loads(path.read_text().splitlines()[-1])["best_genome"]
-                    net = BooleanNetwork.from_genome(np.array(genome))
+                    net = BooleanNetwork.from_genome(
+                        np.array(genome), hankel=self.runner.cfg.compat == "original-code")
                     bname = f"ebn/N={n}/run={int(g.run)}"
                 nets.append((f"best {kind} N={n}", best, net, beh.get(bname, {})))
         if not nets:

@@ -116,7 +116,8 @@ def unit_fits(result: dict, cfg) -> dict:
     authors' capped fit, with the fraction found and the extrapolation flag."""
     from kilobot_sim.survival import fit_records
 
-    return fit_records(records_of(result, cfg), unit="paper_s", mle=True).summary(json_safe=True)
+    return fit_records(records_of(result, cfg), unit="paper_s", mle=True,
+                       at_risk_one_short=cfg.compat == "original-code").summary(json_safe=True)
 
 
 def make_scale(name: str, overrides: dict) -> Scale:
@@ -184,7 +185,8 @@ def _run_job_locally(job: dict) -> dict:
     return {"ok": True, "first_passage_steps": rec.first_passage_steps.tolist(),
             "step_s": rec.step_s, "n_steps": rec.n_steps, "segments": rec.segments.tolist(),
             "threads": numba.get_num_threads(),
-            "fit": fit_records(rec, mle=False).summary(json_safe=True),
+            "fit": fit_records(rec, mle=False, at_risk_one_short=cfg.compat == "original-code"
+                               ).summary(json_safe=True),
             "engine_s": time.perf_counter() - t0, "engine_cpu_s": time.process_time() - c0}
 
 
@@ -342,7 +344,8 @@ class StudyRunner:
         self.run_units("rbn", units)
 
     def evolve(self) -> None:
-        from kilobot_sim.evolution import Checkpoint, Evolution, EvolutionSettings, resume
+        from kilobot_sim.evolution import (Checkpoint, Evolution, EvolutionSettings,
+                                           genome_controller, resume)
 
         s = self.scale
         self.baseline_units()
@@ -358,7 +361,7 @@ class StudyRunner:
                 digests = resume(ev, ck.load())
                 while ev.generation < s.generations:
                     batch = ev.ask()
-                    jobs = [self.job({"name": "bn", "genome": g.tolist()}, batch.evaluation,
+                    jobs = [self.job(genome_controller(g, self.cfg), batch.evaluation,
                                      batch.trials, batch.initial_states.tolist(), batch.seed)
                             for g in batch.genomes]
                     fitness = [None] * len(jobs)
@@ -377,7 +380,7 @@ class StudyRunner:
                               f"{ev.history[-1]['best_t_f']:.1f}", flush=True)
                 genome = ev.best_genome.tolist()
                 units = [(f"N={n}/run={run}/e={e}", f"ebn(N={n},run={run})", e,
-                          self.job({"name": "bn", "genome": genome}, e, s.post_trials))
+                          self.job(genome_controller(genome, self.cfg), e, s.post_trials))
                          for e in range(s.evaluations)]
                 self.run_units("evolve", units)
 
@@ -433,7 +436,9 @@ class StudyRunner:
                 n, run = (int(x.split("=")[1]) for x in u["strategy"][4:-1].split(","))
                 lines = (ck / f"N{n}_run{run}.jsonl").read_text().splitlines()
                 genome = json.loads(lines[-1])["best_genome"]
-                yield key, BooleanNetwork.from_genome(np.array(genome)), "evolve", u["strategy"]
+                net = BooleanNetwork.from_genome(np.array(genome),
+                                                 hankel=self.cfg.compat == "original-code")
+                yield key, net, "evolve", u["strategy"]
 
     def expected_units(self) -> dict[str, int]:
         s = self.scale
