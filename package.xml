@@ -8,14 +8,29 @@
   <maintainer email="maintainers@example.org">kilobot_swarm maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- ROS packages -->
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
+  <exec_depend>tf2_msgs</exec_depend>  <!-- optional at run time: map -> arena on tf_static -->
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
+  <!-- Python libraries: rosdep keys where they exist (python3-*), pip keys otherwise (*-pip) -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
+  <exec_depend>python3-pandas</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-lifelines-pip</exec_depend>
+  <exec_depend>python3-pymoo-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 
