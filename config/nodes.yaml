@@ -1,18 +1,21 @@
-# Parameters for the nodes: --ros-args --params-file config/nodes.yaml (then -p key:=value wins).
-# Keys a node does not declare are ignored, so the controller keys can sit under /** for every
-# kilobot_<i> node. Sections by node: kilobot_<i> (kilobot_sim/nodes/controller.py),
-# kilobot_simulator (nodes/simulator.py), kilobot_evaluator (nodes/evaluator.py),
-# kilobot_ga_driver (nodes/ga_driver.py).
+# Parameters of the nodes, all under /** so that every override wins over this file:
+#   --ros-args --params-file config/nodes.yaml -p trial_length_s:=60
+#   ros2 launch kilobot_swarm swarm.launch.py trial_length_s:=60
+# (a section under a node's own name would beat a later global -p, so there is none). Each node
+# reads the keys it declares and ignores the rest; a key that two nodes declare means the same
+# to both. Nodes: kilobot_<i> (nodes/controller.py), kilobot_simulator (nodes/simulator.py),
+# kilobot_evaluator (nodes/evaluator.py), kilobot_ga_driver (nodes/ga_driver.py).
 /**:
   ros__parameters:
-    profile: paper
+    # every node
+    profile: paper             # paper or argos (config/<profile>.yaml)
+    # controllers (kilobot_<i>); nodes is also the GA driver's network size
     controller: lmcrw          # lmcrw, bn (network_file or genome) or rbn (nodes, network_seed)
     rho: 0.75
     alpha: 1.8
     nodes: 20
     network_seed: 0
-kilobot_simulator:
-  ros__parameters:
+    # simulator (and seed, trial_length_s for the GA driver)
     seed: 1
     evaluation: 0
     trials: 1
@@ -20,11 +23,9 @@ kilobot_simulator:
     reply_timeout_s: 2.0
     on_timeout: fail           # or stop_robot
     pose_rate_hz: 10.0
-kilobot_evaluator:
-  ros__parameters:
+    # evaluator
     log_path: runs/evaluator/log.jsonl
-kilobot_ga_driver:
-  ros__parameters:
+    # GA driver
     population: 40
     trials_per_individual: 8
     generations: 700
