@@ -4,18 +4,29 @@ No other module spells a topic name. Only standard message types are used; where
 more structure than they offer it is JSON in std_msgs/String with a versioned schema name, or a
 std_msgs multi-array whose element order is fixed here.
 
+Every name is relative, so `--ros-args -r __ns:=/arena_a` (or a launch file's namespace) moves a
+whole swarm, simulator, controllers and evaluator, under /arena_a; below, names are shown as they
+resolve in the root namespace.
+
 Topics (all reliable unless noted; times are simulated seconds, lengths metres, angles radians):
-  /clock                    rosgraph_msgs/Clock     simulated time, for use_sim_time tools (not a
+  clock                     rosgraph_msgs/Clock     simulated time, for use_sim_time tools (not a
                                                     barrier: rclpy reads it best effort, depth 1)
-  /kilobot/tick             std_msgs/Int64MultiArray  lockstep tick: [seed, evaluation, trial, step]
-  /kilobot_<i>/cmd_vel      geometry_msgs/TwistStamped  robot i's motor command for a tick; its
+  kilobot/tick              std_msgs/Int64MultiArray  lockstep tick: [seed, evaluation, trial, step]
+  kilobot_<i>/cmd_vel       geometry_msgs/TwistStamped  robot i's motor command for a tick, in the
+                                                    robot's frame kilobot_<i>/base_link; its
                                                     header.stamp is the simulated time of that
                                                     tick's start (step * step_s), so it names the tick
-  /kilobot/poses            geometry_msgs/PoseArray  all robots' reference points, frame "arena"
-  /kilobot/target           geometry_msgs/PoseStamped  the target's centre, frame "arena"
-  /kilobot/hits             std_msgs/Float64MultiArray  a first passage: [trial, robot, time_s, x, y]
-  /kilobot/trial_events     std_msgs/String          JSON, schema kilobot-trial-event/1
-  /kilobot/summary          std_msgs/String          JSON, schema kilobot-summary/1
+  kilobot/poses             geometry_msgs/PoseArray  all robots' reference points, frame "arena"
+  kilobot/target            geometry_msgs/PoseStamped  the target's centre, frame "arena"
+  kilobot/markers           visualization_msgs/MarkerArray  for RViz, frame "arena": the arena wall,
+                                                    the target and its detection range, each robot
+                                                    as a disk with a heading arrow, green once it
+                                                    has found the target
+  kilobot/hits              std_msgs/Float64MultiArray  a first passage: [trial, robot, time_s, x, y]
+  kilobot/trial_events      std_msgs/String          JSON, schema kilobot-trial-event/1
+  kilobot/summary           std_msgs/String          JSON, schema kilobot-summary/1
+  tf_static                 tf2_msgs/TFMessage       map -> arena (identity), only where tf2_msgs
+                                                    is importable (a full ROS install)
 
 Motor commands on cmd_vel (the simulator maps them to wheels and adds the robot's bias):
   stop      linear.x = 0,            angular.z = 0
@@ -25,12 +36,12 @@ Motor commands on cmd_vel (the simulator maps them to wheels and adds the robot'
 with v = 0.01 m/s, w = pi/4 rad/s and wheel base L = 0.025 m (the profile's values).
 
 Services:
-  /<worker>/evaluate        std_srvs/Trigger   runs the request held in the worker's parameter
+  <worker>/evaluate         std_srvs/Trigger   runs the request held in the worker's parameter
                                                `evaluate_request` (JSON, kilobot-evaluate-request/1,
                                                set through the standard parameter services and
                                                validated there); answers JSON
                                                kilobot-evaluate-result/1 in `message`
-  /kilobot_evaluator/summary std_srvs/Trigger  the evaluator's current summary as JSON
+  kilobot_evaluator/summary std_srvs/Trigger   the evaluator's current summary as JSON
 """
 from __future__ import annotations
 
@@ -44,6 +55,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray, Int64MultiArray, String
 from std_srvs.srv import Trigger
+from visualization_msgs.msg import Marker, MarkerArray
 
 from kilobot_controllers.kernels import LEFT, RIGHT, STOP, STRAIGHT
 
@@ -56,19 +68,25 @@ HitMsg = Float64MultiArray
 EventMsg = String
 SummaryMsg = String
 ClockMsg = Clock
+MarkersMsg = MarkerArray
 EvaluateSrv = Trigger
 SummarySrv = Trigger
 
 FRAME = "arena"
-TOPIC_CLOCK = "/clock"
-TOPIC_TICK = "/kilobot/tick"
-TOPIC_POSES = "/kilobot/poses"
-TOPIC_TARGET = "/kilobot/target"
-TOPIC_HITS = "/kilobot/hits"
-TOPIC_TRIAL_EVENTS = "/kilobot/trial_events"
-TOPIC_SUMMARY = "/kilobot/summary"
-SERVICE_EVALUATE = "~/evaluate"  # private: each worker serves /<worker>/evaluate
-SERVICE_SUMMARY = "/kilobot_evaluator/summary"
+#: the parent of FRAME on tf_static (RViz's default fixed frame)
+WORLD_FRAME = "map"
+# relative names: a namespace (-r __ns:=/arena_a) moves them all
+TOPIC_CLOCK = "clock"
+TOPIC_TICK = "kilobot/tick"
+TOPIC_POSES = "kilobot/poses"
+TOPIC_TARGET = "kilobot/target"
+TOPIC_MARKERS = "kilobot/markers"
+TOPIC_HITS = "kilobot/hits"
+TOPIC_TRIAL_EVENTS = "kilobot/trial_events"
+TOPIC_SUMMARY = "kilobot/summary"
+TOPIC_TF_STATIC = "tf_static"
+SERVICE_EVALUATE = "~/evaluate"  # private: each worker serves <worker>/evaluate
+SERVICE_SUMMARY = "kilobot_evaluator/summary"
 EVALUATOR_NODE = "kilobot_evaluator"
 PARAM_EVALUATE_REQUEST = "evaluate_request"
 
@@ -153,7 +171,12 @@ def robot_name(robot: int) -> str:
 
 
 def cmd_vel_topic(robot: int) -> str:
-    return f"/{robot_name(robot)}/cmd_vel"
+    return f"{robot_name(robot)}/cmd_vel"
+
+
+def robot_frame(robot: int) -> str:
+    """The robot's own frame, in which its cmd_vel is expressed."""
+    return f"{robot_name(robot)}/base_link"
 
 
 def reliable_qos(depth: int = QUEUE_DEPTH):
@@ -203,10 +226,10 @@ def tick_fields(msg) -> tuple[int, int, int, int]:
 
 
 # ---- motor commands -----------------------------------------------------------------------------
-def mode_to_twist(mode: int, step: int, cfg):
+def mode_to_twist(mode: int, step: int, cfg, robot: int):
     msg = CmdMsg()
     msg.header.stamp = step_to_time(step, cfg.step_s)
-    msg.header.frame_id = FRAME
+    msg.header.frame_id = robot_frame(robot)
     w = cfg.turn_rate_rad_per_s
     if mode == STRAIGHT:
         msg.twist.linear.x = cfg.straight_speed_m_per_s
@@ -284,3 +307,88 @@ def parse_json(text: str, schema: str) -> dict:
     if not isinstance(data, dict) or data.get("schema") != schema:
         raise ValueError(f"expected a JSON object with schema {schema!r}")
     return data
+
+
+# ---- RViz: markers and the static frame -----------------------------------------------------------
+MARKER_WALL_POINTS = 96
+#: RGBA of a robot that has not yet found the target, one that has, the target, the wall
+COLOUR_SEARCHING = (0.95, 0.45, 0.1, 1.0)
+COLOUR_FOUND = (0.1, 0.75, 0.25, 1.0)
+COLOUR_TARGET = (0.95, 0.8, 0.1, 1.0)
+COLOUR_RANGE = (0.95, 0.8, 0.1, 0.25)
+COLOUR_WALL = (0.6, 0.6, 0.6, 1.0)
+
+
+def _marker(kind: int, ns: str, ident: int, stamp, colour, scale):
+    m = Marker()
+    m.header.stamp = stamp
+    m.header.frame_id = FRAME
+    m.ns, m.id, m.type, m.action = ns, ident, kind, Marker.ADD
+    m.pose.orientation.w = 1.0
+    m.scale.x, m.scale.y, m.scale.z = (float(v) for v in scale)
+    m.color.r, m.color.g, m.color.b, m.color.a = (float(v) for v in colour)
+    return m
+
+
+def markers_msg(cfg, target, poses: np.ndarray, centres: np.ndarray, found: np.ndarray, stamp):
+    """visualization_msgs/MarkerArray of one moment of a trial, in FRAME: the arena wall (ns
+    "arena"), the target and its detection range (ns "target", ids 0 and 1), and per robot i a disk
+    at its body centre (ns "robots", id i) and its heading (ns "headings", id i), coloured
+    COLOUR_FOUND once it has found the target, else COLOUR_SEARCHING."""
+    from geometry_msgs.msg import Point
+
+    out = MarkerArray()
+    wall = _marker(Marker.LINE_STRIP, "arena", 0, stamp, COLOUR_WALL, (0.004, 0, 0))
+    angles = np.linspace(0.0, 2 * math.pi, MARKER_WALL_POINTS + 1)
+    wall.points = [Point(x=float(cfg.arena_radius_m * math.cos(a)),
+                         y=float(cfg.arena_radius_m * math.sin(a))) for a in angles]
+    out.markers.append(wall)
+    for ident, radius, colour, height in ((0, cfg.target_radius_m, COLOUR_TARGET, 0.006),
+                                          (1, cfg.detection_range_m, COLOUR_RANGE, 0.002)):
+        disk = _marker(Marker.CYLINDER, "target", ident, stamp, colour,
+                       (2 * radius, 2 * radius, height))
+        disk.pose.position.x, disk.pose.position.y = float(target[0]), float(target[1])
+        disk.pose.position.z = height / 2
+        out.markers.append(disk)
+    d = 2 * cfg.body_radius_m
+    for i, ((_, _, yaw), (cx, cy)) in enumerate(zip(poses, centres)):
+        colour = COLOUR_FOUND if found[i] else COLOUR_SEARCHING
+        body = _marker(Marker.CYLINDER, "robots", i, stamp, colour, (d, d, 0.01))
+        body.pose.position.x, body.pose.position.y, body.pose.position.z = float(cx), float(cy), 0.005
+        out.markers.append(body)
+        head = _marker(Marker.ARROW, "headings", i, stamp, (0.1, 0.1, 0.1, 1.0),
+                       (0.003, 0.006, 0.006))
+        tip = 1.4 * cfg.body_radius_m
+        head.points = [Point(x=float(cx), y=float(cy), z=0.011),
+                       Point(x=float(cx + tip * math.cos(yaw)), y=float(cy + tip * math.sin(yaw)),
+                             z=0.011)]
+        out.markers.append(head)
+    return out
+
+
+def markers_qos():
+    """What RViz's MarkerArray display asks for: reliable, volatile."""
+    return reliable_qos(depth=10)
+
+
+def static_frame_msg(stamp):
+    """tf2_msgs/TFMessage with WORLD_FRAME -> FRAME (identity), or None where tf2_msgs is not
+    importable (the PyPI wheel set has no tf2_msgs; the shipped .rviz file sets FRAME as the
+    fixed frame instead)."""
+    try:
+        from geometry_msgs.msg import TransformStamped
+        from tf2_msgs.msg import TFMessage
+    except ImportError:
+        return None
+    t = TransformStamped()
+    t.header.stamp = stamp
+    t.header.frame_id = WORLD_FRAME
+    t.child_frame_id = FRAME
+    t.transform.rotation.w = 1.0
+    return TFMessage(transforms=[t])
+
+
+def static_frame_qos():
+    """tf_static's QoS (as tf2_ros uses it): reliable, transient local, depth 1."""
+    return QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                      history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.TRANSIENT_LOCAL)

@@ -27,7 +27,7 @@ def test_install_into_a_prefix_gives_the_ros2_run_layout(tmp_path):
 
 
 ROS_PACKAGES = ("rclpy", "rcl_interfaces", "std_msgs", "std_srvs", "geometry_msgs", "rosgraph_msgs",
-                "builtin_interfaces", "msg_tools")
+                "builtin_interfaces", "visualization_msgs", "tf2_msgs", "msg_tools")
 MODEL_DIRS = (ROOT / "kilobot_sim", ROOT / "kilobot_controllers")
 
 

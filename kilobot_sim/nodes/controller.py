@@ -10,7 +10,6 @@ The second form hosts many robots in one process, on one executor, with the same
 """
 from __future__ import annotations
 
-import argparse
 import sys
 
 import rclpy
@@ -66,7 +65,7 @@ class ControllerNode(Node):
     def on_tick(self, msg):
         seed, evaluation, trial, step = C.tick_fields(msg)
         if trial == C.PING_TRIAL:
-            answer = C.mode_to_twist(STOP, 0, self.cfg)
+            answer = C.mode_to_twist(STOP, 0, self.cfg, self.robot)
             answer.header.frame_id = C.PING_FRAME
             self.cmd_pub.publish(answer)
             return
@@ -84,7 +83,7 @@ class ControllerNode(Node):
         mode = self.controller.mode_at(step)
         msg = self._commands.get(mode)
         if msg is None:  # one message per mode, re-stamped each tick (publish copies it out)
-            msg = self._commands[mode] = C.mode_to_twist(mode, step, self.cfg)
+            msg = self._commands[mode] = C.mode_to_twist(mode, step, self.cfg, self.robot)
         msg.header.stamp = C.step_to_time(step, self.cfg.step_s)
         self.cmd_pub.publish(msg)
 
@@ -119,11 +118,14 @@ def parse_robots(text: str) -> list[int]:
 
 
 def main(args=None):
+    from kilobot_sim.nodes import node_options
+
     argv = sys.argv if args is None else args
-    ros_args = rclpy.utilities.remove_ros_args(argv)
-    parser = argparse.ArgumentParser(prog="controller")
-    parser.add_argument("--robots", help="host these robots in one process, e.g. 0-9")
-    opts = parser.parse_args(ros_args[1:])
+    opts = node_options("controller", "kilobot_swarm controller node: one robot's LMCRW or BN "
+                        "controller (kilobot_<robot_id>), or many with --robots", argv,
+                        lambda parser: parser.add_argument(
+                            "--robots", help="host these robots in one process, e.g. 0-9 or "
+                            "0,2,5-7 (default: one robot, -p robot_id:=N)"))
     rclpy.init(args=argv)
     nodes = []
     try:

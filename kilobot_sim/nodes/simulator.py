@@ -40,6 +40,7 @@ class SimulatorNode(Node):
         self.discovery_timeout_s = p("discovery_timeout_s", 60.0).value
         self.on_timeout = p("on_timeout", "fail").value
         self.pose_rate_hz = p("pose_rate_hz", 10.0).value
+        self.marker_rate_hz = p("marker_rate_hz", 10.0).value  # wall-clock, only when subscribed
         self.lockstep = p("lockstep", True).value
         p(C.PARAM_EVALUATE_REQUEST, "")
         if self.on_timeout not in ("fail", "stop_robot"):
@@ -61,6 +62,14 @@ class SimulatorNode(Node):
         self.hits_pub = self.create_publisher(C.HitMsg, C.TOPIC_HITS, qos, **quiet)
         self.events_pub = self.create_publisher(C.EventMsg, C.TOPIC_TRIAL_EVENTS, C.latched_qos(),
                                                 **quiet)
+        self.markers_pub = self.create_publisher(C.MarkersMsg, C.TOPIC_MARKERS, C.markers_qos(),
+                                                 **quiet)
+        self.last_markers = 0.0
+        frame = C.static_frame_msg(self.get_clock().now().to_msg())
+        if frame is not None:  # only where tf2_msgs exists; the .rviz file sets the fixed frame
+            self.tf_static_pub = self.create_publisher(type(frame), C.TOPIC_TF_STATIC,
+                                                       C.static_frame_qos(), **quiet)
+            self.tf_static_pub.publish(frame)
         self.replies = np.full(self.cfg.robots, -1, np.int64)  # step of each robot's last answer
         self.modes = np.zeros(self.cfg.robots, np.int64)
         self.pinged = np.zeros(self.cfg.robots, bool)
@@ -167,6 +176,20 @@ class SimulatorNode(Node):
             stamp = C.step_to_time(step, self.cfg.step_s)
             self.poses_pub.publish(C.poses_msg(world.poses(), stamp))
             self.clock_pub.publish(C.ClockMsg(clock=stamp))
+            self._publish_markers(world, stamp)
+
+    def _publish_markers(self, world, stamp, force=False):
+        """RViz markers at marker_rate_hz of wall time (and at each trial's end), only while
+        someone subscribes: they cost far more to build than a lockstep tick."""
+        now = time.monotonic()
+        if self.marker_rate_hz <= 0 or self.markers_pub.get_subscription_count() == 0:
+            return
+        if not (force or world.done or now - self.last_markers >= 1.0 / self.marker_rate_hz):
+            return
+        self.last_markers = now
+        self.markers_pub.publish(C.markers_msg(self.cfg, world.target, world.poses(),
+                                               world.body_centres(),
+                                               world.first_passage_steps >= 0, stamp))
 
     # ---- batch service -------------------------------------------------------------------------
     def _check_parameters(self, params):
@@ -246,7 +269,11 @@ class CommandGate:
 
 
 def main(args=None):
-    rclpy.init(args=args)
+    from kilobot_sim.nodes import node_options
+
+    argv = sys.argv if args is None else args
+    node_options("simulator", "kilobot_swarm simulator node: lockstep trials with controller nodes, and the evaluate service", argv)
+    rclpy.init(args=argv)
     node = None
     try:
         node = SimulatorNode()
