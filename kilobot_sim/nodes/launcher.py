@@ -2,6 +2,12 @@
 and ends every process it started (also on Ctrl-C), leaving no Fast DDS shared-memory files.
 
   kilobot-swarm launch swarm --robots 20 --controller lmcrw --processes 2
+
+The launch files (launch/swarm.launch.py, evolve.launch.py, workers.launch.py, for `ros2 launch`)
+and this launcher take the same arguments, from the tables below, and start the same nodes, from
+the same plans (swarm_nodes, evolve_nodes, worker_nodes); both load config/nodes.yaml first and
+let the arguments override it. This launcher needs no `launch` package (the PyPI wheel set has
+none): it starts each node as `python -m <module>`.
 """
 from __future__ import annotations
 
@@ -12,47 +18,200 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
-from kilobot_sim.config import ConfigError
+from kilobot_sim.config import ConfigError, config_dirs
 from kilobot_sim import nodes as N
 
+PACKAGE = "kilobot_swarm"
+PROFILES = ("paper", "argos")
 
-def add_launch_parser(sub, parser_class):
-    la = sub.add_parser("launch", help="start a group of ROS nodes")
-    groups = la.add_subparsers(dest="group", required=True, parser_class=parser_class)
-    sw = groups.add_parser("swarm", help="lockstep trials: simulator, controller nodes, evaluator")
-    sw.add_argument("--robots", type=int, default=20)
-    sw.add_argument("--controller", choices=("lmcrw", "bn", "rbn"), default="lmcrw")
-    sw.add_argument("--rho", type=float, default=0.75)
-    sw.add_argument("--alpha", type=float, default=1.8)
-    sw.add_argument("--network", help="network JSON file (controller bn)")
-    sw.add_argument("--nodes", type=int, default=20)
-    sw.add_argument("--network-seed", type=int, default=0)
-    sw.add_argument("--processes", type=int, default=2, help="controller processes (default 2)")
-    sw.add_argument("--trials", type=int, default=1)
-    sw.add_argument("--seed", type=int, default=1)
-    sw.add_argument("--profile", choices=("paper", "argos"), default="paper")
-    sw.add_argument("--trial-length-s", type=float, default=0.0,
-                    help="override the profile's trial length")
-    sw.add_argument("--reply-timeout-s", type=float, default=5.0)
-    sw.add_argument("--log", default="runs/swarm/evaluator.jsonl", help="the evaluator's log")
-    sw.add_argument("--no-progress", action="store_true")
 
-    ev = groups.add_parser("evolve", help="evolve Boolean networks on simulator workers")
-    ev.add_argument("--nodes", type=int, default=20, help="network size N")
-    ev.add_argument("--workers", type=int, default=2, help="simulator worker processes")
-    ev.add_argument("--generations", type=int, default=5)
-    ev.add_argument("--population", type=int, default=40)
-    ev.add_argument("--trials-per-individual", type=int, default=8)
-    ev.add_argument("--seed", type=int, default=1)
-    ev.add_argument("--profile", choices=("paper", "argos"), default="paper")
-    ev.add_argument("--trial-length-s", type=float, default=0.0)
-    ev.add_argument("--fixed-trials", action="store_true",
-                    help="one set of trials for the whole run (default: a new set each generation)")
-    ev.add_argument("--checkpoint", default="runs/evolve/checkpoint.jsonl",
-                    help="checkpoint file; an existing one of the same settings is resumed")
-    ev.add_argument("--job-timeout-s", type=float, default=120.0)
+@dataclass(frozen=True)
+class Arg:
+    """One launch argument: `--trial-length-s 60` here, `trial_length_s:=60` for ros2 launch."""
+    name: str
+    type: type
+    default: object
+    help: str
+    choices: tuple = ()
+
+    @property
+    def flag(self) -> str:
+        return "--" + self.name.replace("_", "-")
+
+    def parse(self, text):
+        """A launch argument's text (ros2 launch gives strings) as this argument's type."""
+        if self.type is bool:
+            value = str(text).strip().lower()
+            if value not in ("true", "false", "1", "0"):
+                raise ConfigError(self.name, text, "true or false")
+            value = value in ("true", "1")
+        else:
+            try:
+                value = self.type(text)
+            except (TypeError, ValueError):
+                raise ConfigError(self.name, text, f"a{'n integer' if self.type is int else ' number' if self.type is float else ' string'}") from None
+        if self.choices and value not in self.choices:
+            raise ConfigError(self.name, value, "one of " + ", ".join(map(str, self.choices)))
+        return value
+
+
+SWARM_ARGS = (
+    Arg("robots", int, 20, "robots in the swarm"),
+    Arg("controller", str, "lmcrw", "the controller of every robot: lmcrw, bn (a network file) "
+        "or rbn (a random network of `nodes` nodes from `network_seed`)", ("lmcrw", "bn", "rbn")),
+    Arg("rho", float, 0.75, "LMCRW turn concentration, 0 <= rho < 1"),
+    Arg("alpha", float, 1.8, "LMCRW stability index, 0 < alpha <= 2"),
+    Arg("network", str, "", "Boolean network JSON file (controller bn)"),
+    Arg("nodes", int, 20, "RBN size N (controller rbn)"),
+    Arg("network_seed", int, 0, "RBN generator seed (controller rbn)"),
+    Arg("processes", int, 2, "controller processes (the robots are shared out among them)"),
+    Arg("trials", int, 1, "lockstep trials, one after the other"),
+    Arg("seed", int, 1, "experiment seed (the trials are the batch engine's trials of this seed)"),
+    Arg("profile", str, "paper", "world profile", PROFILES),
+    Arg("trial_length_s", float, 0.0, "trial length in simulated seconds (0: the profile's)"),
+    Arg("reply_timeout_s", float, 5.0, "how long the simulator waits for a robot's command"),
+    Arg("log", str, "runs/swarm/evaluator.jsonl", "the evaluator's log (resumed if present)"),
+)
+
+EVOLVE_ARGS = (
+    Arg("nodes", int, 20, "network size N"),
+    Arg("workers", int, 2, "simulator worker processes"),
+    Arg("generations", int, 5, "generations to evolve (a resumed run carries on to this many)"),
+    Arg("population", int, 40, "population size P"),
+    Arg("trials_per_individual", int, 8, "trials S_e per individual and generation"),
+    Arg("seed", int, 1, "experiment seed"),
+    Arg("profile", str, "paper", "world profile", PROFILES),
+    Arg("trial_length_s", float, 0.0, "trial length in simulated seconds (0: the profile's)"),
+    Arg("fixed_trials", bool, False, "one set of trials for the whole run (else a new set each "
+        "generation)"),
+    Arg("checkpoint", str, "runs/evolve/checkpoint.jsonl",
+        "checkpoint file; an existing one of the same settings is resumed"),
+    Arg("job_timeout_s", float, 120.0, "a worker silent this long is dropped, its job re-sent"),
+)
+
+WORKERS_ARGS = (
+    Arg("workers", int, 2, "batch simulator workers on this machine"),
+    Arg("first_worker", int, 0, "number of the first worker (worker_<k>): give each machine "
+        "its own range"),
+    Arg("profile", str, "paper", "world profile", PROFILES),
+)
+
+
+def typed(args: tuple, raw: dict) -> dict:
+    """{name: value} of raw texts or values (missing ones take the default), checked."""
+    return {a.name: a.parse(raw[a.name]) if a.name in raw else a.default for a in args}
+
+
+@dataclass
+class NodePlan:
+    """One node process: `ros2 run kilobot_swarm <executable> <arguments> --ros-args ...`."""
+    label: str
+    executable: str
+    module: str
+    arguments: list = field(default_factory=list)
+    parameters: dict = field(default_factory=dict)
+    name: str | None = None  # a new node name (one node per process only)
+
+
+def params_file() -> str:
+    """config/nodes.yaml of the source tree or of the installed share folder."""
+    for d in config_dirs():
+        if (d / "nodes.yaml").is_file():
+            return str(d / "nodes.yaml")
+    raise ConfigError("params_file", "nodes.yaml", "an installed config/nodes.yaml")
+
+
+def swarm_nodes(o: dict) -> list[NodePlan]:
+    """The swarm's nodes in the order they start: evaluator, controller processes, simulator."""
+    from kilobot_sim.config import load_profile
+
+    robots = o["robots"]
+    if robots < 1:
+        raise ConfigError("robots", robots, "an integer >= 1")
+    if o["processes"] < 1 or o["processes"] > robots:
+        raise ConfigError("processes", o["processes"], f"an integer from 1 to robots ({robots})")
+    if o["trials"] < 1:
+        raise ConfigError("trials", o["trials"], "an integer >= 1")
+    if o["controller"] == "bn" and not (o["network"] and Path(o["network"]).is_file()):
+        raise ConfigError("network", o["network"] or None,
+                          "an existing network JSON file for controller bn")
+    overrides = {"robots": robots}
+    if o["trial_length_s"] > 0:
+        overrides["trial_length_s"] = o["trial_length_s"]
+    load_profile(o["profile"], **overrides)  # validates before anything starts
+    ctrl = dict(controller=o["controller"], profile=o["profile"], rho=o["rho"],
+                alpha=o["alpha"], nodes=o["nodes"], network_seed=o["network_seed"])
+    if o["network"]:
+        ctrl["network_file"] = str(Path(o["network"]).resolve())
+    plans = [NodePlan("evaluator", "evaluator", N.EVALUATOR,
+                      parameters={"log_path": str(Path(o["log"]).resolve())})]
+    for i in range(o["processes"]):
+        chunk = list(range(robots))[i::o["processes"]]
+        plans.append(NodePlan(f"controllers_{i}", "controller", N.CONTROLLER,
+                              ["--robots", ",".join(map(str, chunk))], dict(ctrl)))
+    plans.append(NodePlan("simulator", "simulator", N.SIMULATOR, parameters=dict(
+        profile=o["profile"], robots=robots, seed=o["seed"], trials=o["trials"],
+        trial_length_s=o["trial_length_s"], reply_timeout_s=o["reply_timeout_s"])))
+    return plans
+
+
+def worker_nodes(o: dict) -> list[NodePlan]:
+    if o["workers"] < 1 or o["workers"] > 64:
+        raise ConfigError("workers", o["workers"], "an integer from 1 to 64")
+    first = o.get("first_worker", 0)
+    return [NodePlan(f"worker_{k}", "simulator", N.SIMULATOR, name=f"worker_{k}",
+                     parameters={"lockstep": False, "profile": o["profile"]})
+            for k in range(first, first + o["workers"])]
+
+
+def evolve_nodes(o: dict) -> list[NodePlan]:
+    """The batch workers, then the GA driver (the last: the run ends when it does)."""
+    from kilobot_sim.evolution import EvolutionSettings
+
+    EvolutionSettings(nodes=o["nodes"], population=o["population"],
+                      trials_per_individual=o["trials_per_individual"], seed=o["seed"])
+    if o["generations"] < 1:
+        raise ConfigError("generations", o["generations"], "an integer >= 1")
+    plans = worker_nodes(o)
+    plans.append(NodePlan("ga_driver", "ga_driver", N.GA_DRIVER, parameters=dict(
+        nodes=o["nodes"], population=o["population"],
+        trials_per_individual=o["trials_per_individual"], seed=o["seed"],
+        generations=o["generations"], profile=o["profile"], trial_length_s=o["trial_length_s"],
+        fixed_trials=o["fixed_trials"], checkpoint=str(Path(o["checkpoint"]).resolve()),
+        job_timeout_s=o["job_timeout_s"])))
+    return plans
+
+
+def add_args(parser, args: tuple) -> None:
+    for a in args:
+        if a.type is bool:
+            parser.add_argument(a.flag, dest=a.name, action="store_true", help=a.help)
+        else:
+            parser.add_argument(a.flag, dest=a.name, type=a.type, default=a.default, help=a.help,
+                                metavar=a.name.upper() if not a.choices else None,
+                                choices=a.choices or None)
+
+
+def add_launch_parser(sub, parser_class, **parser_kwargs):
+    la = sub.add_parser("launch", help="start a group of ROS nodes (like ros2 launch, without it)",
+                        description="Start a group of ROS nodes and end them all on exit or "
+                        "Ctrl-C; the same groups and arguments as the package's launch files "
+                        "(ros2 launch kilobot_swarm swarm.launch.py robots:=20 ...).",
+                        **parser_kwargs)
+    groups = la.add_subparsers(dest="group", required=True, parser_class=parser_class,
+                               metavar="{swarm,evolve}")
+    sw = groups.add_parser("swarm", help="lockstep trials: simulator, controller nodes, evaluator",
+                           **parser_kwargs)
+    add_args(sw, SWARM_ARGS)
+    sw.add_argument("--no-progress", action="store_true", help="no progress bar")
+    sw.add_argument("--json", action="store_true",
+                    help="print the evaluator's summary as JSON instead of a sentence")
+    ev = groups.add_parser("evolve", help="evolve Boolean networks on simulator workers",
+                           **parser_kwargs)
+    add_args(ev, EVOLVE_ARGS)
     return la
 
 
@@ -112,38 +271,57 @@ def new_group(prefix: str):
     return domain, ProcessGroup(env, Path(tempfile.mkdtemp(prefix=prefix))), C.fastdds_shm_files()
 
 
-def _params(**params) -> list[str]:
+def _params(params_file: str | None = None, **params) -> list[str]:
     out = ["--ros-args"]
+    if params_file:
+        out += ["--params-file", params_file]
     for key, value in params.items():
-        out += ["-p", f"{key}:={value}"]
+        text = str(value).lower() if isinstance(value, bool) else str(value)
+        out += ["-p", f"{key}:={text}"]
     return out
+
+
+def _start(group, plan: NodePlan):
+    rename = ["-r", f"__node:={plan.name}"] if plan.name else []
+    return group.start(plan.label, plan.module,
+                       [*plan.arguments, *_params(params_file(), **plan.parameters), *rename])
+
+
+def summary_sentence(summary: dict, robots: int, trial_length_s: float, profile: str) -> str:
+    """The evaluator's summary as a sentence, e.g. '0 of 40 robots found the target within 60 s;
+    t_f undefined (profile paper)'."""
+    n = summary.get("n") or 0
+    if not n:
+        return f"no completed trial to summarise (profile {profile})"
+    found = summary.get("n_found") or 0
+    text = (f"{found} of {n} robots found the target within {trial_length_s:g} s over "
+            f"{summary['trials']} trial{'s' if summary['trials'] != 1 else ''}; ")
+    if summary.get("t_f") is None:
+        text += "t_f undefined"
+    else:
+        text += (f"t_f = {summary['t_f']:.1f} s (Weibull lambda = {summary['lambda']:.1f} s, "
+                 f"k = {summary['k']:.3f}, least squares on the Kaplan-Meier CDF)")
+    return text + f" (profile {profile})"
 
 
 def run_swarm(args) -> int:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile
     from tqdm import tqdm
 
     from kilobot_sim.config import load_profile
     from msg_tools import contract as C
 
-    if args.processes < 1 or args.processes > args.robots:
-        raise ConfigError("processes", args.processes, f"an integer from 1 to --robots ({args.robots})")
-    if args.trials < 1:
-        raise ConfigError("trials", args.trials, "an integer >= 1")
-    if args.controller == "bn" and not (args.network and Path(args.network).is_file()):
-        raise ConfigError("network", args.network, "an existing network JSON file for controller bn")
+    o = {a.name: getattr(args, a.name) for a in SWARM_ARGS}
+    plans = swarm_nodes(o)  # validates before anything starts
     overrides = {"robots": args.robots}
     if args.trial_length_s > 0:
         overrides["trial_length_s"] = args.trial_length_s
-    cfg = load_profile(args.profile, **overrides)  # validates before anything starts
+    cfg = load_profile(args.profile, **overrides)
 
     domain, group, shm_before = new_group("kilobot-launch-")
     log_dir = group.log_dir
-    ctrl = dict(controller=args.controller, profile=args.profile, rho=args.rho, alpha=args.alpha,
-                nodes=args.nodes, network_seed=args.network_seed)
-    if args.network:
-        ctrl["network_file"] = str(Path(args.network).resolve())
     from rclpy.signals import SignalHandlerOptions
 
     # Ctrl-C must reach this code (to stop the children), not only rclpy's own handler
@@ -156,29 +334,30 @@ def run_swarm(args) -> int:
                              lambda m: summaries.append(json.loads(m.data)), C.latched_qos())
     node.create_subscription(C.EventMsg, C.TOPIC_TRIAL_EVENTS,
                              lambda m: events.append(json.loads(m.data)), C.latched_qos())
-    node.create_subscription(C.PosesMsg, C.TOPIC_POSES,
-                             lambda m: latest_step.__setitem__(0, C.time_to_step(m.header.stamp, cfg.step_s)),
-                             C.reliable_qos())
+    # progress from the simulated clock, keeping only the newest: never a backlog to catch up on
+    node.create_subscription(C.ClockMsg, C.TOPIC_CLOCK,
+                             lambda m: latest_step.__setitem__(0, C.time_to_step(m.clock, cfg.step_s)),
+                             QoSProfile(depth=1))
     rc = 0
     try:
         print(f"domain {domain}, logs in {log_dir}", file=sys.stderr)
-        group.start("evaluator", N.EVALUATOR, _params(log_path=Path(args.log).resolve()))
+        evaluator, *controllers, simulator = plans
+        _start(group, evaluator)
         _wait(executor, lambda: summaries, 120, group, "the evaluator")
-        chunks = [list(range(args.robots))[i::args.processes] for i in range(args.processes)]
-        for i, robots in enumerate(chunks):
-            group.start(f"controllers_{i}", N.CONTROLLER,
-                        ["--robots", ",".join(map(str, robots)), *_params(**ctrl)])
-        sim = group.start("simulator", N.SIMULATOR, _params(
-            profile=args.profile, robots=args.robots, seed=args.seed, trials=args.trials,
-            trial_length_s=args.trial_length_s, reply_timeout_s=args.reply_timeout_s))
+        for plan in controllers:
+            _start(group, plan)
+        sim = _start(group, simulator)
         total = args.trials * cfg.n_steps
         with tqdm(total=total, unit="tick", desc="lockstep", disable=True if args.no_progress else None,
                   file=sys.stderr) as bar:
             while sim.poll() is None:
                 executor.spin_once(timeout_sec=0.1)
-                ended = sum(e["event"] == "end" for e in events)
-                done = min(total, ended * cfg.n_steps + (latest_step[0] if ended < args.trials else 0))
-                bar.update(max(0, done - bar.n))
+                ended = [e for e in events if e["event"] == "end"]
+                started = sum(e["event"] == "start" for e in events)
+                running = latest_step[0] if started > len(ended) else 0
+                bar.update(max(0, min(total, len(ended) * cfg.n_steps + running) - bar.n))
+                if len(ended) >= args.trials or any(e["status"] != "completed" for e in ended):
+                    break  # the bar ends with the last trial, not with the processes
                 if group.failed():
                     break
         ends = [e for e in events if e["event"] == "end"]
@@ -186,20 +365,23 @@ def run_swarm(args) -> int:
             e["status"] == "completed" for e in ends), 30, group, "the evaluator's summary")
         for end in ends:
             extra = f" (failed: {', '.join(end['failed_robots'])})" if end["failed_robots"] else ""
-            print(f"trial {end['trial']}: {end['status']}{extra}, "
-                  f"{sum(s >= 0 for s in end['first_passage_steps'])}/{end['robots']} robots found the target")
+            found = sum(s >= 0 for s in end["first_passage_steps"])
+            print(f"trial {end['trial']} {end['status']}{extra}: {found} of {end['robots']} robots "
+                  f"found the target within {end['steps_done'] * end['step_s']:g} s "
+                  f"(profile {args.profile})")
         s = summaries[-1] if summaries else {}
-        if s.get("t_f") is not None:
-            print(f"evaluator summary over {s['trials']} trials: t_f = {s['t_f']:.1f} s "
-                  f"(lambda = {s['lambda']:.1f}, k = {s['k']:.3f}), found {100 * s['fraction_found']:.1f}%")
+        if args.json:
+            print(json.dumps({**s, "profile": args.profile}))
         else:
-            print(f"evaluator summary: {json.dumps(s)}")
-        if sim.returncode not in (0, None) or any(e["status"] != "completed" for e in ends):
+            print("evaluator: " + summary_sentence(s, args.robots, cfg.trial_length_s,
+                                                    args.profile))
+        sim_rc = sim.wait(30)
+        if sim_rc != 0 or len(ends) < args.trials or any(e["status"] != "completed" for e in ends):
             rc = 1
     except KeyboardInterrupt:
         print("interrupted: stopping every node", file=sys.stderr)
         rc = 130
-    except RuntimeError as exc:
+    except (RuntimeError, subprocess.TimeoutExpired) as exc:
         print(f"kilobot-swarm: error: {exc}", file=sys.stderr)
         rc = 1
     finally:
@@ -215,32 +397,21 @@ def run_swarm(args) -> int:
 
 
 def run_evolve(args) -> int:
-    from kilobot_sim.evolution import EvolutionSettings
     from msg_tools import contract as C
 
-    EvolutionSettings(nodes=args.nodes, population=args.population,
-                      trials_per_individual=args.trials_per_individual, seed=args.seed)
-    if args.workers < 1 or args.workers > 64:
-        raise ConfigError("workers", args.workers, "an integer from 1 to 64")
-    if args.generations < 1:
-        raise ConfigError("generations", args.generations, "an integer >= 1")
+    o = {a.name: getattr(args, a.name) for a in EVOLVE_ARGS}
+    *workers, driver_plan = evolve_nodes(o)  # validates before anything starts
     domain, group, shm_before = new_group("kilobot-launch-")
     log_dir = group.log_dir
     print(f"domain {domain}, logs in {log_dir}", file=sys.stderr)
     rc = 0
     try:
-        for w in range(args.workers):
-            group.start(f"worker_{w}", N.SIMULATOR,
-                        [*_params(lockstep="false", profile=args.profile), "-r", f"__node:=worker_{w}"])
+        for plan in workers:
+            _start(group, plan)
         Path(args.checkpoint).parent.mkdir(parents=True, exist_ok=True)
-        driver_args = _params(nodes=args.nodes, population=args.population,
-                              trials_per_individual=args.trials_per_individual, seed=args.seed,
-                              generations=args.generations, profile=args.profile,
-                              trial_length_s=args.trial_length_s,
-                              fixed_trials=str(args.fixed_trials).lower(),
-                              checkpoint=Path(args.checkpoint).resolve(),
-                              job_timeout_s=args.job_timeout_s)
-        driver = subprocess.Popen([sys.executable, "-m", N.GA_DRIVER, *driver_args],
+        rename = ["-r", f"__node:={driver_plan.name}"] if driver_plan.name else []
+        driver = subprocess.Popen([sys.executable, "-m", driver_plan.module,
+                                   *_params(params_file(), **driver_plan.parameters), *rename],
                                   env=group.env, start_new_session=True)
         driver.name, driver.log_path = "ga_driver", "(this terminal)"
         group.procs.append(driver)
