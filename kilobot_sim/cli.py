@@ -7,18 +7,56 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 import time
 from pathlib import Path
 
-from kilobot_sim.config import DEFAULT_PROFILE, ConfigError, parse_overrides
+from kilobot_sim._version import VERSION
+from kilobot_sim.config import DEFAULT_PROFILE, ConfigError, did_you_mean, parse_overrides
 
 PROG = "kilobot-swarm"
 
 
+class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Every option's default in its help; no '(default: None)' for options without one."""
+
+    def _get_help_string(self, action):
+        if action.default in (None, False, ""):
+            return action.help
+        return super()._get_help_string(action)
+
+
+def suggest(message: str, parser: argparse.ArgumentParser) -> str:
+    """argparse's message, plus 'did you mean ...?' for a mistyped choice or option."""
+    choice = re.search(r"invalid choice: '([^']*)' \(choose from (.*)\)", message)
+    if choice:
+        options = re.findall(r"'([^']*)'", choice.group(2))
+        return message + did_you_mean(choice.group(1), options)
+    unknown = re.search(r"unrecognized arguments: (\S+)", message)
+    if unknown:
+        return message + did_you_mean(unknown.group(1).split("=")[0], _flags(parser))
+    return message
+
+
+def _flags(parser) -> set[str]:
+    """Every option string of a parser and of its subcommands."""
+    out = set()
+    for action in parser._actions:
+        out.update(action.option_strings)
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                out |= _flags(sub)
+    return out
+
+
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", _Formatter)
+        super().__init__(*args, **kwargs)
+
     def error(self, message):  # one line, exit 2
-        sys.stderr.write(f"{PROG}: error: {message}\n")
+        sys.stderr.write(f"{self.prog}: error: {suggest(message, self)}\n")
         raise SystemExit(2)
 
 
@@ -38,21 +76,25 @@ def _float(text):
 
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog=PROG, description="Minimalist exploration strategies for Kilobot swarms.")
+    p.add_argument("--version", action="version", version=f"%(prog)s {VERSION}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     ev = sub.add_parser("evaluate", help="run S trials of a strategy and fit its first passage times")
-    ev.add_argument("--controller", choices=("lmcrw", "bn", "rbn"), default="lmcrw")
+    ev.add_argument("--controller", choices=("lmcrw", "bn", "rbn"), default="lmcrw",
+                    help="the strategy: LMCRW, a Boolean network from --network, or a random "
+                         "network (RBN) of --nodes nodes")
     ev.add_argument("--rho", type=_float, default=0.75, help="LMCRW turn concentration, 0 <= rho < 1")
     ev.add_argument("--alpha", type=_float, default=1.8, help="LMCRW stability index, 0 < alpha <= 2")
     ev.add_argument("--network", help="Boolean network JSON file (controller bn)")
     ev.add_argument("--nodes", type=_int, default=20, help="RBN size N (controller rbn)")
     ev.add_argument("--network-seed", type=_int, help="RBN generator seed (default: --seed)")
     ev.add_argument("--fold", choices=("pairwise", "left"), default="pairwise",
-                    help="gate reduction of the network (default: the authors' pairwise)")
-    ev.add_argument("--trials", type=_int, default=100, help="trials S (default 100)")
+                    help="gate reduction of the network (pairwise: the authors')")
+    ev.add_argument("--trials", type=_int, default=100, help="trials S")
     ev.add_argument("--seed", type=_int, default=1, help="experiment seed")
     ev.add_argument("--evaluation", type=_int, default=0, help="evaluation index within the seed")
-    ev.add_argument("--profile", default=DEFAULT_PROFILE, help="paper, argos or a YAML file")
+    ev.add_argument("--profile", default=DEFAULT_PROFILE,
+                    help="paper, argos or a YAML file (note: `study` defaults to argos)")
     ev.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a profile key, e.g. --set trial_length_s=600")
     ev.add_argument("--threads", type=_int, help="worker threads (default: all cores)")
@@ -63,16 +105,18 @@ def build_parser() -> argparse.ArgumentParser:
     ch.add_argument("--network", help="Boolean network JSON file")
     ch.add_argument("--nodes", type=_int, help="make an RBN of N nodes instead")
     ch.add_argument("--network-seed", type=_int, default=0, help="RBN generator seed")
-    ch.add_argument("--fold", choices=("pairwise", "left"), default="pairwise")
-    ch.add_argument("--samples", type=_int, default=100, help="random initial states (default 100)")
-    ch.add_argument("--steps", type=_int, default=10_000, help="steps per run (default 10^4)")
+    ch.add_argument("--fold", choices=("pairwise", "left"), default="pairwise",
+                    help="gate reduction of the network (pairwise: the authors')")
+    ch.add_argument("--samples", type=_int, default=100, help="random initial states")
+    ch.add_argument("--steps", type=_int, default=10_000, help="steps per run")
     ch.add_argument("--seed", type=_int, default=0, help="seed of the initial states and flips")
 
     nw = sub.add_parser("network", help="write a random Boolean network to a JSON file")
-    nw.add_argument("--nodes", type=_int, required=True)
-    nw.add_argument("--network-seed", type=_int, default=0)
-    nw.add_argument("--fold", choices=("pairwise", "left"), default="pairwise")
-    nw.add_argument("--out", required=True)
+    nw.add_argument("--nodes", type=_int, required=True, help="network size N")
+    nw.add_argument("--network-seed", type=_int, default=0, help="RBN generator seed")
+    nw.add_argument("--fold", choices=("pairwise", "left"), default="pairwise",
+                    help="gate reduction of the network (pairwise: the authors')")
+    nw.add_argument("--out", required=True, help="the JSON file to write")
 
     from kilobot_sim.nodes.launcher import add_launch_parser
 
@@ -165,9 +209,9 @@ def cmd_evaluate(args) -> int:
 
     def line(label, s):
         return (f"{label}t_f = {s['t_f']:.1f} (lambda = {s['lambda']:.1f}, k = {s['k']:.3f}); "
-                f"censored-MLE t_f = {s['mle_t_f']:.1f}")
+                f"censored-MLE t_f = {s['mle_t_f']:.1f} (profile {cfg.profile})")
 
-    print(f"{spec.name} under {cfg.profile}: {args.trials} trials x {cfg.robots} robots, "
+    print(f"{spec.name} under profile {cfg.profile}: {args.trials} trials x {cfg.robots} robots, "
           f"found {100 * fit.fraction_found_:.1f}% within {cfg.trial_length_s:g} s")
     print(line("simulated seconds: ", results["fit_s"]))
     if paper_unit:

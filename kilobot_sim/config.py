@@ -21,6 +21,14 @@ DEFAULT_PROFILE = "paper"
 PACKAGE_SHARE_NAME = "kilobot_swarm"
 
 
+def did_you_mean(word, options) -> str:
+    """' (did you mean X?)' for the closest of options to a mistyped word, or ''."""
+    import difflib
+
+    close = difflib.get_close_matches(str(word), [str(o) for o in options], n=1, cutoff=0.6)
+    return f" (did you mean {close[0]}?)" if close else ""
+
+
 class ConfigError(ValueError):
     """A configuration value that is missing, unknown or out of its allowed range."""
 
@@ -175,7 +183,8 @@ def validate_config(raw: Mapping[str, Any], source: str = "config") -> WorldConf
         raise ConfigError(source, type(raw).__name__, "a mapping of key: value")
     unknown = sorted(set(raw) - set(SCHEMA))
     if unknown:
-        raise ConfigError(unknown[0], raw[unknown[0]], "not a known key; known keys are "
+        raise ConfigError(unknown[0], raw[unknown[0]], "not a known key"
+                          + did_you_mean(unknown[0], SCHEMA) + "; known keys are "
                           + ", ".join(SCHEMA))
     missing = [k for k in SCHEMA if k not in raw]
     if missing:

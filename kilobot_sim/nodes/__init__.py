@@ -8,3 +8,23 @@ SIMULATOR = "kilobot_sim.nodes.simulator"
 CONTROLLER = "kilobot_sim.nodes.controller"
 EVALUATOR = "kilobot_sim.nodes.evaluator"
 GA_DRIVER = "kilobot_sim.nodes.ga_driver"
+
+
+def node_options(prog: str, description: str, argv: list[str], add_options=None):
+    """A node's own command-line options (those outside --ros-args): --help, --version and
+    whatever add_options(parser) adds. Exits for --help and --version, 2 for a bad option."""
+    import argparse
+
+    import rclpy.utilities
+
+    from kilobot_sim._version import VERSION
+
+    parser = argparse.ArgumentParser(
+        prog=prog, description=description,
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        epilog="ROS arguments follow --ros-args, e.g. --ros-args --params-file "
+               "config/nodes.yaml -p key:=value -r __ns:=/arena_a")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {VERSION}")
+    if add_options is not None:
+        add_options(parser)
+    return parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])

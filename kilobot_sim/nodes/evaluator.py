@@ -131,7 +131,11 @@ class EvaluatorNode(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
+    from kilobot_sim.nodes import node_options
+
+    argv = sys.argv if args is None else args
+    node_options("evaluator", "kilobot_swarm evaluator node: logs first passage times and serves the survival fit", argv)
+    rclpy.init(args=argv)
     node = None
     try:
         node = EvaluatorNode()

@@ -85,7 +85,11 @@ class GADriverNode(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
+    from kilobot_sim.nodes import node_options
+
+    argv = sys.argv if args is None else args
+    node_options("ga_driver", "kilobot_swarm ga_driver node: evolves Boolean networks on the simulator workers it discovers", argv)
+    rclpy.init(args=argv)
     node = None
     try:
         node = GADriverNode()

@@ -13,19 +13,19 @@ CHOICES = ("lmcrw-sweep", "rbn", "evolve", "behaviour", "report", "all", "headli
 
 def add_study_parser(sub):
     st = sub.add_parser("study", help="run one of the paper's studies (resumable)")
-    st.add_argument("study", help="one of: " + ", ".join(CHOICES))
+    st.add_argument("study", choices=CHOICES, metavar="STUDY", help="one of: " + ", ".join(CHOICES))
     st.add_argument("--scale", default="quick", help="quick, paper or tiny")
     st.add_argument("--results", default="runs/study", help="results folder (SQLite store inside)")
-    st.add_argument("--profile", default="argos", help="world profile (default argos, to set "
-                                                        "results beside the paper's)")
-    st.add_argument("--seed", type=int, default=1)
+    st.add_argument("--profile", default="argos", help="world profile (argos, unlike evaluate's "
+                                                        "paper, to set results beside the paper's)")
+    st.add_argument("--seed", type=int, default=1, help="experiment seed")
     st.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a scale key, e.g. --set evaluations=10 --set sizes=[20,22]")
     st.add_argument("--world", action="append", default=[], metavar="KEY=VALUE",
                     help="override a profile key, e.g. --world trial_length_s=600")
     st.add_argument("--workers", type=int, default=0,
                     help="run units on this many ROS simulator workers (0: in this process)")
-    st.add_argument("--no-progress", action="store_true")
+    st.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def run_study(args) -> int:
@@ -61,7 +61,7 @@ def run_study(args) -> int:
         runner = StudyRunner(Path(args.results), scale, args.scale, args.profile, args.seed,
                              Local(), not args.no_progress, world)
         path = _run(runner, args.study)
-    print(f"{args.study} done in {time.perf_counter() - t0:.0f} s; units: "
+    print(f"{args.study} (profile {args.profile}) done in {time.perf_counter() - t0:.0f} s; units: "
           f"{json.dumps(runner.store.counts())}")
     if path is not None:
         print(f"report: {path}")

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kilobot_sim.config import ConfigError, load_profile
+from kilobot_sim.config import ConfigError, did_you_mean, load_profile
 from kilobot_sim.runs import code_version
 from kilobot_sim.studies.store import ResultsStore
 
@@ -72,7 +72,8 @@ def make_scale(name: str, overrides: dict) -> Scale:
     fields = {f.name for f in dataclasses.fields(Scale)}
     for key, value in overrides.items():
         if key not in fields:
-            raise ConfigError(key, value, "a scale key: " + ", ".join(sorted(fields)))
+            raise ConfigError(key, value, "a scale key" + did_you_mean(key, fields) + ": "
+                              + ", ".join(sorted(fields)))
     scale = dataclasses.replace(base, **{k: tuple(v) if isinstance(v, list) else v
                                          for k, v in overrides.items()})
     for key in ("evaluations", "trials", "networks", "ga_runs", "generations", "population",
