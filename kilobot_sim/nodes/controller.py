@@ -143,6 +143,10 @@ def main(args=None):
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        if rclpy.ok():
+            raise
+        # Ctrl-C or SIGTERM shut the context down under a call (a publish, a wait): a clean stop
     finally:
         for n in nodes:
             n.destroy_node()

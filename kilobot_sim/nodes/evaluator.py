@@ -142,6 +142,10 @@ def main(args=None):
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        if rclpy.ok():
+            raise
+        # Ctrl-C or SIGTERM shut the context down under a call (a publish, a wait): a clean stop
     finally:
         if node is not None:
             node.destroy_node()

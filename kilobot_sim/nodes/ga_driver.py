@@ -100,6 +100,8 @@ def main(args=None):
         sys.stderr.write(f"ga_driver: error: {exc}\n")
         return 2
     except RuntimeError as exc:
+        if not rclpy.ok():  # Ctrl-C or SIGTERM shut the context down under a call
+            return 130
         sys.stderr.write(f"ga_driver: error: {exc}\n")
         return 1
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -98,6 +98,8 @@ class SimulatorNode(Node):
             if self.tick_pub.get_subscription_count() > 0 and time.monotonic() - last_ping > 0.25:
                 self.tick_pub.publish(C.tick_msg(self.seed, self.evaluation, C.PING_TRIAL, 0))
                 last_ping = time.monotonic()
+            if not self.context.ok():
+                raise ExternalShutdownException()
             executor.spin_once(timeout_sec=0.0)
             self.gate.poll(0.05)
         self.get_logger().error("robots not discovered within "
@@ -127,6 +129,8 @@ class SimulatorNode(Node):
                 waiting = (self.replies != step) & ~stopped
                 if not waiting.any():
                     break
+                if not self.context.ok():  # Ctrl-C or SIGTERM: stop now, publish nothing
+                    raise ExternalShutdownException()
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
                     missing = np.nonzero(waiting)[0].tolist()
@@ -297,6 +301,10 @@ def main(args=None):
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        if rclpy.ok():
+            raise
+        # Ctrl-C or SIGTERM shut the context down under a call (a publish, a wait): a clean stop
     finally:
         if node is not None:
             if node.gate is not None:
