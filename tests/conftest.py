@@ -23,3 +23,22 @@ def threads():
     before = numba.get_num_threads()
     yield numba.set_num_threads
     numba.set_num_threads(before)
+
+
+# ---- the real ros2 CLI and colcon, installed once per test session ---------------------------------
+@pytest.fixture(scope="session")
+def ros2_kit(tmp_path_factory):
+    """The environment for the real Jazzy ros2 CLI (ros2cli, launch, launch_ros), installed from
+    ../shared/tools/ros2-cli into a prefix of its own next to this interpreter's rclpy."""
+    from tests.ros_cli import install_kit
+
+    return install_kit(tmp_path_factory.mktemp("ros2-cli"))
+
+
+@pytest.fixture(scope="session")
+def colcon_workspace(tmp_path_factory, ros2_kit):
+    """A colcon workspace with this package built and installed (colcon from PyPI, pinned in
+    tests/colcon-requirements.txt, in a prefix of its own); yields its install/ folder."""
+    from tests.ros_cli import build_workspace
+
+    return build_workspace(tmp_path_factory.mktemp("colcon"), ros2_kit)

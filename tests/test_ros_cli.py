@@ -1,0 +1,188 @@
+"""The package the ROS way: the venv install and a colcon workspace both give the ament layout,
+`ros2 run` and `ros2 launch` run the nodes, overrides win, Ctrl-C ends a launch cleanly. The
+ros2 CLI is the real one from ../shared/tools/ros2-cli (these tests skip, saying why, without it);
+each test has its own ROS domain and ends every process it starts."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import sysconfig
+
+import numpy as np
+import pytest
+
+from kilobot_controllers.specs import LMCRWSpec
+from kilobot_sim.config import load_profile
+from kilobot_sim.engine import simulate
+from tests.ros_cli import ROOT, kit_environment, sourced
+from tests.ros_graph import collect_events, fresh_domain, listener, spin_until
+
+NODES = ("simulator", "controller", "evaluator", "ga_driver")
+COMMANDS = ("kilobot-swarm", "kilobot-simulator", "kilobot-controller", "kilobot-evaluator",
+            "kilobot-ga-driver")
+SETUP_INSTALL = ["pip", "install", "-q", "--no-deps", "-e", "."]  # the README's last step
+
+
+@pytest.fixture(scope="module")
+def venv(tmp_path_factory):
+    """A fresh virtual environment with the package installed by the README's command. The
+    pinned requirements are not installed again: a .pth file lends it this interpreter's
+    site-packages (what `pip install -r requirements.txt` would have put there)."""
+    venv = tmp_path_factory.mktemp("venv") / ".venv"
+    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300)
+    site = next((venv / "lib").glob("python3*/site-packages"))
+    (site / "zz_requirements.pth").write_text(sysconfig.get_path("purelib") + "\n")
+    proc = subprocess.run([str(venv / "bin" / SETUP_INSTALL[0]), *SETUP_INSTALL[1:]], cwd=ROOT,
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return venv
+
+
+def _ros_env(base: dict, domain: int) -> dict:
+    env = dict(base)
+    env["ROS_DOMAIN_ID"] = str(domain)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def test_the_readme_venv_install_gives_the_ament_layout(venv):
+    """ament_index_python finds the package prefix, share/ and the node executables."""
+    code = ("import json; from ament_index_python.packages import get_package_prefix, "
+            "get_package_share_directory as share; "
+            "print(json.dumps([get_package_prefix('kilobot_swarm'), share('kilobot_swarm')]))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env={**os.environ, "AMENT_PREFIX_PATH": str(venv)}).stdout
+    prefix, share = json.loads(out)
+    assert prefix == str(venv) and share == str(venv / "share" / "kilobot_swarm")
+    for rel in ("package.xml", "config/nodes.yaml", "config/paper.yaml", "config/argos.yaml",
+                "launch/swarm.launch.py", "launch/evolve.launch.py", "launch/workers.launch.py",
+                "rviz/kilobots.rviz"):
+        assert (venv / "share" / "kilobot_swarm" / rel).is_file(), rel
+    for name in NODES:
+        exe = venv / "lib" / "kilobot_swarm" / name
+        assert exe.is_file() and os.access(exe, os.X_OK), name
+    # on PATH: only the prefixed commands, which work
+    for name in COMMANDS:
+        assert (venv / "bin" / name).is_file(), name
+    assert not any((venv / "bin" / name).exists() for name in NODES)
+    out = subprocess.run([str(venv / "bin" / "kilobot-swarm"), "--version"], capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout.startswith("kilobot-swarm 0.")
+    # and a node executable runs under the environment's own Python
+    out = subprocess.run([str(venv / "lib" / "kilobot_swarm" / "simulator"), "--version"],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout.strip().startswith("simulator 0."), out.stderr
+
+
+def test_ros2_pkg_and_run_find_the_venv_install(venv, ros2_kit):
+    env = kit_environment(ros2_kit["KILOBOT_KIT_PREFIX"], venv)
+    out = subprocess.run(["ros2", "pkg", "prefix", "kilobot_swarm"], env=env, capture_output=True,
+                         text=True, timeout=120)
+    assert out.stdout.strip() == str(venv), out.stderr
+    out = subprocess.run(["ros2", "pkg", "executables", "kilobot_swarm"], env=env,
+                         capture_output=True, text=True, timeout=120)
+    assert sorted(out.stdout.split()) == sorted(["kilobot_swarm"] * 4 + list(NODES)), out.stderr
+    out = subprocess.run(["ros2", "run", "kilobot_swarm", "controller", "--version"], env=env,
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout.startswith("controller 0."), out.stderr
+
+
+def test_colcon_build_then_ros2_run_gives_the_batch_engines_trial(colcon_workspace, ros2_kit,
+                                                                  tmp_path):
+    install = colcon_workspace
+    share = install / "kilobot_swarm" / "share" / "kilobot_swarm"
+    assert (share / "launch" / "swarm.launch.py").is_file() and (share / "package.xml").is_file()
+    out = subprocess.run(sourced(install, "ros2 pkg executables kilobot_swarm"), env=ros2_kit,
+                         capture_output=True, text=True, timeout=120)
+    listed = {line.split()[1] for line in out.stdout.splitlines()}
+    assert set(NODES) <= listed, out.stdout + out.stderr
+    out = subprocess.run(sourced(install, "ros2 pkg prefix kilobot_swarm"), env=ros2_kit,
+                         capture_output=True, text=True, timeout=120)
+    assert out.stdout.strip() == str(install / "kilobot_swarm")  # the workspace's, not the venv's
+    domain = fresh_domain()
+    env = _ros_env(ros2_kit, domain)
+    seconds, seed = 40.0, 6
+    procs = []
+    try:
+        with listener(domain) as (node, ex):
+            events = collect_events(node)
+            for cmd in ("ros2 run kilobot_swarm controller --robots 0-19 --ros-args "
+                        "-p controller:=lmcrw -p rho:=0.75 -p alpha:=1.8",
+                        f"ros2 run kilobot_swarm simulator --ros-args -p seed:={seed} "
+                        f"-p trial_length_s:={seconds}"):
+                log = open(tmp_path / f"{len(procs)}.log", "w")
+                procs.append(subprocess.Popen(sourced(install, cmd), env=env, stdout=log,
+                                              stderr=subprocess.STDOUT, start_new_session=True))
+            assert spin_until(ex, lambda: any(e["event"] == "end" for e in events), 300), \
+                (tmp_path / "1.log").read_text()[-3000:]
+    finally:
+        _stop(procs)
+    end = next(e for e in events if e["event"] == "end")
+    batch = simulate(load_profile("paper", trial_length_s=seconds), LMCRWSpec(0.75, 1.8), seed, [0])
+    assert end["status"] == "completed" and end["n_steps"] == int(seconds * 32)
+    assert np.array_equal(end["first_passage_steps"], batch.first_passage_steps[0])
+    assert np.array_equal(np.array(end["final_poses"]), batch.final_poses[0])
+
+
+def _stop(procs, sig=signal.SIGINT):
+    for p in procs:
+        if p.poll() is None:
+            os.killpg(p.pid, sig)
+    for p in procs:
+        try:
+            p.wait(20)
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait(5)
+
+
+def test_swarm_launch_file_runs_the_batch_engines_trial_and_its_arguments_win(colcon_workspace,
+                                                                               ros2_kit, tmp_path):
+    """ros2 launch swarm.launch.py: a 60 s trial (the argument beats nodes.yaml's 3000 s) whose
+    first passage times and final poses are the batch engine's, then the launch ends itself."""
+    domain = fresh_domain()
+    env = _ros_env(ros2_kit, domain)
+    seed = 5
+    cmd = (f"ros2 launch kilobot_swarm swarm.launch.py trial_length_s:=60 seed:={seed} "
+           f"processes:=2 log:={tmp_path / 'evaluator.jsonl'}")
+    with listener(domain) as (node, ex):
+        events = collect_events(node)
+        launch = subprocess.Popen(sourced(colcon_workspace, cmd), env=env, stdout=subprocess.PIPE,
+                                  stderr=subprocess.STDOUT, text=True, start_new_session=True)
+        try:
+            assert spin_until(ex, lambda: any(e["event"] == "end" for e in events), 300)
+            out, _ = launch.communicate(timeout=120)
+        finally:
+            _stop([launch])
+    assert launch.returncode == 0, out[-3000:]
+    assert "Traceback" not in out
+    end = next(e for e in events if e["event"] == "end")
+    assert end["status"] == "completed" and end["n_steps"] == 60 * 32  # the override won
+    batch = simulate(load_profile("paper", trial_length_s=60.0), LMCRWSpec(0.75, 1.8), seed, [0])
+    assert np.array_equal(end["first_passage_steps"], batch.first_passage_steps[0])
+    assert np.array_equal(np.array(end["final_poses"]), batch.final_poses[0])
+    # the evaluator logged the trial before the launch shut it down
+    records = [json.loads(line) for line in (tmp_path / "evaluator.jsonl").read_text().splitlines()]
+    assert [r["trial"] for r in records if r.get("type") == "trial"] == [0]
+
+
+def test_ctrl_c_ends_ros2_launch_without_a_traceback(colcon_workspace, ros2_kit, tmp_path):
+    domain = fresh_domain()
+    env = _ros_env(ros2_kit, domain)
+    cmd = f"ros2 launch kilobot_swarm swarm.launch.py processes:=1 log:={tmp_path / 'log.jsonl'}"
+    with listener(domain) as (node, ex):
+        events = collect_events(node)
+        launch = subprocess.Popen(sourced(colcon_workspace, cmd), env=env, stdout=subprocess.PIPE,
+                                  stderr=subprocess.STDOUT, text=True, start_new_session=True)
+        try:
+            assert spin_until(ex, lambda: any(e["event"] == "start" for e in events), 300)
+            os.killpg(launch.pid, signal.SIGINT)  # what Ctrl-C sends to the terminal's group
+            out, _ = launch.communicate(timeout=60)
+        finally:
+            _stop([launch], signal.SIGKILL)
+    assert "Traceback" not in out, out[-3000:]
+    assert not any(e["event"] == "end" for e in events)  # stopped mid-trial (3000 s)
+    leftover = subprocess.run(["pgrep", "-g", str(launch.pid)], capture_output=True, text=True)
+    assert leftover.stdout.strip() == ""
