@@ -77,7 +77,8 @@ def _float(text):
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog=PROG, description="Minimalist exploration strategies for Kilobot swarms.")
     p.add_argument("--version", action="version", version=f"%(prog)s {VERSION}")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser,
+                           help="what to do (each has its own --help)")
 
     ev = sub.add_parser("evaluate", help="run S trials of a strategy and fit its first passage times")
     ev.add_argument("--controller", choices=("lmcrw", "bn", "rbn"), default="lmcrw",

@@ -111,3 +111,62 @@ def test_records_match_the_engine(tmp_path):
     rows = np.loadtxt(out / "records.csv", delimiter=",", skiprows=1)
     assert np.array_equal(rows[:, 2].astype(bool), rec.found.ravel())
     assert np.allclose(rows[:, 3], rec.first_passage_s().ravel())
+
+
+def _all_parsers(parser):
+    import argparse
+
+    yield parser
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                yield from _all_parsers(sub)
+
+
+def test_every_option_of_every_command_has_help_and_shows_its_default():
+    from kilobot_sim.cli import build_parser
+
+    parsers = list(_all_parsers(build_parser()))
+    assert {p.prog for p in parsers} >= {"kilobot-swarm evaluate", "kilobot-swarm launch swarm",
+                                         "kilobot-swarm launch evolve", "kilobot-swarm study"}
+    for p in parsers:
+        for action in p._actions:
+            assert action.help, f"{p.prog} {action.option_strings or action.dest}: no help"
+        text = p.format_help()
+        for action in p._actions:
+            if action.option_strings and action.default not in (None, False, "", "==SUPPRESS=="):
+                assert f"(default: {action.default})" in " ".join(text.split()), \
+                    f"{p.prog} {action.option_strings}"
+
+
+@pytest.mark.parametrize("argv, hint", [
+    (["evalute"], "did you mean evaluate?"),
+    (["evaluate", "--trails", "3"], "did you mean --trials?"),
+    (["study", "rbm"], "did you mean rbn?"),
+    (["evaluate", "--set", "trial_lenght_s=60"], "did you mean trial_length_s?"),
+    (["study", "rbn", "--set", "netwroks=3"], "did you mean networks?"),
+])
+def test_a_mistyped_command_option_or_key_gets_a_suggestion(argv, hint, tmp_path):
+    out = subprocess.run([sys.executable, "-m", "kilobot_sim.cli", *argv, "--no-progress"],
+                         capture_output=True, text=True, timeout=120, cwd=tmp_path,
+                         env={**__import__("os").environ,
+                              "PYTHONPATH": str(__import__("pathlib").Path(__file__).parent.parent)})
+    assert out.returncode == 2 and hint in out.stderr and len(out.stderr.strip().splitlines()) == 1
+    assert "Traceback" not in out.stderr and not any(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("module", ["kilobot_sim.cli", "kilobot_sim.nodes.simulator",
+                                    "kilobot_sim.nodes.controller", "kilobot_sim.nodes.evaluator",
+                                    "kilobot_sim.nodes.ga_driver"])
+def test_version_everywhere(module):
+    from kilobot_sim._version import VERSION
+
+    out = subprocess.run([sys.executable, "-m", module, "--version"], capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout.strip().endswith(VERSION)
+
+
+def test_evaluate_prints_the_profile_beside_every_number(tmp_path, capsys):
+    assert main(["evaluate", "--trials", "5", "--out", str(tmp_path / "r"), *QUICK]) == 0
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if "t_f" in ln or "found" in ln]
+    assert lines and all("profile paper" in ln for ln in lines)

@@ -16,10 +16,15 @@ def test_install_into_a_prefix_gives_the_ros2_run_layout(tmp_path):
                    cwd=ROOT, check=True, capture_output=True, timeout=300)
     assert (prefix / "share/ament_index/resource_index/packages/kilobot_swarm").is_file()
     assert (prefix / "share/kilobot_swarm/package.xml").is_file()
-    assert (prefix / "share/kilobot_swarm/config/paper.yaml").is_file()
-    assert (prefix / "share/kilobot_swarm/config/argos.yaml").is_file()
-    for exe in ("kilobot-swarm", "simulator", "controller", "evaluator", "ga_driver"):
+    for rel in ("config/paper.yaml", "config/argos.yaml", "config/nodes.yaml",
+                "launch/swarm.launch.py", "launch/evolve.launch.py", "launch/workers.launch.py",
+                "rviz/kilobots.rviz"):
+        assert (prefix / "share/kilobot_swarm" / rel).is_file(), rel
+    # colcon's layout: every executable under lib/<pkg>/ (setup.cfg), nothing in bin/
+    for exe in ("kilobot-swarm", "kilobot-simulator", "simulator", "controller", "evaluator",
+                "ga_driver"):
         assert (prefix / "lib/kilobot_swarm" / exe).is_file(), exe
+    assert not (prefix / "bin").exists()
     site = next((prefix / "lib").glob("python3*/site-packages"))
     for pkg in ("kilobot_sim", "kilobot_sim/nodes", "kilobot_sim/studies", "kilobot_controllers",
                 "msg_tools"):
@@ -73,3 +78,35 @@ def test_no_model_module_imports_ros_even_inside_a_function():
                     names = [node.module]
                 offenders += [f"{path.name}: {n}" for n in names if n.split(".")[0] in ROS_PACKAGES]
     assert offenders == []
+
+
+#: third-party imports of the package and the package.xml key that provides each
+IMPORT_KEYS = {"numpy": "python3-numpy", "scipy": "python3-scipy", "yaml": "python3-yaml",
+               "numba": "python3-numba", "matplotlib": "python3-matplotlib", "tqdm": "python3-tqdm",
+               "lifelines": "python3-lifelines-pip", "pymoo": "python3-pymoo-pip"}
+
+
+def test_package_xml_declares_every_runtime_dependency():
+    """Every module the package or its launch files import is the standard library, the package
+    itself, or an exec_depend of package.xml (ROS packages by name, Python libraries by key)."""
+    import ast
+    import xml.etree.ElementTree as ET
+
+    declared = {e.text for e in ET.parse(ROOT / "package.xml").getroot().iter("exec_depend")}
+    own = {"kilobot_sim", "kilobot_controllers", "msg_tools"}
+    missing = set()
+    files = [p for d in own for p in (ROOT / d).rglob("*.py")] + list((ROOT / "launch").glob("*.py"))
+    for path in files:
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                names = [node.module]
+            for name in names:
+                top = name.split(".")[0]
+                if top in sys.stdlib_module_names or top in own:
+                    continue
+                if IMPORT_KEYS.get(top, top) not in declared:
+                    missing.add(f"{path.relative_to(ROOT)}: {top}")
+    assert missing == set()

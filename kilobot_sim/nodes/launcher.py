@@ -202,7 +202,7 @@ def add_launch_parser(sub, parser_class, **parser_kwargs):
                         "(ros2 launch kilobot_swarm swarm.launch.py robots:=20 ...).",
                         **parser_kwargs)
     groups = la.add_subparsers(dest="group", required=True, parser_class=parser_class,
-                               metavar="{swarm,evolve}")
+                               metavar="{swarm,evolve}", help="the group of nodes to start")
     sw = groups.add_parser("swarm", help="lockstep trials: simulator, controller nodes, evaluator",
                            **parser_kwargs)
     add_args(sw, SWARM_ARGS)
