@@ -19,7 +19,8 @@ from setuptools.dist import Distribution
 install_data = Distribution().get_command_class("install_data")
 
 PACKAGE = "kilobot_swarm"
-VERSION = re.search(r'VERSION = "([^"]+)"', (Path(__file__).resolve().parent / "kilobot_sim" / "_version.py").read_text()).group(1)
+HERE = Path(__file__).resolve().parent
+VERSION = re.search(r'VERSION = "([^"]+)"', (HERE / "kilobot_sim" / "_version.py").read_text())[1]
 
 #: `ros2 run kilobot_swarm <name>` -> module with main(); installed as lib/kilobot_swarm/<name>
 ROS_EXECUTABLES = {
@@ -29,9 +30,10 @@ ROS_EXECUTABLES = {
     "ga_driver": "kilobot_sim.nodes.ga_driver",
 }
 
-# A POSIX shell line that re-runs this file with the Python of the prefix it is installed in
-# (<prefix>/bin/python3, a virtual environment) or else the Python that built it (a colcon
-# workspace), the way setuptools' own console scripts pin their interpreter.
+# lib/kilobot_swarm/<name>: a POSIX shell preamble (a Python string to Python) that re-runs the
+# file with the Python of the prefix it is installed in (<prefix>/bin/python3: a virtual
+# environment) or else the Python that built it (a colcon workspace), as setuptools' console
+# scripts pin theirs. Data files, unlike scripts, get no shebang rewritten by pip.
 _LAUNCHER = """#!/bin/sh
 ''':'
 here=$(dirname -- "$0")

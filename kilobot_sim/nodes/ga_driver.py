@@ -64,7 +64,8 @@ class GADriverNode(Node):
         done = self.checkpoint.load()
         digests = resume(evolution, done)
         for rec in evolution.history:
-            print(f"generation {rec['generation']}: best t_f = {rec['best_t_f']:.1f} s (from checkpoint)",
+            print(f"generation {rec['generation']}: best t_f = {rec['best_t_f']:.1f} s "
+                  f"(profile {self.profile}, from checkpoint)",
                   flush=True)
         while evolution.generation < self.generations:
             t0 = time.monotonic()
@@ -74,13 +75,13 @@ class GADriverNode(Node):
             digests.append(batch.digest)
             self.checkpoint.save(evolution, digests)
             feasible = "" if rec["best_feasible"] else " (infeasible: under 20% found)"
-            print(f"generation {rec['generation']}: best t_f = {rec['best_t_f']:.1f} s{feasible}, "
-                  f"{time.monotonic() - t0:.1f} s wall, "
+            print(f"generation {rec['generation']}: best t_f = {rec['best_t_f']:.1f} s "
+                  f"(profile {self.profile}){feasible}, {time.monotonic() - t0:.1f} s wall, "
                   f"{self._pool.alive} workers", flush=True)
         final = {"best_genome": evolution.best_genome.tolist(),
                  "best_t_f": evolution.history[-1]["best_t_f"] if evolution.history else None}
         print(json.dumps({"result": "done", "generations": evolution.generation,
-                          "best_t_f": final["best_t_f"]}), flush=True)
+                          "best_t_f": final["best_t_f"], "profile": self.profile}), flush=True)
         return 0
 
 
