@@ -111,7 +111,7 @@ def test_colcon_build_then_ros2_run_gives_the_batch_engines_trial(colcon_workspa
             for cmd in ("ros2 run kilobot_swarm controller --robots 0-19 --ros-args "
                         "-p controller:=lmcrw -p rho:=0.75 -p alpha:=1.8",
                         f"ros2 run kilobot_swarm simulator --ros-args -p seed:={seed} "
-                        f"-p trial_length_s:={seconds}"):
+                        f"-p trial_length_s:={seconds} -p reply_timeout_s:=30.0"):
                 log = open(tmp_path / f"{len(procs)}.log", "w")
                 procs.append(subprocess.Popen(sourced(install, cmd), env=env, stdout=log,
                                               stderr=subprocess.STDOUT, start_new_session=True))
@@ -145,8 +145,9 @@ def test_swarm_launch_file_runs_the_batch_engines_trial_and_its_arguments_win(co
     domain = fresh_domain()
     env = _ros_env(ros2_kit, domain)
     seed = 5
+    # (a generous reply timeout: the machine may be busy; it changes no result)
     cmd = (f"ros2 launch kilobot_swarm swarm.launch.py trial_length_s:=60 seed:={seed} "
-           f"processes:=2 log:={tmp_path / 'evaluator.jsonl'}")
+           f"processes:=2 reply_timeout_s:=30 log:={tmp_path / 'evaluator.jsonl'}")
     with listener(domain) as (node, ex):
         events = collect_events(node)
         launch = subprocess.Popen(sourced(colcon_workspace, cmd), env=env, stdout=subprocess.PIPE,
@@ -159,7 +160,7 @@ def test_swarm_launch_file_runs_the_batch_engines_trial_and_its_arguments_win(co
     assert launch.returncode == 0, out[-3000:]
     assert "Traceback" not in out
     end = next(e for e in events if e["event"] == "end")
-    assert end["status"] == "completed" and end["n_steps"] == 60 * 32  # the override won
+    assert end["status"] == "completed" and end["n_steps"] == 60 * 32, out[-3000:]  # override won
     batch = simulate(load_profile("paper", trial_length_s=60.0), LMCRWSpec(0.75, 1.8), seed, [0])
     assert np.array_equal(end["first_passage_steps"], batch.first_passage_steps[0])
     assert np.array_equal(np.array(end["final_poses"]), batch.final_poses[0])
@@ -186,3 +187,40 @@ def test_ctrl_c_ends_ros2_launch_without_a_traceback(colcon_workspace, ros2_kit,
     assert not any(e["event"] == "end" for e in events)  # stopped mid-trial (3000 s)
     leftover = subprocess.run(["pgrep", "-g", str(launch.pid)], capture_output=True, text=True)
     assert leftover.stdout.strip() == ""
+
+
+def test_launch_files_declare_the_thin_launchers_arguments(colcon_workspace, ros2_kit):
+    from kilobot_sim.nodes.launcher import EVOLVE_ARGS, SWARM_ARGS, WORKERS_ARGS
+
+    for name, table in (("swarm", SWARM_ARGS), ("evolve", EVOLVE_ARGS),
+                        ("workers", WORKERS_ARGS)):
+        out = subprocess.run(sourced(colcon_workspace, f"ros2 launch kilobot_swarm "
+                                                       f"{name}.launch.py --show-args"),
+                             env=ros2_kit, capture_output=True, text=True, timeout=120)
+        shown = {line.strip().strip("'").rstrip("':") for line in out.stdout.splitlines()
+                 if line.startswith("    '")}
+        assert {a.name for a in table} | {"params_file", "namespace"} == shown, out.stdout
+
+
+def test_evolve_launch_file_gives_the_local_evolution(colcon_workspace, ros2_kit, tmp_path):
+    from kilobot_sim.evolution import Evolution, EvolutionSettings, evaluate_locally
+
+    domain = fresh_domain()
+    checkpoint = tmp_path / "ck.jsonl"
+    cmd = (f"ros2 launch kilobot_swarm evolve.launch.py nodes:=6 population:=6 "
+           f"trials_per_individual:=2 seed:=3 generations:=2 profile:=argos trial_length_s:=120 "
+           f"workers:=2 checkpoint:={checkpoint}")
+    launch = subprocess.Popen(sourced(colcon_workspace, cmd), env=_ros_env(ros2_kit, domain),
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                              start_new_session=True)
+    try:
+        out, _ = launch.communicate(timeout=400)
+    finally:
+        _stop([launch], signal.SIGKILL)
+    assert launch.returncode == 0 and "generation 1: best t_f" in out, out[-3000:]
+    got = [json.loads(line)["t_f"] for line in checkpoint.read_text().splitlines()[1:]]
+    ev = Evolution(EvolutionSettings(nodes=6, population=6, trials_per_individual=2, seed=3))
+    cfg = load_profile("argos", trial_length_s=120.0)
+    for _ in range(2):
+        ev.tell(*evaluate_locally(cfg, ev.ask()))
+    assert [h["t_f"] for h in ev.history] == got

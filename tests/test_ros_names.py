@@ -94,7 +94,8 @@ def test_two_namespaced_swarms_on_one_domain_give_the_batch_engines_trials(tmp_p
             procs.append(nodes.start(f"ctrl{ns[1:]}", N.CONTROLLER, "--robots", "0-19",
                                      "--ros-args", "-p", "controller:=lmcrw", *remap))
             procs.append(nodes.start(f"sim{ns[1:]}", N.SIMULATOR, "--ros-args", "-p",
-                                     f"seed:={seed}", "-p", f"trial_length_s:={seconds}", *remap))
+                                     f"seed:={seed}", "-p", f"trial_length_s:={seconds}",
+                                     "-p", "reply_timeout_s:=30.0", *remap))
         done = lambda: all(any(e["event"] == "end" for e in ev) for ev in events.values())  # noqa
         assert spin_until(ex, done, 300, procs)
         spin_until(ex, lambda: markers and markers[-1].markers[0].header.stamp.sec >= seconds, 10)
@@ -151,7 +152,7 @@ def test_a_controller_of_ones_own_drives_a_lockstep_trial(tmp_path):
                                  lambda m: events.append(json.loads(m.data)), C.latched_qos())
         own = nodes.start("own", "examples.own_controller", "--robots", "20")
         sim = nodes.start("sim", N.SIMULATOR, "--ros-args", "-p", f"seed:={seed}",
-                          "-p", f"trial_length_s:={seconds}")
+                          "-p", f"trial_length_s:={seconds}", "-p", "reply_timeout_s:=30.0")
         assert spin_until(ex, lambda: any(e["event"] == "end" for e in events), 300, [own, sim])
     end = next(e for e in events if e["event"] == "end")
     cfg = load_profile("paper", trial_length_s=seconds)
@@ -171,6 +172,7 @@ def test_launch_swarm_prints_a_sentence_and_json_on_request(tmp_path):
     from tests.ros_graph import ros_env
 
     cmd = [sys.executable, "-m", "kilobot_sim.cli", "launch", "swarm", "--trial-length-s", "20",
+           "--reply-timeout-s", "30",
            "--processes", "1", "--no-progress", "--log", str(tmp_path / "log.jsonl")]
     out = subprocess.run(cmd, env=ros_env(fresh_domain()), capture_output=True, text=True,
                          timeout=300, cwd=ROOT)

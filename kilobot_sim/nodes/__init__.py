@@ -28,3 +28,11 @@ def node_options(prog: str, description: str, argv: list[str], add_options=None)
     if add_options is not None:
         add_options(parser)
     return parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
+
+
+def ignore_further_interrupts() -> None:
+    """For a node's last cleanup: Ctrl-C in a terminal reaches every process of the group and
+    ros2 launch then sends its own SIGINT, which must not break the cleanup with a traceback."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)

@@ -118,7 +118,7 @@ def parse_robots(text: str) -> list[int]:
 
 
 def main(args=None):
-    from kilobot_sim.nodes import node_options
+    from kilobot_sim.nodes import ignore_further_interrupts, node_options
 
     argv = sys.argv if args is None else args
     opts = node_options("controller", "kilobot_swarm controller node: one robot's LMCRW or BN "
@@ -148,6 +148,7 @@ def main(args=None):
             raise
         # Ctrl-C or SIGTERM shut the context down under a call (a publish, a wait): a clean stop
     finally:
+        ignore_further_interrupts()
         for n in nodes:
             n.destroy_node()
         if rclpy.ok():

@@ -131,7 +131,7 @@ class EvaluatorNode(Node):
 
 
 def main(args=None):
-    from kilobot_sim.nodes import node_options
+    from kilobot_sim.nodes import ignore_further_interrupts, node_options
 
     argv = sys.argv if args is None else args
     node_options("evaluator", "kilobot_swarm evaluator node: logs first passage times and serves the survival fit", argv)
@@ -147,6 +147,7 @@ def main(args=None):
             raise
         # Ctrl-C or SIGTERM shut the context down under a call (a publish, a wait): a clean stop
     finally:
+        ignore_further_interrupts()
         if node is not None:
             node.destroy_node()
         if rclpy.ok():

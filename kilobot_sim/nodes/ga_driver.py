@@ -86,7 +86,7 @@ class GADriverNode(Node):
 
 
 def main(args=None):
-    from kilobot_sim.nodes import node_options
+    from kilobot_sim.nodes import ignore_further_interrupts, node_options
 
     argv = sys.argv if args is None else args
     node_options("ga_driver", "kilobot_swarm ga_driver node: evolves Boolean networks on the simulator workers it discovers", argv)
@@ -108,6 +108,7 @@ def main(args=None):
     except (KeyboardInterrupt, ExternalShutdownException):
         return 130
     finally:
+        ignore_further_interrupts()
         if node is not None:
             node.destroy_node()
         if rclpy.ok():

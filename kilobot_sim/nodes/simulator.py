@@ -273,7 +273,7 @@ class CommandGate:
 
 
 def main(args=None):
-    from kilobot_sim.nodes import node_options
+    from kilobot_sim.nodes import ignore_further_interrupts, node_options
 
     argv = sys.argv if args is None else args
     node_options("simulator", "kilobot_swarm simulator node: lockstep trials with controller nodes, and the evaluate service", argv)
@@ -306,6 +306,7 @@ def main(args=None):
             raise
         # Ctrl-C or SIGTERM shut the context down under a call (a publish, a wait): a clean stop
     finally:
+        ignore_further_interrupts()
         if node is not None:
             if node.gate is not None:
                 node.gate.destroy()
