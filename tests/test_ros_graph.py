@@ -199,6 +199,13 @@ def test_ga_driver_survives_a_killed_worker(tmp_path):
     assert "did not answer job" in out and "re-sending" in out
 
 
+def _parent(pid: int) -> int:
+    try:
+        return int(open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[1])
+    except (OSError, ValueError, IndexError):
+        return -1
+
+
 def _children_cmdlines(pid: int) -> list[str]:
     out = []
     for entry in os.listdir("/proc"):
@@ -227,9 +234,10 @@ def test_interrupted_launch_leaves_no_process_and_no_shared_memory(tmp_path, sig
     while not any(N.SIMULATOR in c for c in _children_cmdlines(launch.pid)):
         assert time.monotonic() < deadline and launch.poll() is None
         time.sleep(0.1)  # polling the process table, not waiting for DDS
-    children = [int(e) for e in os.listdir("/proc") if e.isdigit()
-                and any(x in open(f"/proc/{e}/cmdline").read() for x in ("kilobot_sim.", "kilobot_controllers."))
-                and int(e) != launch.pid]
+    # the launcher's own node processes (not those of other test runs on the machine)
+    children = [int(e) for e in os.listdir("/proc") if e.isdigit() and _parent(int(e)) == launch.pid
+                and "kilobot_sim." in open(f"/proc/{e}/cmdline").read()]
+    assert len(children) >= 3  # evaluator, controllers, simulator
     launch.send_signal(sig)
     out, _ = launch.communicate(timeout=60)
     assert launch.returncode == 130 and "stopping every node" in out
