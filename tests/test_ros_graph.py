@@ -243,4 +243,19 @@ def test_interrupted_launch_leaves_no_process_and_no_shared_memory(tmp_path, sig
     assert launch.returncode == 130 and "stopping every node" in out
     for pid in children:
         assert not os.path.exists(f"/proc/{pid}") or "zombie" in open(f"/proc/{pid}/status").read().lower()
-    assert fastdds_shm_files() <= before
+    assert _orphan_shm_files(before) == set()
+
+
+def _orphan_shm_files(before: set[str]) -> set[str]:
+    """Fast DDS segments new since `before` that no live process maps (segments of other test
+    runs on the machine are mapped by their live processes)."""
+    from msg_tools.contract import _mapped_shm_files, fastdds_shm_files
+
+    used = _mapped_shm_files()
+
+    def owned(name):
+        base = name[4:] if name.startswith("sem.") else name
+        base = base.removesuffix("_mutex")
+        return name in used or base in used or base.removesuffix("_el") in used
+
+    return {n for n in fastdds_shm_files() - before if not owned(n)}
