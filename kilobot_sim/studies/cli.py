@@ -13,7 +13,7 @@ CHOICES = ("lmcrw-sweep", "rbn", "evolve", "behaviour", "report", "all", "headli
 
 def add_study_parser(sub):
     st = sub.add_parser("study", help="run one of the paper's studies (resumable)")
-    st.add_argument("study", choices=CHOICES, metavar="STUDY", help="one of: " + ", ".join(CHOICES))
+    st.add_argument("study", help="one of: " + ", ".join(CHOICES))
     st.add_argument("--scale", default="quick", help="quick, paper or tiny")
     st.add_argument("--results", default="runs/study", help="results folder (SQLite store inside)")
     st.add_argument("--profile", default="argos", help="world profile (argos, unlike evaluate's "
@@ -29,11 +29,12 @@ def add_study_parser(sub):
 
 
 def run_study(args) -> int:
-    from kilobot_sim.config import parse_overrides
+    from kilobot_sim.config import did_you_mean, parse_overrides
     from kilobot_sim.studies.runner import StudyRunner, make_scale
 
     if args.study not in CHOICES:
-        raise ConfigError("study", args.study, "one of " + ", ".join(CHOICES))
+        raise ConfigError("study", args.study,
+                          "one of " + ", ".join(CHOICES) + did_you_mean(args.study, CHOICES))
     scale = make_scale(args.scale, parse_overrides(args.set))
     world = parse_overrides(args.world)
     if args.workers < 0 or args.workers > 64:
