@@ -309,7 +309,7 @@ def parse_json(text: str, schema: str) -> dict:
     return data
 
 
-# ---- RViz: markers and the static frame -----------------------------------------------------------
+# ---- RViz: markers and the static frame ---------------------------------------------------------
 MARKER_WALL_POINTS = 96
 #: RGBA of a robot that has not yet found the target, one that has, the target, the wall
 COLOUR_SEARCHING = (0.95, 0.45, 0.1, 1.0)
@@ -354,7 +354,8 @@ def markers_msg(cfg, target, poses: np.ndarray, centres: np.ndarray, found: np.n
     for i, ((_, _, yaw), (cx, cy)) in enumerate(zip(poses, centres)):
         colour = COLOUR_FOUND if found[i] else COLOUR_SEARCHING
         body = _marker(Marker.CYLINDER, "robots", i, stamp, colour, (d, d, 0.01))
-        body.pose.position.x, body.pose.position.y, body.pose.position.z = float(cx), float(cy), 0.005
+        body.pose.position.x, body.pose.position.y = float(cx), float(cy)
+        body.pose.position.z = 0.005
         out.markers.append(body)
         head = _marker(Marker.ARROW, "headings", i, stamp, (0.1, 0.1, 0.1, 1.0),
                        (0.003, 0.006, 0.006))

@@ -202,3 +202,15 @@ def test_summary_sentence():
     assert summary_sentence(s, 20, 3000.0, "argos") == (
         "12 of 20 robots found the target within 3000 s over 1 trial; t_f = 812.3 s (Weibull "
         "lambda = 900.0 s, k = 0.900, least squares on the Kaplan-Meier CDF) (profile argos)")
+
+
+def test_an_integer_for_a_floating_point_parameter_is_one_line_not_a_traceback(tmp_path):
+    """The issue's own example, `-p trial_length_s:=60`: refused in one line, exit 2."""
+    from tests.ros_graph import ros_env
+
+    out = subprocess.run([sys.executable, "-m", N.SIMULATOR, "--ros-args", "--params-file",
+                          str(NODES_YAML), "-p", "trial_length_s:=60"],
+                         env=ros_env(fresh_domain()), capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    lines = [ln for ln in out.stderr.splitlines() if "error" in ln]
+    assert len(lines) == 1 and "trial_length_s" in lines[0] and "60.0" in lines[0]

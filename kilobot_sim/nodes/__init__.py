@@ -36,3 +36,15 @@ def ignore_further_interrupts() -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def parameter_type_error(prog: str, exc: Exception) -> int:
+    """One line for a parameter override of the wrong type (-p trial_length_s:=60 for a
+    floating-point parameter), exit code 2, no traceback."""
+    import sys
+
+    hint = ""
+    if "DOUBLE" in str(exc):
+        hint = " (a floating-point parameter needs a decimal point, e.g. 60.0)"
+    sys.stderr.write(f"{prog}: error: {exc}{hint}\n")
+    return 2

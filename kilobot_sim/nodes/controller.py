@@ -118,7 +118,10 @@ def parse_robots(text: str) -> list[int]:
 
 
 def main(args=None):
-    from kilobot_sim.nodes import ignore_further_interrupts, node_options
+    from rclpy.exceptions import InvalidParameterTypeException
+
+    from kilobot_sim.nodes import (ignore_further_interrupts, node_options,
+                                   parameter_type_error)
 
     argv = sys.argv if args is None else args
     opts = node_options("controller", "kilobot_swarm controller node: one robot's LMCRW or BN "
@@ -138,6 +141,8 @@ def main(args=None):
         for n in nodes:
             executor.add_node(n)
         executor.spin()
+    except InvalidParameterTypeException as exc:
+        return parameter_type_error("controller", exc)
     except ConfigError as exc:
         sys.stderr.write(f"controller: error: {exc}\n")
         return 2

@@ -131,15 +131,21 @@ class EvaluatorNode(Node):
 
 
 def main(args=None):
-    from kilobot_sim.nodes import ignore_further_interrupts, node_options
+    from rclpy.exceptions import InvalidParameterTypeException
+
+    from kilobot_sim.nodes import (ignore_further_interrupts, node_options,
+                                   parameter_type_error)
 
     argv = sys.argv if args is None else args
-    node_options("evaluator", "kilobot_swarm evaluator node: logs first passage times and serves the survival fit", argv)
+    node_options("evaluator", "kilobot_swarm evaluator node: "
+                 "logs first passage times and serves the survival fit", argv)
     rclpy.init(args=argv)
     node = None
     try:
         node = EvaluatorNode()
         rclpy.spin(node)
+    except InvalidParameterTypeException as exc:
+        return parameter_type_error("evaluator", exc)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:

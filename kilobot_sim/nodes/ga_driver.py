@@ -86,10 +86,14 @@ class GADriverNode(Node):
 
 
 def main(args=None):
-    from kilobot_sim.nodes import ignore_further_interrupts, node_options
+    from rclpy.exceptions import InvalidParameterTypeException
+
+    from kilobot_sim.nodes import (ignore_further_interrupts, node_options,
+                                   parameter_type_error)
 
     argv = sys.argv if args is None else args
-    node_options("ga_driver", "kilobot_swarm ga_driver node: evolves Boolean networks on the simulator workers it discovers", argv)
+    node_options("ga_driver", "kilobot_swarm ga_driver node: "
+                 "evolves Boolean networks on the simulator workers it discovers", argv)
     rclpy.init(args=argv)
     node = None
     try:
@@ -97,6 +101,8 @@ def main(args=None):
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         return node.run(executor)
+    except InvalidParameterTypeException as exc:
+        return parameter_type_error("ga_driver", exc)
     except ConfigError as exc:
         sys.stderr.write(f"ga_driver: error: {exc}\n")
         return 2

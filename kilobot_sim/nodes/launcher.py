@@ -52,7 +52,8 @@ class Arg:
             try:
                 value = self.type(text)
             except (TypeError, ValueError):
-                raise ConfigError(self.name, text, f"a{'n integer' if self.type is int else ' number' if self.type is float else ' string'}") from None
+                kind = {int: "an integer", float: "a number"}.get(self.type, "a string")
+                raise ConfigError(self.name, text, kind) from None
         if self.choices and value not in self.choices:
             raise ConfigError(self.name, value, "one of " + ", ".join(map(str, self.choices)))
         return value

@@ -273,10 +273,14 @@ class CommandGate:
 
 
 def main(args=None):
-    from kilobot_sim.nodes import ignore_further_interrupts, node_options
+    from rclpy.exceptions import InvalidParameterTypeException
+
+    from kilobot_sim.nodes import (ignore_further_interrupts, node_options,
+                                   parameter_type_error)
 
     argv = sys.argv if args is None else args
-    node_options("simulator", "kilobot_swarm simulator node: lockstep trials with controller nodes, and the evaluate service", argv)
+    node_options("simulator", "kilobot_swarm simulator node: "
+                 "lockstep trials with controller nodes, and the evaluate service", argv)
     rclpy.init(args=argv)
     node = None
     try:
@@ -296,6 +300,8 @@ def main(args=None):
                 executor.spin_once(timeout_sec=0.05)
         else:
             executor.spin()
+    except InvalidParameterTypeException as exc:
+        return parameter_type_error("simulator", exc)
     except ConfigError as exc:
         sys.stderr.write(f"simulator: error: {exc}\n")
         return 2
