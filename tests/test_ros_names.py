@@ -103,6 +103,10 @@ def test_two_namespaced_swarms_on_one_domain_give_the_batch_engines_trials(tmp_p
         names = {name for name, _ in node.get_topic_names_and_types()}
         assert not any(n.startswith("/kilobot") for n in names), sorted(names)
         assert ("/arena_a/kilobot/tick" in names) and ("/arena_b/kilobot/tick" in names)
+        import importlib.util
+
+        has_tf2 = importlib.util.find_spec("tf2_msgs") is not None
+        assert ("/arena_a/tf_static" in names) == has_tf2  # published only where it can be
     cfg = load_profile("paper", trial_length_s=seconds)
     for ns, seed in seeds.items():
         end = next(e for e in events[ns] if e["event"] == "end")
