@@ -8,3 +8,43 @@ SIMULATOR = "kilobot_sim.nodes.simulator"
 CONTROLLER = "kilobot_sim.nodes.controller"
 EVALUATOR = "kilobot_sim.nodes.evaluator"
 GA_DRIVER = "kilobot_sim.nodes.ga_driver"
+
+
+def node_options(prog: str, description: str, argv: list[str], add_options=None):
+    """A node's own command-line options (those outside --ros-args): --help, --version and
+    whatever add_options(parser) adds. Exits for --help and --version, 2 for a bad option."""
+    import argparse
+
+    import rclpy.utilities
+
+    from kilobot_sim._version import VERSION
+
+    parser = argparse.ArgumentParser(
+        prog=prog, description=description,
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        epilog="ROS arguments follow --ros-args, e.g. --ros-args --params-file "
+               "config/nodes.yaml -p key:=value -r __ns:=/arena_a")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {VERSION}")
+    if add_options is not None:
+        add_options(parser)
+    return parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
+
+
+def ignore_further_interrupts() -> None:
+    """For a node's last cleanup: Ctrl-C in a terminal reaches every process of the group and
+    ros2 launch then sends its own SIGINT, which must not break the cleanup with a traceback."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def parameter_type_error(prog: str, exc: Exception) -> int:
+    """One line for a parameter override of the wrong type (-p trial_length_s:=60 for a
+    floating-point parameter), exit code 2, no traceback."""
+    import sys
+
+    hint = ""
+    if "DOUBLE" in str(exc):
+        hint = " (a floating-point parameter needs a decimal point, e.g. 60.0)"
+    sys.stderr.write(f"{prog}: error: {exc}{hint}\n")
+    return 2

@@ -147,11 +147,21 @@ class EvaluatorNode(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
+    from rclpy.exceptions import InvalidParameterTypeException
+
+    from kilobot_sim.nodes import (ignore_further_interrupts, node_options,
+                                   parameter_type_error)
+
+    argv = sys.argv if args is None else args
+    node_options("evaluator", "kilobot_swarm evaluator node: "
+                 "logs first passage times and serves the survival fit", argv)
+    rclpy.init(args=argv)
     node = None
     try:
         node = EvaluatorNode()
         rclpy.spin(node)
+    except InvalidParameterTypeException as exc:
+        return parameter_type_error("evaluator", exc)
     except ConfigError as exc:
         sys.stderr.write(f"evaluator: error: {exc}\n")
         return 2
@@ -160,8 +170,9 @@ def main(args=None):
     except Exception:
         if rclpy.ok():
             raise
-        # a stop signal shut rclpy down while the node was starting: a clean stop
+        # Ctrl-C or SIGTERM shut the context down under a call (a publish, a wait): a clean stop
     finally:
+        ignore_further_interrupts()
         if node is not None:
             node.destroy_node()
         if rclpy.ok():

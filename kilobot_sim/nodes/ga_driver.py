@@ -75,7 +75,8 @@ class GADriverNode(Node):
         done = self.checkpoint.load()
         digests = resume(evolution, done)
         for rec in evolution.history:
-            print(f"generation {rec['generation']}: best t_f = {rec['best_t_f']:.1f} s (from checkpoint)",
+            print(f"generation {rec['generation']}: best t_f = {rec['best_t_f']:.1f} s "
+                  f"(profile {self.profile}, from checkpoint)",
                   flush=True)
         while evolution.generation < self.generations:
             t0 = time.monotonic()
@@ -85,30 +86,40 @@ class GADriverNode(Node):
             digests.append(batch.digest)
             self.checkpoint.save(evolution, digests)
             feasible = "" if rec["best_feasible"] else " (infeasible: under 20% found)"
-            print(f"generation {rec['generation']}: best t_f = {rec['best_t_f']:.1f} s{feasible}, "
-                  f"{time.monotonic() - t0:.1f} s wall, "
+            print(f"generation {rec['generation']}: best t_f = {rec['best_t_f']:.1f} s "
+                  f"(profile {self.profile}){feasible}, {time.monotonic() - t0:.1f} s wall, "
                   f"{self._pool.alive} workers", flush=True)
         final = {"best_genome": evolution.best_genome.tolist(),
                  "best_t_f": evolution.history[-1]["best_t_f"] if evolution.history else None}
         print(json.dumps({"result": "done", "generations": evolution.generation,
-                          "best_t_f": final["best_t_f"]}), flush=True)
+                          "best_t_f": final["best_t_f"], "profile": self.profile}), flush=True)
         return 0
 
 
 def main(args=None):
-    rclpy.init(args=args)
+    from rclpy.exceptions import InvalidParameterTypeException
+
+    from kilobot_sim.nodes import (ignore_further_interrupts, node_options,
+                                   parameter_type_error)
+
+    argv = sys.argv if args is None else args
+    node_options("ga_driver", "kilobot_swarm ga_driver node: "
+                 "evolves Boolean networks on the simulator workers it discovers", argv)
+    rclpy.init(args=argv)
     node = None
     try:
         node = GADriverNode()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         return node.run(executor)
+    except InvalidParameterTypeException as exc:
+        return parameter_type_error("ga_driver", exc)
     except ConfigError as exc:
         sys.stderr.write(f"ga_driver: error: {exc}\n")
         return 2
     except RuntimeError as exc:
-        if not rclpy.ok():
-            return 130  # stopped while waiting on the workers
+        if not rclpy.ok():  # Ctrl-C or SIGTERM shut the context down under a call
+            return 130
         sys.stderr.write(f"ga_driver: error: {exc}\n")
         return 1
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -118,6 +129,7 @@ def main(args=None):
             raise
         return 130  # a stop signal shut rclpy down under the driver's feet: a clean stop
     finally:
+        ignore_further_interrupts()
         if node is not None:
             node.destroy_node()
         if rclpy.ok():

@@ -52,6 +52,8 @@ class SimulatorNode(Node):
                             "stop_robot (stand still)", choices=("fail", "stop_robot"))
         self.pose_rate_hz = p("pose_rate_hz", 10.0, "pose messages per simulated second "
                               "(0: none)", 0.0, 1000.0)
+        self.marker_rate_hz = p("marker_rate_hz", 10.0, "RViz marker arrays per wall-clock second, "
+                                "sent only while someone subscribes (0: none)", 0.0, 1000.0)
         self.lockstep = p("lockstep", True, "run lockstep trials (false: serve evaluate only)")
         self.max_queued = p("max_queued_requests", 16, "evaluate goals a worker queues before "
                             "it answers busy", 1, 10_000)
@@ -78,6 +80,14 @@ class SimulatorNode(Node):
         self.hits_pub = self.create_publisher(C.HitMsg, C.TOPIC_HITS, qos, **quiet)
         self.events_pub = self.create_publisher(C.EventMsg, C.TOPIC_TRIAL_EVENTS, C.events_qos(),
                                                 **quiet)
+        self.markers_pub = self.create_publisher(C.MarkersMsg, C.TOPIC_MARKERS, C.markers_qos(),
+                                                 **quiet)
+        self.last_markers = 0.0
+        frame = C.static_frame_msg(self.get_clock().now().to_msg())
+        if frame is not None:  # only where tf2_msgs exists; the .rviz file sets the fixed frame
+            self.tf_static_pub = self.create_publisher(type(frame), C.TOPIC_TF_STATIC,
+                                                       C.static_frame_qos(), **quiet)
+            self.tf_static_pub.publish(frame)
         self.replies = np.full(self.cfg.robots, -1, np.int64)  # step of each robot's last answer
         self.modes = np.zeros(self.cfg.robots, np.int64)
         self.pinged = np.zeros(self.cfg.robots, bool)
@@ -107,6 +117,8 @@ class SimulatorNode(Node):
             if self.tick_pub.get_subscription_count() > 0 and time.monotonic() - last_ping > 0.25:
                 self.tick_pub.publish(C.tick_msg(self.seed, self.evaluation, C.PING_TRIAL, 0))
                 last_ping = time.monotonic()
+            if not self.context.ok():
+                raise ExternalShutdownException()
             executor.spin_once(timeout_sec=0.0)
             self.gate.poll(0.05)
         self.get_logger().error("robots not discovered within "
@@ -138,6 +150,8 @@ class SimulatorNode(Node):
                 waiting = (self.replies != step) & ~stopped
                 if not waiting.any():
                     break
+                if not self.context.ok():  # Ctrl-C or SIGTERM: stop now, publish nothing
+                    raise ExternalShutdownException()
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
                     missing = np.nonzero(waiting)[0].tolist()
@@ -189,6 +203,20 @@ class SimulatorNode(Node):
             stamp = C.step_to_time(step, self.cfg.step_s)
             self.poses_pub.publish(C.poses_msg(world.poses(), stamp))
             self.clock_pub.publish(C.ClockMsg(clock=stamp))
+            self._publish_markers(world, stamp)
+
+    def _publish_markers(self, world, stamp, force=False):
+        """RViz markers at marker_rate_hz of wall time (and at each trial's end), only while
+        someone subscribes: they cost far more to build than a lockstep tick."""
+        now = time.monotonic()
+        if self.marker_rate_hz <= 0 or self.markers_pub.get_subscription_count() == 0:
+            return
+        if not (force or world.done or now - self.last_markers >= 1.0 / self.marker_rate_hz):
+            return
+        self.last_markers = now
+        self.markers_pub.publish(C.markers_msg(self.cfg, world.target, world.poses(),
+                                               world.body_centres(),
+                                               world.first_passage_steps >= 0, stamp))
 
     def destroy_node(self):
         self.worker.stop()
@@ -410,7 +438,15 @@ class CommandGate:
 
 
 def main(args=None):
-    rclpy.init(args=args)
+    from rclpy.exceptions import InvalidParameterTypeException
+
+    from kilobot_sim.nodes import (ignore_further_interrupts, node_options,
+                                   parameter_type_error)
+
+    argv = sys.argv if args is None else args
+    node_options("simulator", "kilobot_swarm simulator node: "
+                 "lockstep trials with controller nodes, and the evaluate service", argv)
+    rclpy.init(args=argv)
     node = None
     try:
         node = SimulatorNode()
@@ -434,6 +470,8 @@ def main(args=None):
                 return 1
         else:
             executor.spin()
+    except InvalidParameterTypeException as exc:
+        return parameter_type_error("simulator", exc)
     except ConfigError as exc:
         sys.stderr.write(f"simulator: error: {exc}\n")
         return 2
@@ -442,8 +480,9 @@ def main(args=None):
     except Exception:
         if rclpy.ok():
             raise
-        # Ctrl-C or SIGTERM shut the context down under a running trial: a clean stop
+        # Ctrl-C or SIGTERM shut the context down under a call (a publish, a wait): a clean stop
     finally:
+        ignore_further_interrupts()
         if node is not None:
             if node.gate is not None:
                 node.gate.destroy()

@@ -21,8 +21,8 @@ def add_study_parser(sub):
     st.add_argument("--results", default=None,
                     help="results folder (SQLite store inside); default runs/study-<scale>, "
                          "docs/reproduction for `reproduction`")
-    st.add_argument("--profile", default="argos", help="world profile (default argos, to set "
-                                                        "results beside the paper's)")
+    st.add_argument("--profile", default="argos", help="world profile (argos, unlike evaluate's "
+                                                        "paper, to set results beside the paper's)")
     st.add_argument("--seed", type=int, default=1, help="study seed, 0 to 2^63 - 1")
     st.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a scale key, e.g. --set evaluations=10 --set sizes=[20,22]")
@@ -35,7 +35,7 @@ def add_study_parser(sub):
     st.add_argument("--format", default="csv", help="export: csv or parquet")
     st.add_argument("--out", default=None, help="export: the file to write "
                                                 "(default <results>/units.<format>)")
-    st.add_argument("--no-progress", action="store_true")
+    st.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def _baseline(text):
@@ -51,11 +51,12 @@ def _baseline(text):
 
 
 def run_study(args) -> int:
-    from kilobot_sim.config import parse_overrides
+    from kilobot_sim.config import did_you_mean, parse_overrides
     from kilobot_sim.studies.runner import StudyRunner, default_results, make_scale
 
     if args.study not in CHOICES:
-        raise ConfigError("study", args.study, "one of " + ", ".join(CHOICES))
+        raise ConfigError("study", args.study,
+                          "one of " + ", ".join(CHOICES) + did_you_mean(args.study, CHOICES))
     scale_name = args.scale or ("reference" if args.study == "reproduction" else "quick")
     scale = make_scale(scale_name, parse_overrides(args.set))
     world = parse_overrides(args.world)
@@ -123,7 +124,7 @@ def run_study(args) -> int:
             path = _run(runner, args.study)
     else:
         path = _run(runner, args.study)
-    print(f"{args.study} done in {time.perf_counter() - t0:.0f} s; units: "
+    print(f"{args.study} (profile {args.profile}) done in {time.perf_counter() - t0:.0f} s; units: "
           f"{json.dumps(runner.store.counts())}")
     if path is not None:
         print(f"report: {path}")
