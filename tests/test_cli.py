@@ -206,7 +206,7 @@ BAD_INPUTS = [
     ('launch evolve --checkpoint adir', 'checkpoint'),
     ('launch evolve --checkpoint notjson.json', 'checkpoint'),
     ('launch evolve --profile nosuch', '--profile'),
-    ('launch nosuch', 'group'),
+    ('launch nosuch', 'invalid choice'),
     ('study sweeps', 'study'),
     ('study rbn --seed -1', 'seed'),
     ('study rbn --set sizes=20', 'sizes'),
