@@ -31,6 +31,8 @@
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-lifelines-pip</exec_depend>
   <exec_depend>python3-pymoo-pip</exec_depend>
+  <exec_depend>python3-markdown-it</exec_depend>  <!-- the study report's HTML -->
+  <exec_depend>python3-pyarrow-pip</exec_depend>  <!-- study export to parquet (through pandas) -->
 
   <test_depend>python3-pytest</test_depend>
 
