@@ -262,6 +262,8 @@ def declare_read_only(node, name: str, default, description: str, lo=None, hi=No
     kind = type(default).__name__
     allowed = ("one of " + ", ".join(map(str, choices)) if choices else
                f"a {kind}" + (f" from {lo} to {hi}" if lo is not None and hi is not None else ""))
+    if isinstance(default, float) and not choices:
+        allowed += ", written with a decimal point (e.g. 60.0: ROS refuses an integer here)"
     try:
         value = node.declare_parameter(name, default, desc).value
     except (InvalidParameterTypeException, InvalidParameterValueException):
@@ -378,6 +380,8 @@ def parse_json(text: str, schema: str) -> dict:
 
 
 # ---- RViz: markers and the static frame ---------------------------------------------------------
+#: the drawn radius of a target that robots pass over (the paper's disk of radius 0.015 m)
+MARKER_TARGET_RADIUS_M = 0.015
 MARKER_WALL_POINTS = 96
 #: RGBA of a robot that has not yet found the target, one that has, the target, the wall
 COLOUR_SEARCHING = (0.95, 0.45, 0.1, 1.0)
@@ -411,7 +415,9 @@ def markers_msg(cfg, target, poses: np.ndarray, centres: np.ndarray, found: np.n
     wall.points = [Point(x=float(cfg.arena_radius_m * math.cos(a)),
                          y=float(cfg.arena_radius_m * math.sin(a))) for a in angles]
     out.markers.append(wall)
-    for ident, radius, colour, height in ((0, cfg.target_radius_m, COLOUR_TARGET, 0.006),
+    # the target as robots meet it: its obstacle ring, or the paper's 1.5 cm disk they pass over
+    body = cfg.target_obstacle_radius_m if cfg.target_is_obstacle else MARKER_TARGET_RADIUS_M
+    for ident, radius, colour, height in ((0, body, COLOUR_TARGET, 0.006),
                                           (1, cfg.detection_range_m, COLOUR_RANGE, 0.002)):
         disk = _marker(Marker.CYLINDER, "target", ident, stamp, colour,
                        (2 * radius, 2 * radius, height))
