@@ -357,20 +357,7 @@ class StudyRunner:
                 ev = Evolution(settings)
                 digests = resume(ev, ck.load())
                 while ev.generation < s.generations:
-                    batch = ev.ask()
-                    jobs = [self.job({"name": "bn", "genome": g.tolist()}, batch.evaluation,
-                                     batch.trials, batch.initial_states.tolist(), batch.seed)
-                            for g in batch.genomes]
-                    fitness = [None] * len(jobs)
-
-                    def keep(i, result, fitness=fitness):
-                        f = result["fit"]
-                        fitness[i] = (f["t_f"] if f["t_f"] is not None else math.inf,
-                                      f["fraction_found"])
-
-                    self.backend.run(jobs, keep)
-                    ev.tell([f[0] for f in fitness], [f[1] for f in fitness])
-                    digests.append(batch.digest)
+                    digests.append(self.evolve_generation(ev)["digest"])
                     ck.save(ev, digests)
                     if self.progress:
                         print(f"evolve N={n} run {run}: generation {ev.generation - 1} best t_f "
@@ -380,6 +367,25 @@ class StudyRunner:
                           self.job({"name": "bn", "genome": genome}, e, s.post_trials))
                          for e in range(s.evaluations)]
                 self.run_units("evolve", units)
+
+    def evolve_generation(self, ev) -> dict:
+        """One GA generation: ask, evaluate every genome on the backend, tell. Returns the
+        batch's digest and the engine seconds its units reported (their sum)."""
+        batch = ev.ask()
+        jobs = [self.job({"name": "bn", "genome": g.tolist()}, batch.evaluation,
+                         batch.trials, batch.initial_states.tolist(), batch.seed)
+                for g in batch.genomes]
+        fitness = [None] * len(jobs)
+        engine = [0.0]
+
+        def keep(i, result):
+            f = result["fit"]
+            fitness[i] = (f["t_f"] if f["t_f"] is not None else math.inf, f["fraction_found"])
+            engine[0] += result.get("engine_s", 0.0)
+
+        self.backend.run(jobs, keep)
+        ev.tell([f[0] for f in fitness], [f[1] for f in fitness])
+        return {"digest": batch.digest, "engine_s": engine[0]}
 
     def behaviour(self) -> None:
         """Delta (chaos runs) and D-bar (exploration trials) of every RBN and EBN evaluated.
