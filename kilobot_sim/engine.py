@@ -25,12 +25,15 @@ MAX_TRIALS = 1_000_000
 
 @kernel()
 def run_trial(wp, wi, seed, evaluation, trial, kind, cf, ct, inputs, neg, k, gates, left_fold,
-              n_nodes, init_states, use_init, found, pose, target, segments):
+              n_nodes, init_states, use_init, early_end, found, pose, target, segments):
     """Simulate one trial; write first-passage steps (-1 = censored), final poses, target and
-    the segment tallies summed over robots (decisions, straight kilo-ticks decided, executed)."""
+    the segment tallies summed over robots (decisions, straight kilo-ticks decided, executed).
+    With early_end the trial stops once every robot has found the target: the first passage
+    records are the same; the final poses and tallies are those of that step."""
     # thread-local copies: arrays shared between threads would bounce their reference counts
     wp, wi, cf, ct = wp.copy(), wi.copy(), cf.copy(), ct.copy()
     inputs, neg, k, gates = inputs.copy(), neg.copy(), k.copy(), gates.copy()
+    wi[W.WI_EARLY_END] = early_end
     n = wi[W.WI_ROBOTS]
     rng = np.empty(1, np.uint64)
     rng[0] = stream_seed(seed, evaluation, trial, WORLD, STREAM_WORLD)
@@ -49,7 +52,7 @@ def run_trial(wp, wi, seed, evaluation, trial, kind, cf, ct, inputs, neg, k, gat
         crng[r] = stream_seed(seed, evaluation, trial, r, STREAM_CONTROLLER)
         if n_nodes > 0:
             if use_init:
-                bn_state[r, :] = init_states[r, :]
+                bn_state[r, :] = init_states[r, :n_nodes]
             else:
                 K.bn_init_state(bn_state[r], seed, evaluation, trial, r)
     bn_next = np.zeros(nn, np.uint8)
@@ -66,11 +69,18 @@ def run_trial(wp, wi, seed, evaluation, trial, kind, cf, ct, inputs, neg, k, gat
 
 # nogil: a simulator worker runs this on a thread of its own while its executor keeps answering
 @kernel(parallel=True, nogil=True)
-def run_batch(wp, wi, seed, evaluation, trials, kind, cf, ct, inputs, neg, k, gates, left_fold,
-              n_nodes, init_states, use_init, found, poses, targets, segments):
-    for b in prange(trials.shape[0]):
-        run_trial(wp, wi, seed, evaluation, trials[b], kind, cf, ct, inputs, neg, k, gates,
-                  left_fold, n_nodes, init_states, use_init, found[b], poses[b], targets[b],
+def run_pairs(wp, wi, ct, pair_strategy, pair_seed, pair_evaluation, pair_trial, kinds, cfs,
+              inputs, negs, ks, gates, left_folds, n_nodes, init_states, use_inits, early_end,
+              found, poses, targets, segments):
+    """Many (strategy, trial) pairs in one call, handed out across threads one by one (the
+    caller sets the parallel chunk size to 1: trials differ in cost). Strategy s's network
+    arrays are inputs[s], negs[s], ks[s], gates[s] (padded to the largest network), its fixed
+    initial states init_states[s] (used where use_inits[s])."""
+    for b in prange(pair_trial.shape[0]):
+        s = pair_strategy[b]
+        run_trial(wp, wi, pair_seed[b], pair_evaluation[b], pair_trial[b], kinds[s], cfs[s], ct,
+                  inputs[s], negs[s], ks[s], gates[s], left_folds[s] != 0, n_nodes[s],
+                  init_states[s], use_inits[s] != 0, early_end, found[b], poses[b], targets[b],
                   segments[b])
 
 
@@ -135,56 +145,125 @@ def _check_int(key: str, value, lo: int, hi: int) -> int:
     return int(value)
 
 
-def simulate(cfg: WorldConfig, spec, seed: int, trials: Iterable[int] | int, evaluation: int = 0,
-             initial_states: np.ndarray | None = None) -> TrialRecords:
-    """Run the given trials (indices, or a count meaning 0..n-1) of (seed, evaluation).
+@dataclasses.dataclass
+class Unit:
+    """One evaluation to run in a multi-strategy batch: a spec on trials of (seed, evaluation)."""
 
-    initial_states (robots, N) fixes every robot's initial network state for all trials (the GA
-    uses this); by default those the spec's network file carries, else each robot of each trial
-    draws its own.
-    """
-    seed = _check_int("seed", seed, 0, 2**63 - 1)
-    evaluation = _check_int("evaluation", evaluation, 0, 2**63 - 1)
+    spec: object
+    seed: int
+    trials: np.ndarray | int | Iterable[int]
+    evaluation: int = 0
+    initial_states: np.ndarray | None = None
+
+
+def _checked_trials(trials) -> np.ndarray:
     if isinstance(trials, bool):
         raise ConfigError("trials", trials, f"a trial count from 1 to {MAX_TRIALS} or trial indices")
     if isinstance(trials, (int, np.integer)):
         _check_int("trials", trials, 1, MAX_TRIALS)
-        trials = np.arange(int(trials), dtype=np.int64)
+        return np.arange(int(trials), dtype=np.int64)
     trials = np.asarray(list(trials) if not isinstance(trials, np.ndarray) else trials, np.int64)
     if trials.ndim != 1 or trials.size == 0 or (trials < 0).any():
         raise ConfigError("trials", trials.tolist()[:5], "a non-empty list of trial indices >= 0")
+    return trials
+
+
+def simulate_many(cfg: WorldConfig, units: list[Unit], early_end: bool = True) -> list[TrialRecords]:
+    """Run many evaluations (of one world config) in one kernel call: every (unit, trial) pair
+    is handed to the threads one by one, so short trials never leave a thread idle while a long
+    one runs. Each unit's records equal simulate() of it alone (trial k of a seed is the same
+    trial whatever the batch).
+
+    early_end stops a trial once every robot has found the target (first passage records
+    unchanged; final poses and segment tallies are those of the last step run)."""
     from kilobot_controllers.specs import timing_vector
 
+    if not units:
+        return []
     n_robots = cfg.robots
-    n_nodes = spec.n_nodes
-    if initial_states is None:
-        initial_states = getattr(spec, "initial_states", None)  # a network file's fixed states
-    if initial_states is not None:
-        initial_states = np.asarray(initial_states, np.uint8)
-        expected = (n_robots, n_nodes)
-        if initial_states.shape != expected:
-            raise ConfigError("initial_states", f"shape {initial_states.shape}",
-                              f"expected shape {expected} (robots, nodes)")
-        use_init = True
-    else:
-        initial_states = np.zeros((n_robots, max(n_nodes, 1)), np.uint8)
-        use_init = False
+    prepared = []
+    for u in units:
+        seed = _check_int("seed", u.seed, 0, 2**63 - 1)
+        evaluation = _check_int("evaluation", u.evaluation, 0, 2**63 - 1)
+        trials = _checked_trials(u.trials)
+        n_nodes = u.spec.n_nodes
+        states = u.initial_states
+        if states is None:
+            states = getattr(u.spec, "initial_states", None)  # a network file's fixed states
+        if states is not None:
+            states = np.asarray(states, np.uint8)
+            expected = (n_robots, n_nodes)
+            if states.shape != expected:
+                raise ConfigError("initial_states", f"shape {states.shape}",
+                                  f"expected shape {expected} (robots, nodes)")
+        prepared.append((u.spec, seed, evaluation, trials, n_nodes, states,
+                         u.spec.network_arrays()))
+    n_units = len(prepared)
+    # the network arrays stacked per strategy, padded to the largest (kernels read only the
+    # first n_nodes rows and k[i] inputs of a network)
+    rows = max(max(p[6][0].shape[0] for p in prepared), 1)
+    cols = max(max(p[6][0].shape[1] for p in prepared), 1)
+    gcols = max(max(p[6][3].shape[1] for p in prepared), 1)
+    nodes_max = max(max(p[4] for p in prepared), 1)
+    inputs = np.zeros((n_units, rows, cols), np.int32)
+    negs = np.zeros((n_units, rows, cols), np.uint8)
+    ks = np.zeros((n_units, rows), np.int32)
+    gates = np.zeros((n_units, rows, gcols), np.int8)
+    left_folds = np.zeros(n_units, np.uint8)
+    kinds = np.zeros(n_units, np.int64)
+    cfs = np.zeros((n_units, 2))
+    n_nodes = np.zeros(n_units, np.int64)
+    init_states = np.zeros((n_units, n_robots, nodes_max), np.uint8)
+    use_inits = np.zeros(n_units, np.uint8)
+    for s, (spec, _, _, _, nn, states, (inp, neg, k, gate, lf)) in enumerate(prepared):
+        inputs[s, :inp.shape[0], :inp.shape[1]] = inp
+        negs[s, :neg.shape[0], :neg.shape[1]] = neg
+        ks[s, :k.shape[0]] = k
+        gates[s, :gate.shape[0], :gate.shape[1]] = gate
+        left_folds[s] = bool(lf)
+        kinds[s] = spec.kind
+        cfs[s, :] = spec.params()
+        n_nodes[s] = nn
+        if states is not None:
+            init_states[s, :, :nn] = states
+            use_inits[s] = 1
+    pair_strategy = np.concatenate([np.full(p[3].size, s, np.int64) for s, p in enumerate(prepared)])
+    pair_seed = np.concatenate([np.full(p[3].size, p[1], np.int64) for p in prepared])
+    pair_evaluation = np.concatenate([np.full(p[3].size, p[2], np.int64) for p in prepared])
+    pair_trial = np.concatenate([p[3] for p in prepared])
+    total = pair_trial.size
     wp, wi = W.pack_world(cfg)
-    inputs, neg, k, gates, left_fold = spec.network_arrays()
-    found = np.empty((trials.size, n_robots), np.int64)
-    poses = np.empty((trials.size, n_robots, 3))
-    targets = np.empty((trials.size, 2))
-    segments = np.zeros((trials.size, 3), np.int64)
+    found = np.empty((total, n_robots), np.int64)
+    poses = np.empty((total, n_robots, 3))
+    targets = np.empty((total, 2))
+    segments = np.zeros((total, 3), np.int64)
     previous = numba.set_parallel_chunksize(1)  # trials differ in cost: hand them out one by one
     try:
-        run_batch(wp, wi, seed, evaluation, trials, spec.kind, spec.params(), timing_vector(cfg),
-                  inputs, neg, k, gates, left_fold, n_nodes, initial_states, use_init, found,
-                  poses, targets, segments)
+        run_pairs(wp, wi, timing_vector(cfg), pair_strategy, pair_seed, pair_evaluation,
+                  pair_trial, kinds, cfs, inputs, negs, ks, gates, left_folds, n_nodes,
+                  init_states, use_inits, bool(early_end), found, poses, targets, segments)
     finally:
         numba.set_parallel_chunksize(previous)
     f = cfg.kilo_ticks_per_step
-    return TrialRecords(trials, found, poses, targets, cfg.step_s, cfg.n_steps,
-                        (f.numerator, f.denominator), segments)
+    out, start = [], 0
+    for p in prepared:
+        stop = start + p[3].size
+        out.append(TrialRecords(p[3], found[start:stop], poses[start:stop], targets[start:stop],
+                                cfg.step_s, cfg.n_steps, (f.numerator, f.denominator),
+                                segments[start:stop]))
+        start = stop
+    return out
+
+
+def simulate(cfg: WorldConfig, spec, seed: int, trials: Iterable[int] | int, evaluation: int = 0,
+             initial_states: np.ndarray | None = None, early_end: bool = True) -> TrialRecords:
+    """Run the given trials (indices, or a count meaning 0..n-1) of (seed, evaluation).
+
+    initial_states (robots, N) fixes every robot's initial network state for all trials (the GA
+    uses this); by default those the spec's network file carries, else each robot of each trial
+    draws its own. early_end: see simulate_many.
+    """
+    return simulate_many(cfg, [Unit(spec, seed, trials, evaluation, initial_states)], early_end)[0]
 
 
 def simulate_chunked(cfg: WorldConfig, spec, seed: int, trials: int, evaluation: int = 0,
@@ -207,4 +286,4 @@ def warm_up(cfg: WorldConfig, spec) -> float:
     return time.perf_counter() - t0
 
 
-__all__ = ["TrialRecords", "simulate", "simulate_chunked", "warm_up"]
+__all__ = ["TrialRecords", "Unit", "simulate", "simulate_many", "simulate_chunked", "warm_up"]

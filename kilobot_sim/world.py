@@ -27,7 +27,7 @@ from kilobot_sim.rng import normal, normal_pair, uniform
  WP_BIAS_SD, WP_FACTOR_SD, WP_OBST_R, WP_TARGET_MARGIN, WP_DET_RANGE, WP_DET_NOISE,
  WP_SPACING_MIN, WP_SPACING_MAX, WP_WALL_MU, WP_ROBOT_MU, WP_SIZE) = range(19)
 (WI_ROBOTS, WI_STEPS, WI_KT_NUM, WI_KT_DEN, WI_TARGET_OBST, WI_TARGET_PLACE, WI_DETECT,
- WI_BEACON_PERIOD, WI_START_PLACE, WI_COLL_ITERS, WI_SIZE) = range(11)
+ WI_BEACON_PERIOD, WI_START_PLACE, WI_COLL_ITERS, WI_EARLY_END, WI_SIZE) = range(12)
 
 
 MAX_PLACEMENT_TRIES = 100_000
@@ -64,6 +64,7 @@ def pack_world(cfg: WorldConfig):
     wi[WI_BEACON_PERIOD] = cfg.beacon_period_kilo_ticks or 0
     wi[WI_START_PLACE] = cfg.start_placement == "argos_spacing"
     wi[WI_COLL_ITERS] = cfg.collision_iterations
+    wi[WI_EARLY_END] = 0  # the batch engine sets it per run (TrialWorld always runs to the end)
     return wp, wi
 
 
@@ -172,7 +173,7 @@ def wheel_speeds(mode, bl, br, v, turn_v):
 (F_X, F_Y, F_C, F_S, F_BX, F_BY, F_RCOS, F_RSIN, F_HCOS, F_HSIN, F_CHORD, F_BIAS_L, F_BIAS_R,
  F_ANCHOR_X, F_ANCHOR_Y, F_PBX, F_PBY, F_SIZE) = range(18)
 I_MODE, I_LAST_MODE, I_STAMP, I_PINNED, I_FOUND, I_SIZE = range(6)
-T_STEP, T_NPAIRS, T_BEACON_KT, T_SIZE = range(4)
+T_STEP, T_NPAIRS, T_BEACON_KT, T_NFOUND, T_SIZE = range(5)
 
 #: Verlet skin: the candidate pair list holds every pair closer than a diameter plus this margin,
 #: and is rebuilt as soon as any body has moved half of it since the last build.
@@ -199,6 +200,7 @@ def init_trial(wp, wi, rng, target, fs, ist, tc):
     tc[T_STEP] = 0
     tc[T_NPAIRS] = -1
     tc[T_BEACON_KT] = 0
+    tc[T_NFOUND] = 0
 
 
 @kernel()
@@ -285,7 +287,9 @@ def _rebuild_pairs(fs, reach, pairs):
 @kernel()
 def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf, ct, cs, crng,
             bn_state, bn_next, inputs, neg, k, gates, left_fold, scratch):
-    """Advance the trial by up to n_steps steps (never past its end).
+    """Advance the trial by up to n_steps steps (never past its end; with wi[WI_EARLY_END], the
+    end comes as soon as every robot has found the target, as the authors' loop function ends
+    an experiment: nothing after it can change a first passage record).
 
     Each step: (1) controllers give a motor mode per robot, unless `external`, where the caller
     has put the modes in ist[:, I_MODE] (the ROS lockstep); (2) motion; (3) contacts;
@@ -452,6 +456,7 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
                 dx, dy = fs[i, F_X] - tx, fs[i, F_Y] - ty
                 if dx * dx + dy * dy <= det2:
                     ist[i, I_FOUND] = done
+                    tc[T_NFOUND] += 1
         if beacon:
             kt_done = kilo_ticks(done, kt_num, kt_den)
             if kt_done > tc[T_BEACON_KT] + wi[WI_BEACON_PERIOD]:
@@ -462,6 +467,9 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
                     noisy = np.sqrt(dx * dx + dy * dy) + wp[WP_DET_NOISE] * normal(rng, 0)
                     if ist[i, I_FOUND] < 0 and noisy <= wp[WP_DET_RANGE]:
                         ist[i, I_FOUND] = done
+                        tc[T_NFOUND] += 1
+        if wi[WI_EARLY_END] != 0 and tc[T_NFOUND] >= n:
+            break
 
 
 def new_trial_arrays(n_robots: int):

@@ -5,7 +5,7 @@ import pytest
 from kilobot_controllers.specs import REGISTRY, BNSpec, LMCRWSpec, RobotController, rbn_spec
 from kilobot_controllers.boolean_network import BooleanNetwork
 from kilobot_sim.config import ConfigError, load_profile
-from kilobot_sim.engine import simulate, simulate_chunked
+from kilobot_sim.engine import Unit, simulate, simulate_chunked, simulate_many
 from kilobot_sim.world import TrialWorld
 
 SPECS = {"lmcrw": LMCRWSpec(0.75, 1.8), "bn": rbn_spec(20, 3)}
@@ -49,7 +49,7 @@ def test_same_trials_whatever_the_batch_and_threads(profile, name, threads):
 def test_stepped_world_with_robot_controllers_equals_the_batch(profile, name):
     """The ROS lockstep path (one world stepped with per-robot controllers) is the same model."""
     cfg, spec = short(profile, 90.0), SPECS[name]
-    batch = simulate(cfg, spec, 7, [3], evaluation=2)
+    batch = simulate(cfg, spec, 7, [3], evaluation=2, early_end=False)  # the lockstep runs to T
     w = TrialWorld(cfg, 7, 2, 3)
     ctrls = [RobotController(spec, cfg, 7, 2, 3, r) for r in range(cfg.robots)]
     while not w.done:
@@ -149,3 +149,39 @@ def test_a_left_fold_file_is_one_network_in_the_node_and_the_engine(tmp_path):
     assert not np.array_equal(pairwise.final_poses, engine.final_poses)
     forced = spec_from_parameters(Parameters(controller="bn", network_file=str(path), fold="pairwise"))
     assert not forced.network.left_fold
+
+
+@pytest.mark.parametrize("profile", ["paper", "argos"])
+def test_early_end_leaves_first_passage_records_unchanged(profile, threads):
+    """A trial ends once every robot has found the target; before that the trial is the same,
+    so every first passage step equals the full-length run's (and the trials did end early:
+    fewer controller decisions were tallied)."""
+    cfg = load_profile(profile, trial_length_s=1500.0, detection_range_m=0.4)
+    threads(2)
+    for spec in SPECS.values():
+        early = simulate(cfg, spec, 3, 8)
+        full = simulate(cfg, spec, 3, 8, early_end=False)
+        assert np.array_equal(early.first_passage_steps, full.first_passage_steps)
+        all_found = early.found.all(axis=1)
+        assert all_found.sum() >= 4  # the test exercises the early end
+        assert (early.segments[all_found, 0] < full.segments[all_found, 0]).all()
+        assert np.array_equal(early.segments[~all_found], full.segments[~all_found])
+        assert np.array_equal(early.final_poses[~all_found], full.final_poses[~all_found])
+
+
+@pytest.mark.parametrize("profile", ["paper", "argos"])
+def test_a_multi_strategy_batch_equals_each_unit_alone(profile, threads):
+    """One kernel call over (strategy, trial) pairs of different controllers, network sizes,
+    seeds, evaluations and initial states gives every unit the records it gets alone."""
+    cfg = short(profile, 120.0)
+    states = np.random.default_rng(1).integers(0, 2, (cfg.robots, 18))
+    units = [Unit(LMCRWSpec(0.75, 1.8), 5, 3, 1), Unit(rbn_spec(20, 3), 5, [2, 0], 1),
+             Unit(BNSpec(BooleanNetwork.random(18, 4)), 9, [1, 4], 2, states),
+             Unit(LMCRWSpec(0.3, 1.2), 2, [7], 0), Unit(rbn_spec(24, 1), 5, 2, 0)]
+    threads(2)
+    together = simulate_many(cfg, units)
+    threads(1)
+    for u, rec in zip(units, together):
+        alone = simulate(cfg, u.spec, u.seed, u.trials, u.evaluation, u.initial_states)
+        assert same(rec, alone) and np.array_equal(rec.segments, alone.segments)
+        assert np.array_equal(rec.trials, alone.trials)
