@@ -194,30 +194,24 @@ def resume(evolution: Evolution, done: list[dict]) -> list[str]:
 
 
 def evaluate_locally(cfg, batch: Batch):
-    """Evaluate a batch on this machine's engine: (t_f, found fraction) per genome."""
+    """Evaluate a batch on this machine's engine: (t_f, found fraction) per genome. Every
+    (genome, trial) pair of the batch runs in one kernel call; each genome's fitness is the
+    least-squares Weibull t_f on its Kaplan-Meier CDF (survival.quick_fitness)."""
     from kilobot_controllers.boolean_network import BooleanNetwork
     from kilobot_controllers.specs import BNSpec
-    from kilobot_sim.engine import simulate
-    from kilobot_sim.survival import fit_records
+    from kilobot_sim.engine import Unit, simulate_many
+    from kilobot_sim.survival import quick_fitness_of_records
 
-    t_f, found = [], []
-    for genome in batch.genomes:
-        spec = BNSpec(BooleanNetwork.from_genome(genome))
-        rec = simulate(cfg, spec, batch.seed, batch.trials, batch.evaluation, batch.initial_states)
-        fit = fit_records(rec, mle=False)
-        t_f.append(fit.t_f_)
-        found.append(fit.fraction_found_)
-    return np.array(t_f), np.array(found)
+    units = [Unit(BNSpec(BooleanNetwork.from_genome(g)), batch.seed, batch.trials,
+                  batch.evaluation, batch.initial_states) for g in batch.genomes]
+    fits = [quick_fitness_of_records(rec) for rec in simulate_many(cfg, units)]
+    return np.array([f[0] for f in fits]), np.array([f[1] for f in fits])
 
 
 def fitness_from_steps(first_passage_steps, step_s: float, n_steps: int):
     """(t_f, found fraction) from a worker's first passage steps, as evaluate_locally fits them."""
-    from kilobot_sim.survival import FirstPassageFit
+    from kilobot_sim.survival import quick_fitness
 
     steps = np.asarray(first_passage_steps)
     found = steps >= 0
-    fit = FirstPassageFit(mle=False).fit(np.where(found, steps, n_steps) * step_s, found,
-                                         n_steps * step_s)
-    return fit.t_f_, fit.fraction_found_
-
-
+    return quick_fitness(np.where(found, steps, n_steps) * step_s, found, n_steps * step_s)

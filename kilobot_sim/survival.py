@@ -45,6 +45,60 @@ def authors_capped_fit(times_kilo_ticks, cdf) -> tuple[float, float]:
     return float(lam), float(k)
 
 
+def initial_guess(t, f) -> tuple[float, float]:
+    """(lambda, k) to start the least squares from: the Weibull plot's line through the KM CDF."""
+    ok = (f > 0) & (f < 1) & (t > 0)
+    if ok.sum() >= 2:
+        # Weibull plot: log(-log(1-F)) = k log t - k log lambda
+        k, b = np.polyfit(np.log(t[ok]), np.log(-np.log1p(-f[ok])), 1)
+        if k > 0 and np.isfinite(b):
+            return math.exp(-b / k), k
+    return max(float(np.median(t)), 1e-9), 1.0
+
+
+def least_squares_weibull(km_times, km_cdf, n_found: int) -> tuple[float, float, float]:
+    """(lambda, k, t_f) by least squares of the Weibull CDF on the Kaplan-Meier CDF at its event
+    times (the paper's method); t_f = inf without finds, nan where the fit fails."""
+    if n_found == 0:
+        return math.nan, math.nan, math.inf
+    if km_times.size < 2:
+        return math.nan, math.nan, math.nan
+    lam0, k0 = initial_guess(km_times, km_cdf)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            (lam, k), _ = curve_fit(weibull_cdf, km_times, km_cdf, p0=(lam0, k0),
+                                    bounds=([1e-12, 1e-3], [np.inf, 100.0]), maxfev=20000)
+        except (RuntimeError, ValueError):
+            return math.nan, math.nan, math.nan
+    return float(lam), float(k), weibull_mean(lam, k)
+
+
+def kaplan_meier_cdf(durations, found) -> tuple[np.ndarray, np.ndarray]:
+    """(event times, CDF there): the product-limit estimate in vectorised numpy, the same as
+    lifelines' KaplanMeierFitter at its event times (to rounding)."""
+    durations = np.asarray(durations, float).ravel()
+    found = np.asarray(found, bool).ravel()
+    times, deaths = np.unique(durations[found], return_counts=True)
+    at_risk = durations.size - np.searchsorted(np.sort(durations), times, side="left")
+    return times, 1.0 - np.cumprod(1.0 - deaths / at_risk)
+
+
+def quick_fitness(times, found, horizon: float) -> tuple[float, float]:
+    """(t_f, fraction found) as FirstPassageFit(mle=False) gives them, without lifelines, the
+    capped fit or the MLE: the GA's fitness, fitted for every genome of every generation."""
+    times = np.asarray(times, float).ravel()
+    found = np.asarray(found, bool).ravel()
+    km_t, km_f = kaplan_meier_cdf(np.where(found, times, horizon), found)
+    n_found = int(found.sum())
+    return least_squares_weibull(km_t, km_f, n_found)[2], n_found / times.size
+
+
+def quick_fitness_of_records(records) -> tuple[float, float]:
+    """quick_fitness of a TrialRecords in simulated seconds (as fit_records(..., 's'))."""
+    return quick_fitness(records.first_passage_s(), records.found, records.trial_length_s)
+
+
 class FirstPassageFit:
     """Fit first passage times; results in trailing-underscore attributes.
 
@@ -94,12 +148,10 @@ class FirstPassageFit:
         km = KaplanMeierFitter()
         km.fit(durations, event_observed=found)
         self.km_ = km
-        timeline = km.cumulative_density_.index.to_numpy(dtype=float)
-        cdf = km.cumulative_density_.iloc[:, 0].to_numpy(dtype=float)
-        event_times = np.unique(durations[found])
-        keep = np.isin(timeline, event_times)
-        self.km_times_ = timeline[keep]
-        self.km_cdf_ = cdf[keep]
+        # the CDF at the event times that the fits use: the same product-limit estimate as
+        # lifelines' (to rounding, tested), computed as the GA's quick_fitness computes it, so
+        # that both give one t_f
+        self.km_times_, self.km_cdf_ = kaplan_meier_cdf(durations, found)
         if self.at_risk_one_short:
             # the product-limit estimate with one robot fewer at risk at every event time
             at_risk = np.array([(durations >= t).sum() for t in self.km_times_], float) - 1.0
@@ -108,33 +160,9 @@ class FirstPassageFit:
                 factor = np.where(at_risk > 0, 1.0 - deaths / at_risk, 0.0)
             self.km_cdf_ = 1.0 - np.cumprod(np.clip(factor, 0.0, 1.0))
 
-    def _initial_guess(self):
-        t, f = self.km_times_, self.km_cdf_
-        ok = (f > 0) & (f < 1) & (t > 0)
-        if ok.sum() >= 2:
-            # Weibull plot: log(-log(1-F)) = k log t - k log lambda
-            k, b = np.polyfit(np.log(t[ok]), np.log(-np.log1p(-f[ok])), 1)
-            if k > 0 and np.isfinite(b):
-                return math.exp(-b / k), k
-        return max(float(np.median(t)), 1e-9), 1.0
-
     def _fit_least_squares(self):
-        self.lambda_ = self.k_ = self.t_f_ = math.nan
-        if self.n_found_ == 0:
-            self.t_f_ = math.inf
-            return
-        if self.km_times_.size < 2:
-            return
-        lam0, k0 = self._initial_guess()
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            try:
-                (lam, k), _ = curve_fit(weibull_cdf, self.km_times_, self.km_cdf_, p0=(lam0, k0),
-                                        bounds=([1e-12, 1e-3], [np.inf, 100.0]), maxfev=20000)
-            except (RuntimeError, ValueError):
-                return
-        self.lambda_, self.k_ = float(lam), float(k)
-        self.t_f_ = weibull_mean(lam, k)
+        self.lambda_, self.k_, self.t_f_ = least_squares_weibull(self.km_times_, self.km_cdf_,
+                                                                 self.n_found_)
 
     def _fit_capped(self):
         self.capped_lambda_ = self.capped_k_ = self.capped_t_f_ = math.nan

@@ -93,3 +93,21 @@ def test_a_checkpoint_records_the_world_and_refuses_another(tmp_path):
         Checkpoint(path, settings, world=other).load()
     with pytest.raises(ConfigError, match="world"):
         Checkpoint(path, settings, world=load_profile("paper").to_dict()).load()
+
+
+def test_a_generation_in_one_kernel_call_equals_each_genome_alone():
+    """evaluate_locally runs every (genome, trial) pair at once; each genome's fitness equals
+    its own simulation fitted by the lifelines-based fit."""
+    from kilobot_controllers.boolean_network import BooleanNetwork
+    from kilobot_controllers.specs import BNSpec
+    from kilobot_sim.engine import simulate
+    from kilobot_sim.survival import fit_records
+
+    batch = Evolution(SETTINGS).ask()
+    t_f, found = evaluate_locally(CFG, batch)
+    for g, tf, fr in zip(batch.genomes, t_f, found):
+        rec = simulate(CFG, BNSpec(BooleanNetwork.from_genome(g)), batch.seed, batch.trials,
+                       batch.evaluation, batch.initial_states)
+        fit = fit_records(rec, mle=False)
+        assert fr == fit.fraction_found_
+        assert tf == pytest.approx(fit.t_f_, rel=1e-12, nan_ok=True)

@@ -90,3 +90,33 @@ def test_capped_fit_agrees_with_the_unbounded_one_where_the_cap_is_loose():
     assert fit.capped_k_ == pytest.approx(fit.k_, rel=1e-3)
     assert math.isnan(FirstPassageFit().fit(np.minimum(t, horizon_s), t < horizon_s,
                                             horizon_s).capped_t_f_)
+
+
+def test_quick_fitness_agrees_with_the_lifelines_fit():
+    """The GA's hot-path fit (numpy Kaplan-Meier + the same least squares) gives the t_f and
+    found fraction of FirstPassageFit (lifelines' Kaplan-Meier), on engine records and on
+    censored Weibull samples with ties, no finds and a single find. The two KM CDFs agree to
+    rounding; FirstPassageFit fits the numpy one, so the t_f is the same."""
+    from kilobot_controllers.specs import rbn_spec
+    from kilobot_sim.config import load_profile
+    from kilobot_sim.engine import simulate
+    from kilobot_sim.survival import kaplan_meier_cdf, quick_fitness, quick_fitness_of_records
+
+    rec = simulate(load_profile("argos", trial_length_s=600.0), rbn_spec(20, 3), 1, 6)
+    fit = FirstPassageFit(mle=False).fit(rec.first_passage_s(), rec.found, rec.trial_length_s)
+    t_f, found = quick_fitness_of_records(rec)
+    assert t_f == pytest.approx(fit.t_f_, rel=1e-12) and found == fit.fraction_found_
+    rng = np.random.default_rng(4)
+    for n, horizon in ((40, 800.0), (160, 1500.0), (25, 200.0)):
+        times = np.round(1000.0 * rng.weibull(1.3, n))  # rounded: tied times
+        hit = times < horizon
+        ref = FirstPassageFit(mle=False).fit(times, hit, horizon)
+        km_t, km_f = kaplan_meier_cdf(np.where(hit, times, horizon), hit)
+        lifelines_cdf = ref.km_.cumulative_density_.iloc[:, 0]
+        assert np.allclose(km_f, lifelines_cdf.loc[km_t].to_numpy(), rtol=0, atol=1e-12)
+        t_f, frac = quick_fitness(times, hit, horizon)
+        assert frac == ref.fraction_found_
+        assert t_f == pytest.approx(ref.t_f_, rel=1e-12)
+    assert quick_fitness([5.0, 5.0], [False, False], 5.0) == (math.inf, 0.0)
+    t_f, frac = quick_fitness([3.0, 5.0], [True, False], 5.0)
+    assert math.isnan(t_f) and math.isnan(FirstPassageFit(mle=False).fit([3.0, 5.0], [True, False], 5.0).t_f_)

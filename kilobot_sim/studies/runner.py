@@ -170,30 +170,66 @@ def network_seed(seed: int, n: int, m: int) -> int:
 
 # ---- backends: run(jobs, on_result(i, result)) --------------------------------------------------
 def _run_job_locally(job: dict) -> dict:
-    from kilobot_controllers.specs import spec_from_dict
-    from kilobot_sim.engine import simulate
-    from kilobot_sim.survival import fit_records
+    return _run_jobs_locally([job])[0]
 
-    cfg = load_profile(job["profile"], **job.get("overrides", {}))
-    spec = spec_from_dict(job["controller"])
-    t0, c0 = time.perf_counter(), time.process_time()
-    rec = simulate(cfg, spec, job["seed"], np.asarray(job["trial_indices"]), job["evaluation"],
-                   None if job.get("initial_states") is None else np.asarray(job["initial_states"]))
+
+def _run_jobs_locally(jobs: list[dict], fits: bool = True) -> list[dict]:
+    """Jobs of one world config in one multi-strategy kernel call; each result as a worker's.
+    The batch's engine time is shared among its units by their trials. fits=False leaves out
+    the lifelines fit (the GA fits its fitness from the first passage steps)."""
     import numba
 
-    return {"ok": True, "first_passage_steps": rec.first_passage_steps.tolist(),
-            "step_s": rec.step_s, "n_steps": rec.n_steps, "segments": rec.segments.tolist(),
-            "threads": numba.get_num_threads(),
-            "fit": fit_records(rec, mle=False).summary(json_safe=True),
-            "engine_s": time.perf_counter() - t0, "engine_cpu_s": time.process_time() - c0}
+    from kilobot_controllers.specs import spec_from_dict
+    from kilobot_sim.engine import Unit, simulate_many
+    from kilobot_sim.survival import fit_records
+
+    cfg = load_profile(jobs[0]["profile"], **jobs[0].get("overrides", {}))
+    units = [Unit(spec_from_dict(j["controller"]), j["seed"], np.asarray(j["trial_indices"]),
+                  j["evaluation"], None if j.get("initial_states") is None
+                  else np.asarray(j["initial_states"])) for j in jobs]
+    t0, c0 = time.perf_counter(), time.process_time()
+    records = simulate_many(cfg, units)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    total = sum(r.trials.size for r in records)
+    out = []
+    for rec in records:
+        share = rec.trials.size / total
+        result = {"ok": True, "first_passage_steps": rec.first_passage_steps.tolist(),
+                  "step_s": rec.step_s, "n_steps": rec.n_steps, "segments": rec.segments.tolist(),
+                  "threads": numba.get_num_threads(),
+                  "engine_s": wall * share, "engine_cpu_s": cpu * share}
+        if fits:
+            result["fit"] = fit_records(rec, mle=False).summary(json_safe=True)
+        out.append(result)
+    return out
 
 
 class Local:
-    workers = 1
+    """Units on this machine's engine, many per kernel call (at least `pairs_per_call`
+    (strategy, trial) pairs where there are that many), each batch's results handed on inside
+    one store transaction (`group`)."""
 
-    def run(self, jobs: list[dict], on_result) -> None:
-        for i, job in enumerate(jobs):
-            on_result(i, _run_job_locally(job))
+    workers = 1
+    pairs_per_call = 320
+
+    def run(self, jobs: list[dict], on_result, group=None, fits: bool = True) -> None:
+        import contextlib
+
+        group = group or contextlib.nullcontext
+        start = 0
+        while start < len(jobs):
+            key = json.dumps([jobs[start]["profile"], jobs[start].get("overrides", {})],
+                             sort_keys=True)
+            stop, pairs = start, 0
+            while (stop < len(jobs) and pairs < self.pairs_per_call and key == json.dumps(
+                    [jobs[stop]["profile"], jobs[stop].get("overrides", {})], sort_keys=True)):
+                pairs += len(jobs[stop]["trial_indices"])
+                stop += 1
+            results = _run_jobs_locally(jobs[start:stop], fits)
+            with group():
+                for i, result in zip(range(start, stop), results):
+                    on_result(i, result)
+            start = stop
 
 
 class OverRos:
@@ -206,7 +242,7 @@ class OverRos:
     def workers(self) -> int:
         return max(1, self.pool.alive)
 
-    def run(self, jobs: list[dict], on_result) -> None:
+    def run(self, jobs: list[dict], on_result, group=None, fits: bool = True) -> None:
         from msg_tools.evaluate import request_text
 
         texts = [request_text(f"unit-{i}", j["controller"], seed=j["seed"],
@@ -303,7 +339,7 @@ class StudyRunner:
                           f"{len(todo) - 3} units")
 
         try:
-            self.backend.run([u[3] for u in todo], store)
+            self.backend.run([u[3] for u in todo], store, group=self.store.transaction)
         finally:
             bar.close()
 
@@ -371,6 +407,8 @@ class StudyRunner:
     def evolve_generation(self, ev) -> dict:
         """One GA generation: ask, evaluate every genome on the backend, tell. Returns the
         batch's digest and the engine seconds its units reported (their sum)."""
+        from kilobot_sim.evolution import fitness_from_steps
+
         batch = ev.ask()
         jobs = [self.job({"name": "bn", "genome": g.tolist()}, batch.evaluation,
                          batch.trials, batch.initial_states.tolist(), batch.seed)
@@ -379,11 +417,13 @@ class StudyRunner:
         engine = [0.0]
 
         def keep(i, result):
-            f = result["fit"]
-            fitness[i] = (f["t_f"] if f["t_f"] is not None else math.inf, f["fraction_found"])
+            # fitted here from the first passage steps, whichever backend ran them
+            t_f, found = fitness_from_steps(result["first_passage_steps"], result["step_s"],
+                                            result["n_steps"])
+            fitness[i] = (t_f if math.isfinite(t_f) else math.inf, found)
             engine[0] += result.get("engine_s", 0.0)
 
-        self.backend.run(jobs, keep)
+        self.backend.run(jobs, keep, fits=False)
         ev.tell([f[0] for f in fitness], [f[1] for f in fitness])
         return {"digest": batch.digest, "engine_s": engine[0]}
 

@@ -1,11 +1,12 @@
 """The results store: one SQLite row per unit of work (one evaluation of one strategy).
 
-Each unit keeps its full config, seed and code version, and is written in one transaction as soon
-as it finishes, so an interrupted study loses at most the units in flight and a re-run skips what
-is done. SQLite's WAL mode with a busy timeout lets several workers write at once safely.
+Each unit keeps its full config, seed and code version, and is written as soon as it finishes
+(a batch of units in one transaction), so an interrupted study loses at most the units in flight
+and a re-run skips what is done. SQLite's WAL mode with a busy timeout lets several workers write at once safely.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import sqlite3
 import time
@@ -59,6 +60,20 @@ class ResultsStore:
     def done_keys(self, study: str | None = None) -> set[str]:
         q = "SELECT key FROM units" + (" WHERE study = ?" if study else "")
         return {r[0] for r in self.db.execute(q, (study,) if study else ())}
+
+    @contextlib.contextmanager
+    def transaction(self):
+        """One transaction for many puts (a batch of units is stored at once, or not at all)."""
+        if self.db.in_transaction:
+            yield
+            return
+        self.db.execute("BEGIN IMMEDIATE")
+        try:
+            yield
+        except BaseException:
+            self.db.execute("ROLLBACK")
+            raise
+        self.db.execute("COMMIT")
 
     def put(self, key: str, study: str, strategy: str, evaluation: int, seed: int, fit: dict,
             result: dict, config: dict, code_version: str) -> None:
