@@ -168,6 +168,34 @@ def _checked_trials(trials) -> np.ndarray:
     return trials
 
 
+_COMPILE_NOTICE = "compiling the simulation kernels, first run only, about 20-70 s"
+_kernels_checked = False
+
+
+def kernels_cached() -> bool:
+    """Whether numba's on-disk cache already holds the batch kernel (its index file is there)."""
+    import glob
+    import os
+
+    from kilobot_sim import KERNEL_CACHE_DIR
+
+    return bool(glob.glob(os.path.join(KERNEL_CACHE_DIR, "**", "engine.run_pairs-*.nbi"),
+                          recursive=True))
+
+
+def _announce_compile() -> None:
+    """One line on stderr before the kernels' first compile, so a new user knows why the first
+    run waits; nothing once they are cached (checked once per process)."""
+    global _kernels_checked
+    if _kernels_checked:
+        return
+    _kernels_checked = True
+    if not kernels_cached():
+        import sys
+
+        print(_COMPILE_NOTICE, file=sys.stderr, flush=True)
+
+
 def simulate_many(cfg: WorldConfig, units: list[Unit], early_end: bool = True) -> list[TrialRecords]:
     """Run many evaluations (of one world config) in one kernel call: every (unit, trial) pair
     is handed to the threads one by one, so short trials never leave a thread idle while a long
@@ -237,6 +265,7 @@ def simulate_many(cfg: WorldConfig, units: list[Unit], early_end: bool = True) -
     poses = np.empty((total, n_robots, 3))
     targets = np.empty((total, 2))
     segments = np.zeros((total, 3), np.int64)
+    _announce_compile()
     previous = numba.set_parallel_chunksize(1)  # trials differ in cost: hand them out one by one
     try:
         run_pairs(wp, wi, timing_vector(cfg), pair_strategy, pair_seed, pair_evaluation,

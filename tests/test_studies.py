@@ -354,3 +354,122 @@ def test_reference_scale_is_what_docs_reproduction_promises():
     s = make_scale("reference", {})
     assert (s.evaluations, s.trials, len(s.rho), len(s.alpha)) == (20, 100, 7, 5)
     assert s.sizes == (20, 30) and s.networks == 20
+
+
+def _units_of(path):
+    con = sqlite3.connect(path / "results.sqlite")
+    rows = con.execute("SELECT key, study, strategy, result FROM units ORDER BY key").fetchall()
+    con.close()
+    return {k: (study, strategy, json.loads(r)["first_passage_steps"]) for k, study, strategy, r
+            in rows}
+
+
+def test_shards_merged_equal_a_whole_run(tmp_path, capsys):
+    """--shard i/n runs a deterministic part of the strategies (every unit in exactly one
+    shard, a strategy's units together), each into its own folder; merging them gives the
+    whole run's units and GA checkpoints, and the merged folder reports."""
+    common = ["--scale", "tiny", "--world", "trial_length_s=60", "--no-progress", "--set",
+              "networks=3"]
+    whole, merged = tmp_path / "whole", tmp_path / "merged"
+    shards = [tmp_path / f"s{i}" for i in range(3)]
+    for study in ("lmcrw-sweep", "rbn", "evolve"):
+        assert main(["study", study, *common, "--results", str(whole)]) == 0
+        for i, path in enumerate(shards):
+            assert main(["study", study, *common, "--shard", f"{i}/3", "--results",
+                         str(path)]) == 0
+    parts = [_units_of(p) for p in shards]
+    assert sum(len(p) for p in parts) == len(_units_of(whole))
+    assert all(parts)  # each shard got work
+    strategies = [{v[1] for v in p.values()} for p in parts]
+    assert not (strategies[0] & strategies[1]) and not (strategies[1] & strategies[2])
+    # a shard's folder takes only its own shard, and a whole run never goes into it
+    assert main(["study", "rbn", *common, "--shard", "1/3", "--results", str(shards[0])]) == 2
+    assert main(["study", "rbn", *common, "--results", str(shards[0])]) == 2
+    assert "shard" in capsys.readouterr().err
+    assert main(["study", "merge", *map(str, shards), "--into", str(merged)]) == 0
+    assert _units_of(merged) == _units_of(whole)
+    for ck in (whole / "evolve").glob("*.jsonl"):
+        assert (merged / "evolve" / ck.name).read_text() == ck.read_text()
+    assert main(["study", "report", *common, "--results", str(merged)]) == 0
+    # merging again adds nothing; stores of other settings are refused, naming the key
+    assert main(["study", "merge", str(shards[0]), "--into", str(merged)]) == 0
+    other = tmp_path / "other"
+    assert main(["study", "lmcrw-sweep", "--scale", "tiny", "--world", "trial_length_s=30",
+                 "--no-progress", "--results", str(other)]) == 0
+    capsys.readouterr()
+    assert main(["study", "merge", str(shards[0]), str(other), "--into",
+                 str(tmp_path / "m2")]) == 2
+    err = capsys.readouterr().err
+    assert "differs in config" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "m2").exists()
+
+
+@pytest.mark.parametrize("args, key", [
+    ("study rbn --shard 3/3", "shard"), ("study rbn --shard x", "shard"),
+    ("study rbn --shard 0/0", "shard"), ("study status --shard 0/2", "shard"),
+    ("study merge", "merge"), ("study merge nowhere --into x", "merge"),
+    ("study rbn extra", "study"), ("study rbn --into x", "into")])
+def test_bad_shard_and_merge_input(tmp_path, capsys, args, key, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(args.split()) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and key in err[0]
+    assert not any(tmp_path.iterdir())
+
+
+def test_status_projects_wall_time_for_1_4_and_16_machines(tmp_path, capsys):
+    r = runner(tmp_path)
+    r.lmcrw_sweep()
+    est = r.estimate()
+    walls = est["wall_hours_per_machines"]
+    assert walls[1] == pytest.approx(est["wall_hours"])
+    # sharding divides the work, never below the longest GA run (which cannot be split)
+    assert walls[4] == pytest.approx(max(walls[1] / 4, est["longest_ga_run_hours"]))
+    assert walls[16] == pytest.approx(max(walls[1] / 16, est["longest_ga_run_hours"]))
+    assert 0 < est["longest_ga_run_hours"] < walls[1]
+    assert main(["study", "status", "--scale", "tiny", "--world", "trial_length_s=120",
+                 "--results", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "1 machine" in out and "4 machines" in out and "16 machines" in out
+
+
+def test_the_first_compile_is_announced_once_and_never_when_cached(monkeypatch, capsys, tmp_path):
+    """The line comes when numba's cache index holds no batch kernel, once per process."""
+    import kilobot_sim
+    from kilobot_controllers.specs import LMCRWSpec
+    from kilobot_sim import engine
+    from kilobot_sim.config import load_profile
+
+    cfg = load_profile("paper", trial_length_s=1.0)
+    engine.simulate(cfg, LMCRWSpec(0.75, 1.8), 1, 1)
+    assert engine.kernels_cached()
+    capsys.readouterr()
+    monkeypatch.setattr(engine, "_kernels_checked", False)
+    engine.simulate(cfg, LMCRWSpec(0.75, 1.8), 1, 1)
+    assert "compiling" not in capsys.readouterr().err
+    monkeypatch.setattr(engine, "_kernels_checked", False)
+    monkeypatch.setattr(kilobot_sim, "KERNEL_CACHE_DIR", str(tmp_path))  # as on a fresh install
+    engine.simulate(cfg, LMCRWSpec(0.75, 1.8), 1, 1)
+    engine.simulate(cfg, LMCRWSpec(0.5, 1.8), 1, 1)
+    err = capsys.readouterr().err
+    assert err.count("compiling the simulation kernels, first run only, about 20-70 s") == 1
+
+
+@pytest.mark.slow
+def test_the_first_compile_is_announced_in_a_fresh_process(tmp_path):
+    """A fresh kernel cache: one line before the compile; a second process finds the kernels
+    cached and prints nothing."""
+    code = ("from kilobot_sim.config import load_profile\n"
+            "from kilobot_sim.engine import simulate\n"
+            "from kilobot_controllers.specs import LMCRWSpec\n"
+            "cfg = load_profile('paper', trial_length_s=1.0)\n"
+            "simulate(cfg, LMCRWSpec(0.75, 1.8), 1, 2); simulate(cfg, LMCRWSpec(0.5, 1.8), 1, 2)\n")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
+    first = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                           check=True, timeout=600)
+    assert first.stderr.count("compiling the simulation kernels, first run only") == 1
+    second = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                            text=True, check=True, timeout=600)
+    assert "compiling" not in second.stderr

@@ -9,12 +9,19 @@ from pathlib import Path
 from kilobot_sim.config import ConfigError
 
 CHOICES = ("lmcrw-sweep", "rbn", "evolve", "behaviour", "report", "all", "headline", "status",
-           "export", "reproduction")
+           "export", "reproduction", "merge")
 
 
 def add_study_parser(sub):
     st = sub.add_parser("study", help="run one of the paper's studies (resumable)")
     st.add_argument("study", help="one of: " + ", ".join(CHOICES))
+    st.add_argument("sources", nargs="*", metavar="FOLDER",
+                    help="merge: the results folders to merge (shards of one study)")
+    st.add_argument("--into", default=None, help="merge: the folder to merge them into")
+    st.add_argument("--shard", default=None, metavar="I/N",
+                    help="run only shard I of N (0 <= I < N) of the study's strategies, into its "
+                         "own folder (default runs/study-<scale>-shard-I-of-N); "
+                         "`study merge` joins them")
     st.add_argument("--scale", default=None,
                     help="quick (the default), paper, tiny, or reference (the default of "
                          "`reproduction`: the docs/reproduction run)")
@@ -56,6 +63,19 @@ def run_study(args) -> int:
 
     if args.study not in CHOICES:
         raise ConfigError("study", args.study, "one of " + ", ".join(CHOICES))
+    if args.study == "merge":
+        return merge(args)
+    if args.sources:
+        raise ConfigError("study", " ".join([args.study, *args.sources]),
+                          "one study name (only `merge` takes folders)")
+    if args.into is not None:
+        raise ConfigError("into", args.into, "only with `study merge`")
+    from kilobot_sim.studies.runner import parse_shard
+
+    shard = parse_shard(args.shard)
+    if shard is not None and args.study in ("status", "report", "export", "reproduction"):
+        raise ConfigError("shard", args.shard, "only with a study that runs units "
+                          "(lmcrw-sweep, rbn, evolve, behaviour, all, headline)")
     scale_name = args.scale or ("reference" if args.study == "reproduction" else "quick")
     scale = make_scale(scale_name, parse_overrides(args.set))
     world = parse_overrides(args.world)
@@ -68,6 +88,8 @@ def run_study(args) -> int:
         raise ConfigError("format", args.format, "csv or parquet")
     results = Path(args.results) if args.results else (
         Path("docs/reproduction") if args.study == "reproduction" else default_results(scale_name))
+    if shard is not None and not args.results:
+        results = results.with_name(f"{results.name}-shard-{shard[0]}-of-{shard[1]}")
     if args.study == "headline":
         import dataclasses
 
@@ -79,7 +101,7 @@ def run_study(args) -> int:
 
     def make(backend, progress, readonly=False):
         return StudyRunner(results, scale, scale_name, args.profile, args.seed, backend, progress,
-                           world, baseline, readonly=readonly)
+                           world, baseline, readonly=readonly, shard=shard)
 
     if args.study == "status":
         runner = make(None, False, readonly=True)
@@ -98,6 +120,10 @@ def run_study(args) -> int:
                   f"{est['wall_hours']:.1f} h wall on {max(args.workers, 1)} worker(s) like the "
                   f"ones measured ({est['rate_robot_steps_per_cpu_s']:.3g} robot-steps per "
                   f"CPU-second over this store's units)")
+            machines = ", ".join(f"{m} machine{'s' if m > 1 else ''} {h:.1f} h"
+                                 for m, h in est["wall_hours_per_machines"].items())
+            print(f"wall time with --shard over machines like this one: {machines} (a GA run "
+                  f"cannot be split: the longest left takes {est['longest_ga_run_hours']:.1f} h)")
         return 0
     if args.study in ("report", "export"):
         from kilobot_sim.studies.runner import Local
@@ -140,7 +166,7 @@ def _run(runner, study):
              "reproduction": ["lmcrw_sweep", "rbn", "behaviour"]}[study]
     for step in steps:
         getattr(runner, step)()
-    if study in ("report", "all", "headline", "reproduction"):
+    if study in ("report", "all", "headline", "reproduction") and runner.shard is None:
         path = Report(runner).write()
         if study == "reproduction":
             from kilobot_sim.studies.export import export
@@ -148,6 +174,20 @@ def _run(runner, study):
             export(runner, "csv", runner.results / "report" / "units.csv")
         return path
     return None
+
+
+def merge(args) -> int:
+    from kilobot_sim.studies.store import merge_stores
+
+    if len(args.sources) < 1:
+        raise ConfigError("merge", "", "one or more results folders: study merge A B ... --into C")
+    if not args.into:
+        raise ConfigError("into", None, "the folder to merge into: --into C")
+    added = merge_stores([Path(s) for s in args.sources], Path(args.into))
+    print(f"merged {len(args.sources)} folder(s) into {args.into}: units added "
+          f"{json.dumps(added, sort_keys=True)}; report with: kilobot-swarm study report "
+          f"--scale <scale> --results {args.into}")
+    return 0
 
 
 class ros_workers:

@@ -164,6 +164,26 @@ def make_scale(name: str, overrides: dict) -> Scale:
     return scale
 
 
+def parse_shard(text: str | None) -> tuple[int, int] | None:
+    """`i/n` (0 <= i < n <= 100 000) as (i, n); None for no shard."""
+    if text is None:
+        return None
+    try:
+        i, n = (int(x) for x in str(text).split("/"))
+    except ValueError:
+        raise ConfigError("shard", text, "I/N with 0 <= I < N, e.g. 0/4") from None
+    if not (1 <= n <= 100_000 and 0 <= i < n):
+        raise ConfigError("shard", text, "I/N with 0 <= I < N <= 100000, e.g. 0/4")
+    return i, n
+
+
+def shard_of(strategy: str, n: int) -> int:
+    """The shard (of n) a strategy belongs to: a hash of its name, the same on every machine.
+    All units of a strategy (and so its behaviour measures, and a GA run with its post
+    evaluation) fall in one shard."""
+    return int(hashlib.sha256(strategy.encode()).hexdigest()[:15], 16) % n
+
+
 def network_seed(seed: int, n: int, m: int) -> int:
     return seed * 1_000_003 + n * 1009 + m
 
@@ -256,8 +276,10 @@ class OverRos:
 class StudyRunner:
     def __init__(self, results: Path, scale: Scale, scale_name: str, profile: str, seed: int,
                  backend, progress: bool = True, overrides: dict | None = None,
-                 baseline: tuple[float, float] | None = None, readonly: bool = False):
+                 baseline: tuple[float, float] | None = None, readonly: bool = False,
+                 shard: tuple[int, int] | None = None):
         self.results = Path(results)
+        self.shard = shard
         self.scale, self.scale_name, self.profile, self.seed = scale, scale_name, profile, seed
         self.overrides = overrides or {}
         self.cfg = load_profile(profile, **self.overrides)
@@ -296,6 +318,17 @@ class StudyRunner:
             raise ConfigError("results", str(self.results),
                               "a new folder or one made with these same settings (it differs in "
                               + ", ".join(differs) + ")")
+        if not readonly:
+            # a shard's store holds only its shard's units: never mix shards in one folder
+            text = None if shard is None else f"{shard[0]}/{shard[1]}"
+            if not self.store.claim("shard", text):
+                raise ConfigError("shard", text or "none", "the shard this folder was made for ("
+                                  + str(self.store.meta("shard") or "none")
+                                  + "); merge shards with `study merge`")
+
+    def mine(self, strategy: str) -> bool:
+        """Whether this run's shard holds the strategy (every strategy without a shard)."""
+        return self.shard is None or shard_of(strategy, self.shard[1]) == self.shard[0]
 
     def job(self, controller: dict, evaluation: int, trials, initial_states=None,
             seed: int | None = None) -> dict:
@@ -313,6 +346,7 @@ class StudyRunner:
         units = [(f"{study}/{key}/S={len(job['trial_indices'])}/id={unit_identity(job, world)}",
                   strategy, e, job) for key, strategy, e, job in units]
         done = self.store.done_keys(study)
+        units = [u for u in units if self.mine(u[1])]
         todo = [u for u in units if u[0] not in done]
         if not todo:
             return
@@ -384,6 +418,8 @@ class StudyRunner:
         self.baseline_units()
         for n in s.sizes:
             for run in range(s.ga_runs):
+                if not self.mine(f"ebn(N={n},run={run})"):
+                    continue
                 settings = EvolutionSettings(nodes=n, population=s.population,
                                              trials_per_individual=s.ga_trials,
                                              seed=network_seed(self.seed, n, 10_000 + run),
@@ -520,16 +556,27 @@ class StudyRunner:
                     "evolve": s.post_trials}
         trials = sum(left_units[k] * per_unit[k] for k in left_units)
         # evolution: every generation of every run not finished yet
+        longest_run = 0
         for n in s.sizes:
             for run in range(s.ga_runs):
                 path = self.results / "evolve" / f"N{n}_run{run}.jsonl"
                 done = (max(len(path.read_text().splitlines()) - 1, 0)
                         if path.is_file() and not self.differs else 0)
-                trials += max(s.generations - done, 0) * s.population * s.ga_trials
+                run_trials = max(s.generations - done, 0) * s.population * s.ga_trials
+                trials += run_trials
+                longest_run = max(longest_run, run_trials)
         left = trials * robots * steps
+        wall_rate = work / wall  # robot-steps per wall second of one machine like this one
+        wall_one = left / wall_rate / 3600
+        # a GA run's generations follow one another: a shard holds whole runs, so no number of
+        # machines finishes before the longest run left does
+        run_floor = longest_run * robots * steps / wall_rate / 3600
         return {"robot_steps_left": left, "cpu_hours": left / (work / cpu) / 3600,
-                "wall_hours": left / (work / wall) / 3600 / max(workers, 1),
-                "rate_robot_steps_per_cpu_s": work / cpu, "measured_on_units": counts}
+                "wall_hours": wall_one / max(workers, 1),
+                "wall_hours_per_machines": {m: max(wall_one / m, run_floor) for m in (1, 4, 16)},
+                "longest_ga_run_hours": run_floor,
+                "rate_robot_steps_per_cpu_s": work / cpu,
+                "rate_robot_steps_per_wall_s": wall_rate, "measured_on_units": counts}
 
 def _parse_strategy(strategy: str) -> tuple[int, int]:
     inner = strategy[strategy.index("(") + 1:-1]

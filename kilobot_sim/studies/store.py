@@ -113,3 +113,72 @@ class ResultsStore:
 
     def close(self) -> None:
         self.db.close()
+
+
+def merge_stores(sources: list[Path], into: Path) -> dict:
+    """Copy every unit of the source folders' stores (and their GA checkpoints) into `into`,
+    after checking that every store was made with the same settings (a shard's or a whole
+    run's). A unit already there is kept (its key names everything that makes its numbers).
+    Returns the number of units added per study. Raises ConfigError naming what differs."""
+    import shutil
+
+    from kilobot_sim.config import ConfigError
+
+    into = Path(into)
+    stores, settings = [], None
+    for src in sources:
+        path = Path(src) / "results.sqlite"
+        if not path.is_file():
+            raise ConfigError("merge", str(src), "a results folder (it holds no results.sqlite)")
+        if Path(src).resolve() == into.resolve():
+            raise ConfigError("into", str(into), "a folder that is not one of the sources")
+        try:
+            st = ResultsStore(path)
+            these = st.meta("settings")
+        except sqlite3.DatabaseError:
+            raise ConfigError("merge", str(src), "a readable results store") from None
+        if these is None:
+            raise ConfigError("merge", str(src), "a results store with settings (it has none)")
+        if settings is not None and these != settings:
+            differs = sorted(k for k in set(settings) | set(these)
+                             if settings.get(k) != these.get(k))
+            raise ConfigError("merge", str(src), "a store made with the same settings as "
+                              f"{sources[0]} (it differs in {', '.join(differs)})")
+        settings = these
+        stores.append(st)
+    # checkpoints: the same GA run in two sources must be the same file
+    checkpoints = {}
+    for src in sources:
+        for ck in sorted((Path(src) / "evolve").glob("*.jsonl")):
+            text = ck.read_text()
+            if checkpoints.setdefault(ck.name, text) != text:
+                raise ConfigError("merge", str(ck), "one GA run per name across the sources "
+                                  "(two sources hold different runs of it)")
+    target = ResultsStore(into / "results.sqlite")
+    if not target.claim("settings", settings):
+        raise ConfigError("into", str(into), "a new folder or one made with the same settings as "
+                          "the sources")
+    if target.meta("shard") is not None:
+        raise ConfigError("into", str(into), "a folder that is not one shard's")
+    for name, text in checkpoints.items():
+        dest = into / "evolve" / name
+        if dest.is_file() and dest.read_text() != text:
+            raise ConfigError("into", str(dest), "no other GA run of this name")
+    added: dict[str, int] = {}
+    with target.transaction():
+        for st in stores:
+            for row in st.db.execute("SELECT * FROM units"):
+                cur = target.db.execute("INSERT OR IGNORE INTO units VALUES "
+                                        "(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)", row)
+                if cur.rowcount:
+                    added[row[1]] = added.get(row[1], 0) + 1
+    for name, text in checkpoints.items():
+        dest = into / "evolve" / name
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        tmp = dest.with_suffix(".tmp")
+        tmp.write_text(text)
+        shutil.move(tmp, dest)
+    for st in stores:
+        st.close()
+    target.close()
+    return added
