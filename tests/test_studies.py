@@ -473,3 +473,26 @@ def test_the_first_compile_is_announced_in_a_fresh_process(tmp_path):
     second = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
                             text=True, check=True, timeout=600)
     assert "compiling" not in second.stderr
+
+
+def test_workers_discover_uses_every_worker_on_the_domain(tmp_path):
+    """`--workers discover` starts no worker: it uses the two already on the ROS domain (of any
+    name) and stores the units a local run stores."""
+    from kilobot_sim import nodes as N
+    from tests.ros_graph import node_processes, ros_env
+
+    with node_processes(tmp_path) as group:
+        for name in ("host_a_worker", "host_b_worker"):
+            group.start(name, N.SIMULATOR, "--ros-args", "-p", "lockstep:=false", "-r",
+                        f"__node:={name}")
+        study = subprocess.run(
+            [sys.executable, "-m", "kilobot_sim.cli", "study", "lmcrw-sweep", "--scale", "tiny",
+             "--workers", "discover", "--world", "trial_length_s=120", "--no-progress",
+             "--results", str(tmp_path / "ros")], env=ros_env(group.domain),
+            capture_output=True, text=True, timeout=600)
+        assert study.returncode == 0, study.stderr[-2000:]
+        assert "discovered on ROS domain" in study.stderr
+        assert all(p.poll() is None for p in group.procs)  # the study left its workers running
+    local = runner(tmp_path / "local")
+    local.lmcrw_sweep()
+    assert _units_of(tmp_path / "ros") == _units_of(tmp_path / "local")

@@ -35,8 +35,10 @@ def add_study_parser(sub):
                     help="override a scale key, e.g. --set evaluations=10 --set sizes=[20,22]")
     st.add_argument("--world", action="append", default=[], metavar="KEY=VALUE",
                     help="override a profile key, e.g. --world trial_length_s=600")
-    st.add_argument("--workers", type=int, default=0,
-                    help="run units on this many ROS simulator workers (0: in this process)")
+    st.add_argument("--workers", default="0",
+                    help="run units on this many ROS simulator workers started here (0: in this "
+                         "process), or `discover`: on every evaluate worker already running on "
+                         "the ROS domain (ROS_DOMAIN_ID), on any machine it reaches")
     st.add_argument("--baseline", default=None, metavar="RHO,ALPHA",
                     help="the LMCRW baseline (default the paper's 0.75,1.8)")
     st.add_argument("--format", default="csv", help="export: csv or parquet")
@@ -80,8 +82,13 @@ def run_study(args) -> int:
     scale = make_scale(scale_name, parse_overrides(args.set))
     world = parse_overrides(args.world)
     baseline = _baseline(args.baseline)
+    discover = args.workers == "discover"
+    try:
+        args.workers = 1 if discover else int(args.workers)
+    except ValueError:
+        raise ConfigError("workers", args.workers, "an integer from 0 to 64, or discover") from None
     if args.workers < 0 or args.workers > 64:
-        raise ConfigError("workers", args.workers, "an integer from 0 to 64")
+        raise ConfigError("workers", args.workers, "an integer from 0 to 64, or discover")
     if not 0 <= args.seed < 2**63:
         raise ConfigError("seed", args.seed, "an integer from 0 to 2^63 - 1")
     if args.format not in ("csv", "parquet"):
@@ -143,7 +150,11 @@ def run_study(args) -> int:
 
     # every check (seed, results folder, its settings) before any worker starts
     runner = make(Local(), not args.no_progress)
-    if args.workers:
+    if discover:
+        with discovered_workers() as backend:
+            runner.backend = backend
+            path = _run(runner, args.study)
+    elif args.workers:
         with ros_workers(args.workers, args.profile) as backend:
             runner.backend = backend
             path = _run(runner, args.study)
@@ -188,6 +199,43 @@ def merge(args) -> int:
           f"{json.dumps(added, sort_keys=True)}; report with: kilobot-swarm study report "
           f"--scale <scale> --results {args.into}")
     return 0
+
+
+class discovered_workers:
+    """A WorkerPool over every evaluate worker on the user's ROS domain (none started here).
+    Each unit's request carries its profile and world, so which worker runs it, or how many
+    there are, never changes a result."""
+
+    def __enter__(self):
+        import os
+
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
+
+        from kilobot_sim.nodes.worker_pool import WorkerPool
+        from kilobot_sim.studies.runner import OverRos
+
+        domain = int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain,
+                   signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node("kilobot_study", context=self.ctx)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        print(f"using every evaluate worker discovered on ROS domain {domain}", file=sys.stderr)
+        return OverRos(WorkerPool(self.node, self.executor, job_timeout_s=120.0))
+
+    def __exit__(self, *exc):
+        import rclpy
+
+        try:
+            self.executor.shutdown()
+            self.node.destroy_node()
+        finally:
+            if self.ctx.ok():
+                rclpy.shutdown(context=self.ctx)
+        return False
 
 
 class ros_workers:
