@@ -5,6 +5,7 @@ time, simulation time and peak memory are measured apart:
   compile_s        first run with an empty numba cache (a fresh install)
   cache_load_s     first run in a new process once the cache is warm
   simulate_s       best of --repeats evaluations, compile and cache load excluded
+  robot_steps_per_s  trials x robots x steps per trial / simulate_s
   peak_rss_mb      the evaluating process's peak resident memory
 Usage: python bench/engine_bench.py [--profile paper] [--trials 100] [--repeats 3] [--threads N]
 """
@@ -75,6 +76,9 @@ def main():
         "simulate_s": [round(t, 3) for t in warm["simulate_s"]],
         "simulate_best_s": round(best, 3),
         "robot_ticks_per_s": round(robot_ticks / best),
+        # robot-steps of the full trials (a trial that ends early, every robot having found the
+        # target, counts its whole length: the work a run without the early end would do)
+        "robot_steps_per_s": round(args.trials * warm["robots"] * warm["steps"] / best),
         "peak_rss_mb": round(warm["peak_rss_mb"], 1),
         "fraction_found": warm["found"],
         "machine": {"cpus": os.cpu_count(), "processor": platform.processor() or platform.machine(),
