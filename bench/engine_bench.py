@@ -8,6 +8,7 @@ time, simulation time and peak memory are measured apart:
   robot_steps_per_s  trials x robots x steps per trial / simulate_s
   peak_rss_mb      the evaluating process's peak resident memory
 Usage: python bench/engine_bench.py [--profile paper] [--trials 100] [--repeats 3] [--threads N]
+       [--no-early-end]
 """
 import argparse
 import json
@@ -35,7 +36,7 @@ times = []
 found = None
 for rep in range(args["repeats"]):
     t = time.perf_counter()
-    rec = simulate(cfg, spec, 1, args["trials"])
+    rec = simulate(cfg, spec, 1, args["trials"], early_end=not args["no_early_end"])
     times.append(time.perf_counter() - t)
     found = float(rec.found.mean())
 print(json.dumps({"import_s": imported, "first_call_s": load, "simulate_s": times,
@@ -60,6 +61,8 @@ def main():
     p.add_argument("--trials", type=int, default=100)
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--threads", type=int, default=0)
+    p.add_argument("--no-early-end", action="store_true",
+                   help="run every trial to its end (as before the early end)")
     args = p.parse_args()
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache)
@@ -69,6 +72,7 @@ def main():
     robot_ticks = args.trials * warm["robots"] * warm["steps"] * warm["kilo_ticks_per_step"]
     print(json.dumps({
         "benchmark": "engine", "profile": args.profile, "controller": args.controller,
+        "early_end": not args.no_early_end,
         "trials": args.trials, "robots": warm["robots"], "steps_per_trial": warm["steps"],
         "robot_ticks": robot_ticks, "threads": warm["threads"],
         "compile_s": round(cold["first_call_s"], 2),

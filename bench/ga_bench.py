@@ -4,7 +4,7 @@
 Prints one JSON object: the wall time of each generation (ask, evaluate, fit, tell), the engine
 time the units reported for it, and their ratio. The first generation after the warm-up is
 generation 0 of a fresh run; --generations runs more of the same run.
-Usage: python bench/ga_bench.py [--profile argos] [--generations 2] [--threads N]
+Usage: python bench/ga_bench.py [--profile argos] [--generations 2] [--threads N] [--one-by-one]
 """
 import argparse
 import json
@@ -23,6 +23,8 @@ def main():
     p.add_argument("--profile", default="argos")
     p.add_argument("--generations", type=int, default=2)
     p.add_argument("--threads", type=int, default=0)
+    p.add_argument("--one-by-one", action="store_true",
+                   help="one kernel call per genome (as before the multi-strategy batches)")
     args = p.parse_args()
     import numba
 
@@ -35,7 +37,10 @@ def main():
 
     scale = make_scale("paper", {"sizes": [20], "ga_runs": 1})
     results = Path(tempfile.mkdtemp(prefix="kilobot-ga-bench-"))
-    runner = StudyRunner(results, scale, "paper", args.profile, 1, Local(), progress=False)
+    backend = Local()
+    if args.one_by_one:
+        backend.pairs_per_call = 1
+    runner = StudyRunner(results, scale, "paper", args.profile, 1, backend, progress=False)
     warm = warm_up(runner.cfg, rbn_spec(20, 3))
     settings = EvolutionSettings(nodes=20, population=scale.population,
                                  trials_per_individual=scale.ga_trials,
@@ -43,15 +48,16 @@ def main():
     ev = Evolution(settings)
     gens = []
     for _ in range(args.generations):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = runner.evolve_generation(ev)
-        wall = time.perf_counter() - t0
-        gens.append({"wall_s": round(wall, 3), "engine_s": round(out["engine_s"], 3),
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        gens.append({"wall_s": round(wall, 3), "cpu_s": round(cpu, 3),
+                     "engine_s": round(out["engine_s"], 3),
                      "overhead_fraction": round(wall / out["engine_s"] - 1, 3)
                      if out["engine_s"] else None,
                      "best_t_f": ev.history[-1]["best_t_f"]})
     print(json.dumps({
-        "benchmark": "ga_generation", "profile": args.profile, "population": scale.population,
+        "benchmark": "ga_generation", "profile": args.profile, "one_by_one": args.one_by_one, "population": scale.population,
         "trials_per_genome": scale.ga_trials, "nodes": 20, "robots": runner.cfg.robots,
         "steps_per_trial": runner.cfg.n_steps, "threads": numba.get_num_threads(),
         "warm_up_s": round(warm, 2), "generations": gens,
