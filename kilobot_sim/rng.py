@@ -79,6 +79,91 @@ def normal_pair(state, i):
             return u * f, v * f
 
 
+def _ziggurat_tables(layers: int = 128, r: float = 3.442619855899,
+                     v: float = 9.91256303526217e-3):
+    """Marsaglia and Tsang's ziggurat for the standard normal, 128 layers of area v: x[0] = v / f(r)
+    (the base strip's width), x[1] = r, ..., x[128] = 0, and f(x) = exp(-x^2 / 2) at each."""
+    x = np.zeros(layers + 1)
+    x[0], x[1] = v / np.exp(-0.5 * r * r), r
+    for i in range(1, layers - 1):
+        x[i + 1] = np.sqrt(-2.0 * np.log(v / x[i] + np.exp(-0.5 * x[i] * x[i])))
+    return x, np.exp(-0.5 * x * x)
+
+
+ZIG_X, ZIG_F = _ziggurat_tables()
+ZIG_R = 3.442619855899
+TWO_POW_M24 = 1.0 / 16777216.0
+
+
+@kernel()
+def _u53(z):
+    z = z + GOLDEN
+    return z, np.float64(mix64(z) >> np.uint64(11)) * TWO_POW_M53
+
+
+@kernel()
+def _ziggurat_rest(z, layer, u):
+    """The ziggurat's rare branch (about 2.7% of draws): layer `layer` rejected the quick test
+    at position u; finish this normal's magnitude from the stream held in z."""
+    while True:
+        x = u * ZIG_X[layer]
+        if x < ZIG_X[layer + 1]:
+            return z, x
+        if layer == 0:  # the tail beyond r (Marsaglia 1964)
+            while True:
+                z, a = _u53(z)
+                z, b = _u53(z)
+                a = -np.log(1.0 - a) / ZIG_R
+                b = -np.log(1.0 - b)
+                if 2.0 * b > a * a:
+                    return z, ZIG_R + a
+        z, c = _u53(z)
+        if ZIG_F[layer] + c * (ZIG_F[layer + 1] - ZIG_F[layer]) < np.exp(-0.5 * x * x):
+            return z, x
+        z = z + GOLDEN
+        w = mix64(z)
+        layer = np.int64(w & np.uint64(127))
+        u = np.float64(w >> np.uint64(11)) * TWO_POW_M53
+
+
+@kernel()
+def normal_pairs(state, i, out):
+    """Fill out (n, 2) with independent standard normals by the ziggurat, one 64-bit draw per
+    row in the common case: each 32-bit half gives a layer (7 bits), a sign (1) and a position
+    (24 bits, ample for the 1e-4 wheel-speed jitter these feed). The rare rejected halves are
+    finished in a second pass, after every row's first draw, so the hot loop makes no calls."""
+    z = state[i]
+    n = out.shape[0]
+    rejected = 0
+    for r in range(n):
+        z = z + GOLDEN
+        w = mix64(z)
+        for h in range(2):
+            bits = (w >> np.uint64(32 * h)) & np.uint64(0xFFFFFFFF)
+            layer = np.int64(bits & np.uint64(127))
+            sign = np.float64((bits >> np.uint64(7)) & np.uint64(1)) * 2.0 - 1.0
+            x = np.float64(bits >> np.uint64(8)) * TWO_POW_M24 * ZIG_X[layer]
+            if x < ZIG_X[layer + 1]:
+                out[r, h] = sign * x
+            else:
+                out[r, h] = np.nan
+                rejected += 1
+    if rejected:
+        z2 = state[i]
+        for r in range(n):
+            z2 = z2 + GOLDEN
+            w = mix64(z2)
+            for h in range(2):
+                if np.isnan(out[r, h]):
+                    bits = (w >> np.uint64(32 * h)) & np.uint64(0xFFFFFFFF)
+                    layer = np.int64(bits & np.uint64(127))
+                    sign = np.float64((bits >> np.uint64(7)) & np.uint64(1)) * 2.0 - 1.0
+                    u = np.float64(bits >> np.uint64(8)) * TWO_POW_M24
+                    z, x = _ziggurat_rest(z, layer, u)
+                    out[r, h] = sign * x
+    state[i] = z
+
+
 @kernel()
 def exponential(state, i):
     return -np.log(uniform_open(state, i))

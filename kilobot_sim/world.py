@@ -21,7 +21,7 @@ from kilobot_controllers.kernels import (
 )
 from kilobot_sim import kernel
 from kilobot_sim.config import WorldConfig
-from kilobot_sim.rng import normal, normal_pair, uniform
+from kilobot_sim.rng import normal, normal_pairs, uniform
 
 (WP_DT, WP_ARENA_R, WP_BODY_R, WP_BODY_OFF, WP_WHEEL_BASE, WP_V, WP_TURN_V, WP_BIAS_MEAN,
  WP_BIAS_SD, WP_FACTOR_SD, WP_OBST_R, WP_TARGET_MARGIN, WP_DET_RANGE, WP_DET_NOISE,
@@ -332,6 +332,7 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
     kt_num, kt_den = wi[WI_KT_NUM], wi[WI_KT_DEN]
     v, turn_v, dt, base = wp[WP_V], wp[WP_TURN_V], wp[WP_DT], wp[WP_WHEEL_BASE]
     next_due = -1
+    jz = np.empty((n, 2))  # the step's wheel-speed jitter normals, (left, right) per robot
     for _ in range(n_steps):
         step = tc[T_STEP]
         if step >= wi[WI_STEPS]:
@@ -349,13 +350,14 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
         # (2) motion, and (3a) containment of each body
         far = -1.0 if tc[T_NPAIRS] < 0 else 0.0
         any_moved = False
+        if jitter > 0.0:
+            normal_pairs(rng, 0, jz)
         for i in range(n):
             m = ist[i, I_MODE]
             if jitter > 0.0:
                 vl, vr = wheel_speeds(m, fs[i, F_BIAS_L], fs[i, F_BIAS_R], v, turn_v)
-                zl, zr = normal_pair(rng, 0)
-                vl *= 1.0 + jitter * zl
-                vr *= 1.0 + jitter * zr
+                vl *= 1.0 + jitter * jz[i, 0]
+                vr *= 1.0 + jitter * jz[i, 1]
                 (fs[i, F_RCOS], fs[i, F_RSIN], fs[i, F_HCOS], fs[i, F_HSIN],
                  fs[i, F_CHORD]) = motion_constants(vl, vr, dt, base)
             elif m != ist[i, I_LAST_MODE]:

@@ -256,3 +256,28 @@ def test_target_wall_margin_holds_in_both_placements(profile):
     cfg = load_profile(profile, target_wall_margin_m=0.4)
     r = np.array([np.linalg.norm(W.TrialWorld(cfg, 2, 0, t).target) for t in range(200)])
     assert r.max() <= cfg.arena_radius_m - 0.4
+
+
+def test_ziggurat_normal_pairs_are_standard_normal_and_independent():
+    """The wheel-speed jitter's normals (ziggurat, rejected halves finished in a second pass):
+    a Kolmogorov-Smirnov test against N(0, 1), the tails beyond 3.5 (the ziggurat's tail branch)
+    at their expected rate, and no correlation within a pair or between successive rows."""
+    from scipy import stats
+
+    from kilobot_sim.rng import new_stream, normal_pairs
+
+    st = new_stream(11, 0, 0, -1, 0)
+    rows = []
+    for _ in range(400):
+        out = np.empty((500, 2))
+        normal_pairs(st, 0, out)
+        rows.append(out.copy())
+    z = np.concatenate(rows)
+    flat = z.ravel()
+    assert np.isfinite(flat).all()
+    assert stats.kstest(flat, "norm").pvalue > 1e-3
+    assert abs(flat.mean()) < 4 / np.sqrt(flat.size) and abs(flat.std() - 1) < 0.005
+    tail = np.mean(np.abs(flat) > 3.5) / (2 * stats.norm.sf(3.5))
+    assert 0.8 < tail < 1.2
+    assert abs(np.corrcoef(z[:, 0], z[:, 1])[0, 1]) < 0.01
+    assert abs(np.corrcoef(z[:-1, 0], z[1:, 0])[0, 1]) < 0.01
