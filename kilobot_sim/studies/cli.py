@@ -9,12 +9,19 @@ from pathlib import Path
 from kilobot_sim.config import ConfigError
 
 CHOICES = ("lmcrw-sweep", "rbn", "evolve", "behaviour", "report", "all", "headline", "status",
-           "export", "reproduction")
+           "export", "reproduction", "merge")
 
 
 def add_study_parser(sub):
     st = sub.add_parser("study", help="run one of the paper's studies (resumable)")
     st.add_argument("study", help="one of: " + ", ".join(CHOICES))
+    st.add_argument("sources", nargs="*", metavar="FOLDER",
+                    help="merge: the results folders to merge (shards of one study)")
+    st.add_argument("--into", default=None, help="merge: the folder to merge them into")
+    st.add_argument("--shard", default=None, metavar="I/N",
+                    help="run only shard I of N (0 <= I < N) of the study's strategies, into its "
+                         "own folder (default runs/study-<scale>-shard-I-of-N); "
+                         "`study merge` joins them")
     st.add_argument("--scale", default=None,
                     help="quick (the default), paper, tiny, or reference (the default of "
                          "`reproduction`: the docs/reproduction run)")
@@ -28,8 +35,10 @@ def add_study_parser(sub):
                     help="override a scale key, e.g. --set evaluations=10 --set sizes=[20,22]")
     st.add_argument("--world", action="append", default=[], metavar="KEY=VALUE",
                     help="override a profile key, e.g. --world trial_length_s=600")
-    st.add_argument("--workers", type=int, default=0,
-                    help="run units on this many ROS simulator workers (0: in this process)")
+    st.add_argument("--workers", default="0",
+                    help="run units on this many ROS simulator workers started here (0: in this "
+                         "process), or `discover`: on every evaluate worker already running on "
+                         "the ROS domain (ROS_DOMAIN_ID), on any machine it reaches")
     st.add_argument("--baseline", default=None, metavar="RHO,ALPHA",
                     help="the LMCRW baseline (default the paper's 0.75,1.8)")
     st.add_argument("--format", default="csv", help="export: csv or parquet")
@@ -57,18 +66,38 @@ def run_study(args) -> int:
     if args.study not in CHOICES:
         raise ConfigError("study", args.study,
                           "one of " + ", ".join(CHOICES) + did_you_mean(args.study, CHOICES))
+    if args.study == "merge":
+        return merge(args)
+    if args.sources:
+        raise ConfigError("study", " ".join([args.study, *args.sources]),
+                          "one study name (only `merge` takes folders)")
+    if args.into is not None:
+        raise ConfigError("into", args.into, "only with `study merge`")
+    from kilobot_sim.studies.runner import parse_shard
+
+    shard = parse_shard(args.shard)
+    if shard is not None and args.study in ("status", "report", "export", "reproduction"):
+        raise ConfigError("shard", args.shard, "only with a study that runs units "
+                          "(lmcrw-sweep, rbn, evolve, behaviour, all, headline)")
     scale_name = args.scale or ("reference" if args.study == "reproduction" else "quick")
     scale = make_scale(scale_name, parse_overrides(args.set))
     world = parse_overrides(args.world)
     baseline = _baseline(args.baseline)
+    discover = args.workers == "discover"
+    try:
+        args.workers = 1 if discover else int(args.workers)
+    except ValueError:
+        raise ConfigError("workers", args.workers, "an integer from 0 to 64, or discover") from None
     if args.workers < 0 or args.workers > 64:
-        raise ConfigError("workers", args.workers, "an integer from 0 to 64")
+        raise ConfigError("workers", args.workers, "an integer from 0 to 64, or discover")
     if not 0 <= args.seed < 2**63:
         raise ConfigError("seed", args.seed, "an integer from 0 to 2^63 - 1")
     if args.format not in ("csv", "parquet"):
         raise ConfigError("format", args.format, "csv or parquet")
     results = Path(args.results) if args.results else (
         Path("docs/reproduction") if args.study == "reproduction" else default_results(scale_name))
+    if shard is not None and not args.results:
+        results = results.with_name(f"{results.name}-shard-{shard[0]}-of-{shard[1]}")
     if args.study == "headline":
         import dataclasses
 
@@ -80,7 +109,7 @@ def run_study(args) -> int:
 
     def make(backend, progress, readonly=False):
         return StudyRunner(results, scale, scale_name, args.profile, args.seed, backend, progress,
-                           world, baseline, readonly=readonly)
+                           world, baseline, readonly=readonly, shard=shard)
 
     if args.study == "status":
         runner = make(None, False, readonly=True)
@@ -99,6 +128,10 @@ def run_study(args) -> int:
                   f"{est['wall_hours']:.1f} h wall on {max(args.workers, 1)} worker(s) like the "
                   f"ones measured ({est['rate_robot_steps_per_cpu_s']:.3g} robot-steps per "
                   f"CPU-second over this store's units)")
+            machines = ", ".join(f"{m} machine{'s' if m > 1 else ''} {h:.1f} h"
+                                 for m, h in est["wall_hours_per_machines"].items())
+            print(f"wall time with --shard over machines like this one: {machines} (a GA run "
+                  f"cannot be split: the longest left takes {est['longest_ga_run_hours']:.1f} h)")
         return 0
     if args.study in ("report", "export"):
         from kilobot_sim.studies.runner import Local
@@ -118,7 +151,11 @@ def run_study(args) -> int:
 
     # every check (seed, results folder, its settings) before any worker starts
     runner = make(Local(), not args.no_progress)
-    if args.workers:
+    if discover:
+        with discovered_workers() as backend:
+            runner.backend = backend
+            path = _run(runner, args.study)
+    elif args.workers:
         with ros_workers(args.workers, args.profile) as backend:
             runner.backend = backend
             path = _run(runner, args.study)
@@ -141,7 +178,7 @@ def _run(runner, study):
              "reproduction": ["lmcrw_sweep", "rbn", "behaviour"]}[study]
     for step in steps:
         getattr(runner, step)()
-    if study in ("report", "all", "headline", "reproduction"):
+    if study in ("report", "all", "headline", "reproduction") and runner.shard is None:
         path = Report(runner).write()
         if study == "reproduction":
             from kilobot_sim.studies.export import export
@@ -149,6 +186,57 @@ def _run(runner, study):
             export(runner, "csv", runner.results / "report" / "units.csv")
         return path
     return None
+
+
+def merge(args) -> int:
+    from kilobot_sim.studies.store import merge_stores
+
+    if len(args.sources) < 1:
+        raise ConfigError("merge", "", "one or more results folders: study merge A B ... --into C")
+    if not args.into:
+        raise ConfigError("into", None, "the folder to merge into: --into C")
+    added = merge_stores([Path(s) for s in args.sources], Path(args.into))
+    print(f"merged {len(args.sources)} folder(s) into {args.into}: units added "
+          f"{json.dumps(added, sort_keys=True)}; report with: kilobot-swarm study report "
+          f"--scale <scale> --results {args.into}")
+    return 0
+
+
+class discovered_workers:
+    """A WorkerPool over every evaluate worker on the user's ROS domain (none started here).
+    Each unit's request carries its profile and world, so which worker runs it, or how many
+    there are, never changes a result."""
+
+    def __enter__(self):
+        import os
+
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
+
+        from kilobot_sim.nodes.worker_pool import WorkerPool
+        from kilobot_sim.studies.runner import OverRos
+
+        domain = int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain,
+                   signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node("kilobot_study", context=self.ctx)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        print(f"using every evaluate worker discovered on ROS domain {domain}", file=sys.stderr)
+        return OverRos(WorkerPool(self.node, self.executor, job_timeout_s=120.0))
+
+    def __exit__(self, *exc):
+        import rclpy
+
+        try:
+            self.executor.shutdown()
+            self.node.destroy_node()
+        finally:
+            if self.ctx.ok():
+                rclpy.shutdown(context=self.ctx)
+        return False
 
 
 class ros_workers:

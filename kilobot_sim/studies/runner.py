@@ -166,37 +166,94 @@ def make_scale(name: str, overrides: dict) -> Scale:
     return scale
 
 
+def parse_shard(text: str | None) -> tuple[int, int] | None:
+    """`i/n` (0 <= i < n <= 100 000) as (i, n); None for no shard."""
+    if text is None:
+        return None
+    try:
+        i, n = (int(x) for x in str(text).split("/"))
+    except ValueError:
+        raise ConfigError("shard", text, "I/N with 0 <= I < N, e.g. 0/4") from None
+    if not (1 <= n <= 100_000 and 0 <= i < n):
+        raise ConfigError("shard", text, "I/N with 0 <= I < N <= 100000, e.g. 0/4")
+    return i, n
+
+
+def shard_of(strategy: str, n: int) -> int:
+    """The shard (of n) a strategy belongs to: a hash of its name, the same on every machine.
+    All units of a strategy (and so its behaviour measures, and a GA run with its post
+    evaluation) fall in one shard."""
+    return int(hashlib.sha256(strategy.encode()).hexdigest()[:15], 16) % n
+
+
 def network_seed(seed: int, n: int, m: int) -> int:
     return seed * 1_000_003 + n * 1009 + m
 
 
 # ---- backends: run(jobs, on_result(i, result)) --------------------------------------------------
 def _run_job_locally(job: dict) -> dict:
-    from kilobot_controllers.specs import spec_from_dict
-    from kilobot_sim.engine import simulate
-    from kilobot_sim.survival import fit_records
+    return _run_jobs_locally([job])[0]
 
-    cfg = load_profile(job["profile"], **job.get("overrides", {}))
-    spec = spec_from_dict(job["controller"])
-    t0, c0 = time.perf_counter(), time.process_time()
-    rec = simulate(cfg, spec, job["seed"], np.asarray(job["trial_indices"]), job["evaluation"],
-                   None if job.get("initial_states") is None else np.asarray(job["initial_states"]))
+
+def _run_jobs_locally(jobs: list[dict], fits: bool = True) -> list[dict]:
+    """Jobs of one world config in one multi-strategy kernel call; each result as a worker's.
+    The batch's engine time is shared among its units by their trials. fits=False leaves out
+    the lifelines fit (the GA fits its fitness from the first passage steps)."""
     import numba
 
-    return {"ok": True, "first_passage_steps": rec.first_passage_steps.tolist(),
-            "step_s": rec.step_s, "n_steps": rec.n_steps, "segments": rec.segments.tolist(),
-            "threads": numba.get_num_threads(),
-            "fit": fit_records(rec, mle=False, at_risk_one_short=cfg.compat == "original-code"
-                               ).summary(json_safe=True),
-            "engine_s": time.perf_counter() - t0, "engine_cpu_s": time.process_time() - c0}
+    from kilobot_controllers.specs import spec_from_dict
+    from kilobot_sim.engine import Unit, simulate_many
+    from kilobot_sim.survival import fit_records
+
+    cfg = load_profile(jobs[0]["profile"], **jobs[0].get("overrides", {}))
+    units = [Unit(spec_from_dict(j["controller"]), j["seed"], np.asarray(j["trial_indices"]),
+                  j["evaluation"], None if j.get("initial_states") is None
+                  else np.asarray(j["initial_states"])) for j in jobs]
+    t0, c0 = time.perf_counter(), time.process_time()
+    records = simulate_many(cfg, units)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    total = sum(r.trials.size for r in records)
+    out = []
+    for rec in records:
+        share = rec.trials.size / total
+        result = {"ok": True, "first_passage_steps": rec.first_passage_steps.tolist(),
+                  "step_s": rec.step_s, "n_steps": rec.n_steps, "segments": rec.segments.tolist(),
+                  "threads": numba.get_num_threads(),
+                  "engine_s": wall * share, "engine_cpu_s": cpu * share}
+        if fits:
+            result["fit"] = fit_records(rec, mle=False,
+                                        at_risk_one_short=cfg.compat == "original-code"
+                                        ).summary(json_safe=True)
+        out.append(result)
+    return out
 
 
 class Local:
-    workers = 1
+    """Units on this machine's engine, many per kernel call (at least `pairs_per_call`
+    (strategy, trial) pairs where there are that many), each batch's results handed on inside
+    one store transaction (`group`)."""
 
-    def run(self, jobs: list[dict], on_result) -> None:
-        for i, job in enumerate(jobs):
-            on_result(i, _run_job_locally(job))
+    workers = 1
+    pairs_per_call = 320
+
+    def run(self, jobs: list[dict], on_result, group=None, fits: bool = True) -> None:
+        import contextlib
+
+        group = group or contextlib.nullcontext
+        start = 0
+        while start < len(jobs):
+            key = json.dumps([jobs[start]["profile"], jobs[start].get("overrides", {})],
+                             sort_keys=True)
+            stop, pairs = start, 0
+            while (stop < len(jobs) and pairs < self.pairs_per_call and key == json.dumps(
+                    [jobs[stop]["profile"], jobs[stop].get("overrides", {})], sort_keys=True)):
+                pairs += len(jobs[stop]["trial_indices"])
+                stop += 1
+            results = _run_jobs_locally(jobs[start:stop], fits)
+            with group():
+                for i, result in zip(range(start, stop), results):
+                    on_result(i, result)
+            start = stop
 
 
 class OverRos:
@@ -209,7 +266,7 @@ class OverRos:
     def workers(self) -> int:
         return max(1, self.pool.alive)
 
-    def run(self, jobs: list[dict], on_result) -> None:
+    def run(self, jobs: list[dict], on_result, group=None, fits: bool = True) -> None:
         from msg_tools.evaluate import request_text
 
         texts = [request_text(f"unit-{i}", j["controller"], seed=j["seed"],
@@ -223,8 +280,10 @@ class OverRos:
 class StudyRunner:
     def __init__(self, results: Path, scale: Scale, scale_name: str, profile: str, seed: int,
                  backend, progress: bool = True, overrides: dict | None = None,
-                 baseline: tuple[float, float] | None = None, readonly: bool = False):
+                 baseline: tuple[float, float] | None = None, readonly: bool = False,
+                 shard: tuple[int, int] | None = None):
         self.results = Path(results)
+        self.shard = shard
         self.scale, self.scale_name, self.profile, self.seed = scale, scale_name, profile, seed
         self.overrides = overrides or {}
         self.cfg = load_profile(profile, **self.overrides)
@@ -263,6 +322,17 @@ class StudyRunner:
             raise ConfigError("results", str(self.results),
                               "a new folder or one made with these same settings (it differs in "
                               + ", ".join(differs) + ")")
+        if not readonly:
+            # a shard's store holds only its shard's units: never mix shards in one folder
+            text = None if shard is None else f"{shard[0]}/{shard[1]}"
+            if not self.store.claim("shard", text):
+                raise ConfigError("shard", text or "none", "the shard this folder was made for ("
+                                  + str(self.store.meta("shard") or "none")
+                                  + "); merge shards with `study merge`")
+
+    def mine(self, strategy: str) -> bool:
+        """Whether this run's shard holds the strategy (every strategy without a shard)."""
+        return self.shard is None or shard_of(strategy, self.shard[1]) == self.shard[0]
 
     def job(self, controller: dict, evaluation: int, trials, initial_states=None,
             seed: int | None = None) -> dict:
@@ -280,6 +350,7 @@ class StudyRunner:
         units = [(f"{study}/{key}/S={len(job['trial_indices'])}/id={unit_identity(job, world)}",
                   strategy, e, job) for key, strategy, e, job in units]
         done = self.store.done_keys(study)
+        units = [u for u in units if self.mine(u[1])]
         todo = [u for u in units if u[0] not in done]
         if not todo:
             return
@@ -306,7 +377,7 @@ class StudyRunner:
                           f"{len(todo) - 3} units")
 
         try:
-            self.backend.run([u[3] for u in todo], store)
+            self.backend.run([u[3] for u in todo], store, group=self.store.transaction)
         finally:
             bar.close()
 
@@ -352,6 +423,8 @@ class StudyRunner:
         self.baseline_units()
         for n in s.sizes:
             for run in range(s.ga_runs):
+                if not self.mine(f"ebn(N={n},run={run})"):
+                    continue
                 settings = EvolutionSettings(nodes=n, population=s.population,
                                              trials_per_individual=s.ga_trials,
                                              seed=network_seed(self.seed, n, 10_000 + run),
@@ -361,20 +434,7 @@ class StudyRunner:
                 ev = Evolution(settings)
                 digests = resume(ev, ck.load())
                 while ev.generation < s.generations:
-                    batch = ev.ask()
-                    jobs = [self.job(genome_controller(g, self.cfg), batch.evaluation,
-                                     batch.trials, batch.initial_states.tolist(), batch.seed)
-                            for g in batch.genomes]
-                    fitness = [None] * len(jobs)
-
-                    def keep(i, result, fitness=fitness):
-                        f = result["fit"]
-                        fitness[i] = (f["t_f"] if f["t_f"] is not None else math.inf,
-                                      f["fraction_found"])
-
-                    self.backend.run(jobs, keep)
-                    ev.tell([f[0] for f in fitness], [f[1] for f in fitness])
-                    digests.append(batch.digest)
+                    digests.append(self.evolve_generation(ev)["digest"])
                     ck.save(ev, digests)
                     if self.progress:
                         print(f"evolve N={n} run {run}: generation {ev.generation - 1} best t_f "
@@ -384,6 +444,30 @@ class StudyRunner:
                           self.job(genome_controller(genome, self.cfg), e, s.post_trials))
                          for e in range(s.evaluations)]
                 self.run_units("evolve", units)
+
+    def evolve_generation(self, ev) -> dict:
+        """One GA generation: ask, evaluate every genome on the backend, tell. Returns the
+        batch's digest and the engine seconds its units reported (their sum)."""
+        from kilobot_sim.evolution import fitness_from_steps, genome_controller
+
+        batch = ev.ask()
+        jobs = [self.job(genome_controller(g, self.cfg), batch.evaluation,
+                         batch.trials, batch.initial_states.tolist(), batch.seed)
+                for g in batch.genomes]
+        fitness = [None] * len(jobs)
+        engine = [0.0]
+        one_short = self.cfg.compat == "original-code"
+
+        def keep(i, result):
+            # fitted here from the first passage steps, whichever backend ran them
+            t_f, found = fitness_from_steps(result["first_passage_steps"], result["step_s"],
+                                            result["n_steps"], one_short)
+            fitness[i] = (t_f if math.isfinite(t_f) else math.inf, found)
+            engine[0] += result.get("engine_s", 0.0)
+
+        self.backend.run(jobs, keep, fits=False)
+        ev.tell([f[0] for f in fitness], [f[1] for f in fitness])
+        return {"digest": batch.digest, "engine_s": engine[0]}
 
     def behaviour(self) -> None:
         """Delta (chaos runs) and D-bar (exploration trials) of every RBN and EBN evaluated.
@@ -480,16 +564,27 @@ class StudyRunner:
                     "evolve": s.post_trials}
         trials = sum(left_units[k] * per_unit[k] for k in left_units)
         # evolution: every generation of every run not finished yet
+        longest_run = 0
         for n in s.sizes:
             for run in range(s.ga_runs):
                 path = self.results / "evolve" / f"N{n}_run{run}.jsonl"
                 done = (max(len(path.read_text().splitlines()) - 1, 0)
                         if path.is_file() and not self.differs else 0)
-                trials += max(s.generations - done, 0) * s.population * s.ga_trials
+                run_trials = max(s.generations - done, 0) * s.population * s.ga_trials
+                trials += run_trials
+                longest_run = max(longest_run, run_trials)
         left = trials * robots * steps
+        wall_rate = work / wall  # robot-steps per wall second of one machine like this one
+        wall_one = left / wall_rate / 3600
+        # a GA run's generations follow one another: a shard holds whole runs, so no number of
+        # machines finishes before the longest run left does
+        run_floor = longest_run * robots * steps / wall_rate / 3600
         return {"robot_steps_left": left, "cpu_hours": left / (work / cpu) / 3600,
-                "wall_hours": left / (work / wall) / 3600 / max(workers, 1),
-                "rate_robot_steps_per_cpu_s": work / cpu, "measured_on_units": counts}
+                "wall_hours": wall_one / max(workers, 1),
+                "wall_hours_per_machines": {m: max(wall_one / m, run_floor) for m in (1, 4, 16)},
+                "longest_ga_run_hours": run_floor,
+                "rate_robot_steps_per_cpu_s": work / cpu,
+                "rate_robot_steps_per_wall_s": wall_rate, "measured_on_units": counts}
 
 def _parse_strategy(strategy: str) -> tuple[int, int]:
     inner = strategy[strategy.index("(") + 1:-1]
