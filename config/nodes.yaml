@@ -21,6 +21,7 @@
     trials: 1
     trial_length_s: 0.0        # 0 = the profile's 3000 s
     reply_timeout_s: 2.0
+    event_subscribers: 0       # trial-event readers to discover before the first trial
     on_timeout: fail           # or stop_robot
     pose_rate_hz: 10.0
     marker_rate_hz: 10.0       # RViz markers per wall-clock second, only while subscribed

@@ -187,7 +187,8 @@ def swarm_nodes(o: dict) -> list[NodePlan]:
                               ["--robots", ",".join(map(str, chunk))], dict(ctrl)))
     plans.append(NodePlan("simulator", "simulator", N.SIMULATOR, parameters=dict(
         profile=o["profile"], robots=robots, seed=o["seed"], trials=o["trials"],
-        trial_length_s=o["trial_length_s"], reply_timeout_s=o["reply_timeout_s"])))
+        trial_length_s=o["trial_length_s"], reply_timeout_s=o["reply_timeout_s"],
+        event_subscribers=1)))  # the evaluator
     return plans
 
 
@@ -431,6 +432,7 @@ def run_swarm(args) -> int:
     try:
         print(f"domain {domain}, logs in {log_dir}", file=sys.stderr)
         evaluator, *controllers, simulator = plans
+        simulator.parameters["event_subscribers"] = 2  # the evaluator and this launcher
         _start(group, evaluator)
         _wait(executor, lambda: summaries, 120, group, "the evaluator")
         for plan in controllers:

@@ -46,6 +46,8 @@ class SimulatorNode(Node):
         self.trials = p("trials", 1, "lockstep trials to run (0: none, serve only)", 0, 10**6)
         self.reply_timeout_s = p("reply_timeout_s", 2.0, "seconds to wait for a robot's "
                                  "cmd_vel before it counts as failed", 0.01, 3600.0)
+        self.event_subscribers = p("event_subscribers", 0, "trial-event readers (the evaluator, "
+                                   "a launcher) to discover before the first trial", 0, 1000)
         self.discovery_timeout_s = p("discovery_timeout_s", 60.0, "seconds to wait for every "
                                      "robot to answer the readiness ping", 0.1, 3600.0)
         self.on_timeout = p("on_timeout", "fail", "what a silent robot does: fail the trial or "
@@ -112,7 +114,9 @@ class SimulatorNode(Node):
             if not rclpy.ok():
                 raise KeyboardInterrupt
             missing = np.nonzero(~self.pinged)[0].tolist()
-            if not missing:
+            # a short trial can end before a reader of its events is discovered: wait for them
+            readers = self.events_pub.get_subscription_count() >= self.event_subscribers
+            if not missing and readers:
                 return True
             if self.tick_pub.get_subscription_count() > 0 and time.monotonic() - last_ping > 0.25:
                 self.tick_pub.publish(C.tick_msg(self.seed, self.evaluation, C.PING_TRIAL, 0))
@@ -121,9 +125,13 @@ class SimulatorNode(Node):
                 raise ExternalShutdownException()
             executor.spin_once(timeout_sec=0.0)
             self.gate.poll(0.05)
-        self.get_logger().error("robots not discovered within "
-                                f"{self.discovery_timeout_s:g} s: "
-                                + ", ".join(C.robot_name(r) for r in missing))
+        if missing:
+            self.get_logger().error("robots not discovered within "
+                                    f"{self.discovery_timeout_s:g} s: "
+                                    + ", ".join(C.robot_name(r) for r in missing))
+        else:
+            self.get_logger().error(f"{self.event_subscribers} trial-event readers not "
+                                    f"discovered within {self.discovery_timeout_s:g} s")
         return False
 
     def run_trial(self, executor, trial: int) -> dict:
@@ -462,10 +470,10 @@ def main(args=None):
                     failed = True
                     if node.on_timeout == "fail":
                         break
-            # let late subscribers (the evaluator) take the last events before leaving
-            flush_until = time.monotonic() + 0.5
-            while time.monotonic() < flush_until:
-                executor.spin_once(timeout_sec=0.05)
+            # every matched reader (the evaluator) has the last events before this node leaves
+            from rclpy.duration import Duration
+
+            node.events_pub.wait_for_all_acked(Duration(seconds=5.0))
             if failed:
                 return 1
         else:
