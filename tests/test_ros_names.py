@@ -95,7 +95,8 @@ def test_two_namespaced_swarms_on_one_domain_give_the_batch_engines_trials(tmp_p
                                      "--ros-args", "-p", "controller:=lmcrw", *remap))
             procs.append(nodes.start(f"sim{ns[1:]}", N.SIMULATOR, "--ros-args", "-p",
                                      f"seed:={seed}", "-p", f"trial_length_s:={seconds}",
-                                     "-p", "reply_timeout_s:=30.0", *remap))
+                                     "-p", "reply_timeout_s:=30.0",
+                                     "-p", "event_subscribers:=1", *remap))  # this listener
         done = lambda: all(any(e["event"] == "end" for e in ev) for ev in events.values())  # noqa
         assert spin_until(ex, done, 300, procs)
         spin_until(ex, lambda: markers and markers[-1].markers[0].header.stamp.sec >= seconds, 10)
@@ -156,7 +157,8 @@ def test_a_controller_of_ones_own_drives_a_lockstep_trial(tmp_path):
                                  lambda m: events.append(json.loads(m.data)), C.latched_qos())
         own = nodes.start("own", "examples.own_controller", "--robots", "20")
         sim = nodes.start("sim", N.SIMULATOR, "--ros-args", "-p", f"seed:={seed}",
-                          "-p", f"trial_length_s:={seconds}", "-p", "reply_timeout_s:=30.0")
+                          "-p", f"trial_length_s:={seconds}", "-p", "reply_timeout_s:=30.0",
+                          "-p", "event_subscribers:=1")  # this test's listener
         assert spin_until(ex, lambda: any(e["event"] == "end" for e in events), 300, [own, sim])
     end = next(e for e in events if e["event"] == "end")
     cfg = load_profile("paper", trial_length_s=seconds)

@@ -470,9 +470,13 @@ def main(args=None):
                     failed = True
                     if node.on_timeout == "fail":
                         break
-            # every matched reader (the evaluator) has the last events before this node leaves
+            # let late readers match and take the last events (transient local), then wait until
+            # every matched reader (the evaluator) has acknowledged them before this node leaves
             from rclpy.duration import Duration
 
+            flush_until = time.monotonic() + 0.5
+            while time.monotonic() < flush_until:
+                executor.spin_once(timeout_sec=0.05)
             node.events_pub.wait_for_all_acked(Duration(seconds=5.0))
             if failed:
                 return 1
