@@ -48,3 +48,50 @@ def parameter_type_error(prog: str, exc: Exception) -> int:
         hint = " (a floating-point parameter needs a decimal point, e.g. 60.0)"
     sys.stderr.write(f"{prog}: error: {exc}{hint}\n")
     return 2
+
+
+def run_node(prog: str, description: str, body, args=None, add_options=None, stopped: int = 0,
+             one_line_errors: tuple = ()) -> int:
+    """Every node's main(): its own options, rclpy.init, body(opts, cleanup) -> exit code (None
+    is 0), and the same ending for all. A ConfigError or a parameter of the wrong type is one
+    line and exit 2; an exception in one_line_errors is one line and exit 1; Ctrl-C, SIGTERM, or
+    the context shut down under a call is a clean stop (exit `stopped`). The body appends
+    callables to `cleanup` (its nodes' destroy_node); they run last to first."""
+    import sys
+
+    import rclpy
+    from rclpy.exceptions import InvalidParameterTypeException
+    from rclpy.executors import ExternalShutdownException
+
+    from kilobot_sim.config import ConfigError
+
+    argv = sys.argv if args is None else args
+    opts = node_options(prog, description, argv, add_options)
+    rclpy.init(args=argv)
+    cleanup: list = []
+    try:
+        rc = body(opts, cleanup)
+        return 0 if rc is None else rc
+    except InvalidParameterTypeException as exc:
+        return parameter_type_error(prog, exc)
+    except ConfigError as exc:
+        sys.stderr.write(f"{prog}: error: {exc}\n")
+        return 2
+    except one_line_errors as exc:
+        if not rclpy.ok():  # Ctrl-C or SIGTERM shut the context down under a call
+            return stopped
+        sys.stderr.write(f"{prog}: error: {exc}\n")
+        return 1
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return stopped
+    except Exception:
+        if rclpy.ok():
+            raise
+        # Ctrl-C or SIGTERM shut the context down under a call (a publish, a wait): a clean stop
+        return stopped
+    finally:
+        ignore_further_interrupts()
+        for done in reversed(cleanup):
+            done()
+        if rclpy.ok():
+            rclpy.shutdown()

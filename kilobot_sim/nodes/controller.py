@@ -13,7 +13,7 @@ from __future__ import annotations
 import sys
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
 from kilobot_controllers.kernels import STOP
@@ -128,48 +128,30 @@ def parse_robots(text: str) -> list[int]:
 
 
 def main(args=None):
-    from rclpy.exceptions import InvalidParameterTypeException
+    from kilobot_sim.nodes import run_node
 
-    from kilobot_sim.nodes import (ignore_further_interrupts, node_options,
-                                   parameter_type_error)
+    def robots_option(parser):
+        parser.add_argument("--robots", help="host these robots in one process, e.g. 0-9 or "
+                            "0,2,5-7 (default: one robot, -p robot_id:=N)")
 
-    argv = sys.argv if args is None else args
-    opts = node_options("controller", "kilobot_swarm controller node: one robot's LMCRW or BN "
-                        "controller (kilobot_<robot_id>), or many with --robots", argv,
-                        lambda parser: parser.add_argument(
-                            "--robots", help="host these robots in one process, e.g. 0-9 or "
-                            "0,2,5-7 (default: one robot, -p robot_id:=N)"))
-    rclpy.init(args=argv)
-    nodes = []
-    try:
+    def body(opts, cleanup):
+        nodes = []
         if opts.robots:
-            nodes = [ControllerNode(i, subscribe_ticks=False) for i in parse_robots(opts.robots)]
+            for i in parse_robots(opts.robots):
+                nodes.append(ControllerNode(i, subscribe_ticks=False))
+                cleanup.append(nodes[-1].destroy_node)
             TickFanOut(nodes[0], nodes)
         else:
-            nodes = [ControllerNode()]
+            nodes.append(ControllerNode())
+            cleanup.append(nodes[-1].destroy_node)
         executor = SingleThreadedExecutor()
         for n in nodes:
             executor.add_node(n)
         executor.spin()
-    except InvalidParameterTypeException as exc:
-        return parameter_type_error("controller", exc)
-    except ConfigError as exc:
-        sys.stderr.write(f"controller: error: {exc}\n")
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:
-        if rclpy.ok():
-            raise
-        # Ctrl-C or SIGTERM shut the context down under a call (a publish, a wait): a clean stop
-    finally:
-        ignore_further_interrupts()
-        for n in nodes:
-            n.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
 
+    return run_node("controller", "kilobot_swarm controller node: one robot's LMCRW or BN "
+                    "controller (kilobot_<robot_id>), or many with --robots", body, args,
+                    robots_option)
 
 if __name__ == "__main__":
     sys.exit(main())

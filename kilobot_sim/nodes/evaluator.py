@@ -15,10 +15,8 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
-from kilobot_sim.config import ConfigError
 from kilobot_sim.survival import FirstPassageFit
 from msg_tools import contract as C
 
@@ -147,38 +145,15 @@ class EvaluatorNode(Node):
 
 
 def main(args=None):
-    from rclpy.exceptions import InvalidParameterTypeException
+    from kilobot_sim.nodes import run_node
 
-    from kilobot_sim.nodes import (ignore_further_interrupts, node_options,
-                                   parameter_type_error)
-
-    argv = sys.argv if args is None else args
-    node_options("evaluator", "kilobot_swarm evaluator node: "
-                 "logs first passage times and serves the survival fit", argv)
-    rclpy.init(args=argv)
-    node = None
-    try:
+    def body(opts, cleanup):
         node = EvaluatorNode()
+        cleanup.append(node.destroy_node)
         rclpy.spin(node)
-    except InvalidParameterTypeException as exc:
-        return parameter_type_error("evaluator", exc)
-    except ConfigError as exc:
-        sys.stderr.write(f"evaluator: error: {exc}\n")
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:
-        if rclpy.ok():
-            raise
-        # Ctrl-C or SIGTERM shut the context down under a call (a publish, a wait): a clean stop
-    finally:
-        ignore_further_interrupts()
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
 
+    return run_node("evaluator", "kilobot_swarm evaluator node: logs first passage times and "
+                    "serves the survival fit", body, args)
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -14,10 +14,10 @@ import time
 from pathlib import Path
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
-from kilobot_sim.config import ConfigError, load_profile
+from kilobot_sim.config import load_profile
 from kilobot_sim.evolution import (Checkpoint, Evolution, EvolutionSettings, fitness_from_steps,
                                    genome_controller, resume)
 from kilobot_sim.nodes.worker_pool import WorkerPool
@@ -97,44 +97,18 @@ class GADriverNode(Node):
 
 
 def main(args=None):
-    from rclpy.exceptions import InvalidParameterTypeException
+    from kilobot_sim.nodes import run_node
 
-    from kilobot_sim.nodes import (ignore_further_interrupts, node_options,
-                                   parameter_type_error)
-
-    argv = sys.argv if args is None else args
-    node_options("ga_driver", "kilobot_swarm ga_driver node: "
-                 "evolves Boolean networks on the simulator workers it discovers", argv)
-    rclpy.init(args=argv)
-    node = None
-    try:
+    def body(opts, cleanup):
         node = GADriverNode()
+        cleanup.append(node.destroy_node)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         return node.run(executor)
-    except InvalidParameterTypeException as exc:
-        return parameter_type_error("ga_driver", exc)
-    except ConfigError as exc:
-        sys.stderr.write(f"ga_driver: error: {exc}\n")
-        return 2
-    except RuntimeError as exc:
-        if not rclpy.ok():  # Ctrl-C or SIGTERM shut the context down under a call
-            return 130
-        sys.stderr.write(f"ga_driver: error: {exc}\n")
-        return 1
-    except (KeyboardInterrupt, ExternalShutdownException):
-        return 130
-    except Exception:
-        if rclpy.ok():
-            raise
-        return 130  # a stop signal shut rclpy down under the driver's feet: a clean stop
-    finally:
-        ignore_further_interrupts()
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
 
+    return run_node("ga_driver", "kilobot_swarm ga_driver node: evolves Boolean networks on the "
+                    "simulator workers it discovers", body, args, stopped=130,
+                    one_line_errors=(RuntimeError,))
 
 if __name__ == "__main__":
     sys.exit(main())

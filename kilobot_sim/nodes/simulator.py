@@ -22,7 +22,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from kilobot_controllers.kernels import STOP
-from kilobot_sim.config import ConfigError, load_profile
+from kilobot_sim.config import load_profile
 from kilobot_sim.world import TrialWorld
 from msg_tools import contract as C
 from msg_tools import evaluate as E
@@ -446,63 +446,39 @@ class CommandGate:
 
 
 def main(args=None):
-    from rclpy.exceptions import InvalidParameterTypeException
+    from kilobot_sim.nodes import run_node
 
-    from kilobot_sim.nodes import (ignore_further_interrupts, node_options,
-                                   parameter_type_error)
-
-    argv = sys.argv if args is None else args
-    node_options("simulator", "kilobot_swarm simulator node: "
-                 "lockstep trials with controller nodes, and the evaluate service", argv)
-    rclpy.init(args=argv)
-    node = None
-    try:
+    def body(opts, cleanup):
         node = SimulatorNode()
+        cleanup.append(node.destroy_node)
+        if node.gate is not None:
+            cleanup.append(node.gate.destroy)  # before its node (cleanup runs last to first)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        if node.lockstep and node.trials > 0:
-            if not node.wait_for_robots(executor):
-                return 1
-            failed = False
-            for trial in range(node.first_trial, node.first_trial + node.trials):
-                end = node.run_trial(executor, trial)
-                if end["status"] != "completed":
-                    failed = True
-                    if node.on_timeout == "fail":
-                        break
-            # let late readers match and take the last events (transient local), then wait until
-            # every matched reader (the evaluator) has acknowledged them before this node leaves
-            from rclpy.duration import Duration
-
-            flush_until = time.monotonic() + 0.5
-            while time.monotonic() < flush_until:
-                executor.spin_once(timeout_sec=0.05)
-            node.events_pub.wait_for_all_acked(Duration(seconds=5.0))
-            if failed:
-                return 1
-        else:
+        if not (node.lockstep and node.trials > 0):
             executor.spin()
-    except InvalidParameterTypeException as exc:
-        return parameter_type_error("simulator", exc)
-    except ConfigError as exc:
-        sys.stderr.write(f"simulator: error: {exc}\n")
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:
-        if rclpy.ok():
-            raise
-        # Ctrl-C or SIGTERM shut the context down under a call (a publish, a wait): a clean stop
-    finally:
-        ignore_further_interrupts()
-        if node is not None:
-            if node.gate is not None:
-                node.gate.destroy()
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
+            return 0
+        if not node.wait_for_robots(executor):
+            return 1
+        failed = False
+        for trial in range(node.first_trial, node.first_trial + node.trials):
+            end = node.run_trial(executor, trial)
+            if end["status"] != "completed":
+                failed = True
+                if node.on_timeout == "fail":
+                    break
+        # let late readers match and take the last events (transient local), then wait until
+        # every matched reader (the evaluator) has acknowledged them before this node leaves
+        from rclpy.duration import Duration
 
+        flush_until = time.monotonic() + 0.5
+        while time.monotonic() < flush_until:
+            executor.spin_once(timeout_sec=0.05)
+        node.events_pub.wait_for_all_acked(Duration(seconds=5.0))
+        return 1 if failed else 0
+
+    return run_node("simulator", "kilobot_swarm simulator node: lockstep trials with controller "
+                    "nodes, and the evaluate service", body, args)
 
 if __name__ == "__main__":
     sys.exit(main())
