@@ -527,3 +527,38 @@ def test_workers_discover_uses_every_worker_on_the_domain(tmp_path):
     local = runner(tmp_path / "local")
     local.lmcrw_sweep()
     assert _units_of(tmp_path / "ros") == _units_of(tmp_path / "local")
+
+
+def test_time_left_is_measured_past_the_first_batch_of_a_batched_backend():
+    # the local backend stores four units per kernel call within milliseconds of one another:
+    # 2 s of engine per batch, i.e. 0.5 s per unit, 100 units. The old estimate timed units 2 and
+    # 3 of the first batch (a millisecond apart) and promised about 0.1 s for the rest.
+    from kilobot_sim.studies.runner import TimeLeft
+
+    clock = [0.0]
+    eta = TimeLeft(100, clock=lambda: clock[0], settle_s=10.0)
+    told = []
+    for batch in range(25):
+        clock[0] = 2.0 * (batch + 1)
+        for _ in range(4):
+            clock[0] += 0.001
+            left = eta.stored()
+            if left is not None:
+                told.append((eta.done, left))
+    assert len(told) == 1  # said once
+    done, left = told[0]
+    assert done == 25  # the first store at least 10 s after the first batch ended
+    assert left == pytest.approx(0.5 * (100 - done), rel=0.05)
+
+    # a backend that hands on one unit at a time (ROS workers): every unit is its own batch
+    clock[0] = 0.0
+    eta = TimeLeft(100, clock=lambda: clock[0], settle_s=10.0)
+    told = []
+    for unit in range(100):
+        clock[0] += 3.0
+        left = eta.stored()
+        if left is not None:
+            told.append((eta.done, left))
+    assert len(told) == 1
+    done, left = told[0]
+    assert left == pytest.approx(3.0 * (100 - done), rel=1e-9)

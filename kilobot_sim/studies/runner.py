@@ -228,6 +228,60 @@ def _run_jobs_locally(jobs: list[dict], fits: bool = True) -> list[dict]:
     return out
 
 
+class TimeLeft:
+    """The time a run of `total` units has left, from the rate at which units were stored.
+
+    Backends hand results on in batches (the local engine runs about four units per kernel call,
+    and their stores follow one another within milliseconds), so the rate is measured from the
+    end of the first batch (after the kernels were loaded or compiled) to the end of a later
+    one, at least `settle_s` on: a store that comes more than `burst_s` after the one before it
+    starts a new batch, so the one before it ended the last (a backend that hands on one unit at
+    a time makes every unit a batch). `stored()` is called after each
+    unit is stored; it returns the seconds left once, when the measurement has settled, and None
+    otherwise.
+    """
+
+    def __init__(self, total: int, clock=time.perf_counter, settle_s: float = 10.0,
+                 burst_s: float = 0.05):
+        self.total, self.clock, self.settle_s, self.burst_s = total, clock, settle_s, burst_s
+        self.done = 0
+        self._first = None  # the first store's time
+        self._first_batch = 0  # units of the first batch
+        self._in_first_batch = True
+        self._last = (0.0, 0)  # the previous store: time, units done
+        self._told = False
+
+    def stored(self) -> float | None:
+        now = self.clock()
+        self.done += 1
+        last, self._last = self._last, (now, self.done)
+        if self._first is None:
+            self._first, self._first_batch = now, 1
+            return None
+        if now - last[0] <= self.burst_s:  # within a batch
+            if self._in_first_batch:
+                self._first_batch = self.done
+            return None
+        # a new batch began with this store: the one before it ended the last batch
+        self._in_first_batch = False
+        ref_time, ref_done = last
+        if (self._told or self.done >= self.total or ref_done <= self._first_batch
+                or ref_time - self._first < self.settle_s):
+            return None
+        self._told = True
+        per_unit = (ref_time - self._first) / (ref_done - self._first_batch)
+        return per_unit * (self.total - self.done)
+
+
+def _duration(seconds: float) -> str:
+    """'40 s', '12 min', '2.3 h'."""
+    if seconds < 120:
+        return f"{seconds:.0f} s"
+    if seconds < 7200:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
 class Local:
     """Units on this machine's engine, many per kernel call (at least `pairs_per_call`
     (strategy, trial) pairs where there are that many), each batch's results handed on inside
@@ -356,7 +410,7 @@ class StudyRunner:
             return
         bar = tqdm(total=len(units), initial=len(units) - len(todo), unit="unit", desc=study,
                    disable=not self.progress or None)
-        finished = [0, 0.0]
+        eta = TimeLeft(len(todo))
 
         def store(i, result):
             key, strategy, evaluation, job = todo[i]
@@ -367,14 +421,10 @@ class StudyRunner:
             self.store.put(key, study, strategy, evaluation, job["seed"], result.get("fit", {}),
                            result, config, self.version)
             bar.update(1)
-            finished[0] += 1
-            # calibrate on units 2 and 3 (the first one also loads the compiled kernels)
-            if finished[0] == 1:
-                finished[1] = time.perf_counter()
-            elif finished[0] == 3 and len(todo) > 3:
-                per = (time.perf_counter() - finished[1]) / 2
-                bar.write(f"{study}: expect about {per * (len(todo) - 3):.0f} s more for "
-                          f"{len(todo) - 3} units")
+            left = eta.stored()
+            if left is not None:
+                bar.write(f"{study}: expect about {_duration(left)} more for "
+                          f"{eta.total - eta.done} units")
 
         try:
             self.backend.run([u[3] for u in todo], store, group=self.store.transaction)
