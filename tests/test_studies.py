@@ -353,7 +353,7 @@ def test_reproduction_command_writes_report_and_tidy_csv(tmp_path, capsys):
 def test_reference_scale_is_what_docs_reproduction_promises():
     s = make_scale("reference", {})
     assert (s.evaluations, s.trials, len(s.rho), len(s.alpha)) == (20, 100, 7, 5)
-    assert s.sizes == (20, 30) and s.networks == 20
+    assert s.sizes == (18, 20, 22, 24, 26, 28, 30) and s.networks == 20
 
 
 def test_compat_original_code_reaches_the_studies_and_the_ga(tmp_path):

@@ -56,8 +56,9 @@ SCALES = {
                    sizes=(20, 24), networks=8, ga_runs=1, generations=5, population=20,
                    ga_trials=4, post_trials=20, chaos_samples=50, chaos_steps=2000),
     # docs/reproduction: what fits about two hours on two cores (the sweep at paper scale, and
-    # RBNs at N = 20 and 30 with 20 networks each)
-    "reference": Scale(evaluations=20, trials=100, sizes=(20, 30), networks=20, ga_runs=0),
+    # RBNs at every N of the paper with 20 networks each)
+    "reference": Scale(evaluations=20, trials=100, sizes=(18, 20, 22, 24, 26, 28, 30), networks=20,
+                       ga_runs=0),
     # for tests
     "tiny": Scale(evaluations=3, trials=2, rho=(0.45, 0.75), alpha=(1.8,), sizes=(20,), networks=2,
                   ga_runs=1, generations=2, population=4, ga_trials=2, post_trials=2,
