@@ -562,3 +562,27 @@ def test_time_left_is_measured_past_the_first_batch_of_a_batched_backend():
     assert len(told) == 1
     done, left = told[0]
     assert left == pytest.approx(3.0 * (100 - done), rel=1e-9)
+
+
+def test_the_shipped_reproduction_is_the_reference_scale_run():
+    """docs/reproduction/report is what `study reproduction` makes at the `reference` scale: a
+    scale change that is not re-run leaves it stale, and this fails."""
+    import pandas as pd
+    from pathlib import Path
+
+    report = Path(__file__).resolve().parent.parent / "docs" / "reproduction" / "report"
+    df = pd.read_csv(report / "units.csv")
+    s = make_scale("reference", {})
+    assert set(df.profile) == {"argos"} and set(df.seed) == {1} and set(df.trials) == {s.trials}
+    counts = df.groupby("study").size().to_dict()
+    assert counts == {"lmcrw-sweep": len(s.rho) * len(s.alpha) * s.evaluations,
+                      "baseline": s.evaluations,
+                      "rbn": len(s.sizes) * s.networks * s.evaluations}
+    rbn = df[df.study == "rbn"]
+    assert sorted(rbn.nodes.astype(int).unique()) == list(s.sizes)
+    assert rbn.groupby("nodes").network_index.nunique().eq(s.networks).all()
+    assert rbn.delta.notna().all()  # every network's chaos run is in
+    md = (report / "report.md").read_text()
+    assert "scale `reference`" in md
+    for n in s.sizes:
+        assert f"\n| {n} | {s.networks} | " in md  # a Table I row per N
