@@ -1,10 +1,18 @@
 import os
+import signal
 
 import numba
 import pytest
 
 # Tests that start ROS nodes keep discovery on this host and use their own domain.
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+# A test run started as a background job of a non-interactive shell (`pytest &`, nohup) inherits
+# SIGINT ignored, and so would every process it starts: the tests that stop a launch or a node
+# with Ctrl-C's SIGINT would wait on processes that never see it. A caught signal is reset to its
+# default on exec, so catching it here gives every child the default (Python's KeyboardInterrupt).
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 
