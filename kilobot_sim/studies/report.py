@@ -471,13 +471,20 @@ class Report:
         if not pts:
             return
         sizes = sorted({p[1] for p in pts})
-        fig, axes = plt.subplots(2, len(sizes), figsize=(3.8 * len(sizes) + 0.5, 7.4),
+        # up to four sizes across; each size a column of two panels (Δ above, D̄ below)
+        cols = min(4, len(sizes))
+        blocks = math.ceil(len(sizes) / cols)
+        fig, axes = plt.subplots(2 * blocks, cols, figsize=(3.8 * cols + 0.5, 3.7 * 2 * blocks),
                                  squeeze=False)
+        for i in range(len(sizes), blocks * cols):
+            for row in range(2):
+                axes[2 * (i // cols) + row, i % cols].set_visible(False)
         table = ["| N | networks | regressor | correlation (log t_f) |", "|---|---|---|---|"]
-        for col, n in enumerate(sizes):
+        for i, n in enumerate(sizes):
+            col = i % cols
             for row, (idx, label) in enumerate(((2, "Δ (sensitivity to a one-bit flip)"),
                                                 (3, "D̄ (kilo-ticks, in the trials)"))):
-                ax = axes[row, col]
+                ax = axes[2 * (i // cols) + row, col]
                 texts = []
                 for kind, marker in (("RBN", "o"), ("EBN", "^")):
                     sel = [p for p in pts if p[1] == n and p[0] == kind]
@@ -502,7 +509,8 @@ class Report:
                     ax.set_ylabel("mean t_f (paper's s, our fit)")
                 ax.set_title("\n".join([f"N = {n}", *texts]), fontsize=7)
                 ax.legend(fontsize=6, loc="upper right")
-        fig.suptitle("t_f against chaos (top) and mean straight duration (bottom) (Fig. 5)")
+        fig.suptitle("t_f against chaos Δ (upper panel of each N) and mean straight duration D̄ "
+                     "(lower) (Fig. 5)")
         fig.tight_layout()
         name = self._save(fig, "fig5_regressions")
         caption = ("each network's mean t_f over its evaluations (our fit, log y) against its Δ "
