@@ -74,6 +74,24 @@ def _float(text):
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
 
 
+def add_strategy_options(p) -> None:
+    """The strategy and the seed of a run (`evaluate`, `trajectories`): the controller and its
+    parameters, then the experiment seed and evaluation index."""
+    p.add_argument("--controller", choices=("lmcrw", "bn", "rbn"), default="lmcrw",
+                   help="the strategy: LMCRW, a Boolean network from --network, or a random "
+                        "network (RBN) of --nodes nodes")
+    p.add_argument("--rho", type=_float, default=0.75, help="LMCRW turn concentration, 0 <= rho < 1")
+    p.add_argument("--alpha", type=_float, default=1.8, help="LMCRW stability index, 0 < alpha <= 2")
+    p.add_argument("--network", help="Boolean network JSON file (controller bn)")
+    p.add_argument("--nodes", type=_int, default=20, help="RBN size N (controller rbn)")
+    p.add_argument("--network-seed", type=_int, help="RBN generator seed (default: --seed)")
+    p.add_argument("--fold", choices=("pairwise", "left"),
+                   help="gate reduction of the network (default: a file's own, else the "
+                        "authors' pairwise)")
+    p.add_argument("--seed", type=_int, default=1, help="experiment seed")
+    p.add_argument("--evaluation", type=_int, default=0, help="evaluation index within the seed")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog=PROG, description="Minimalist exploration strategies for Kilobot swarms.")
     p.add_argument("--version", action="version", version=f"%(prog)s {VERSION}")
@@ -81,20 +99,8 @@ def build_parser() -> argparse.ArgumentParser:
                            help="what to do (each has its own --help)")
 
     ev = sub.add_parser("evaluate", help="run S trials of a strategy and fit its first passage times")
-    ev.add_argument("--controller", choices=("lmcrw", "bn", "rbn"), default="lmcrw",
-                    help="the strategy: LMCRW, a Boolean network from --network, or a random "
-                         "network (RBN) of --nodes nodes")
-    ev.add_argument("--rho", type=_float, default=0.75, help="LMCRW turn concentration, 0 <= rho < 1")
-    ev.add_argument("--alpha", type=_float, default=1.8, help="LMCRW stability index, 0 < alpha <= 2")
-    ev.add_argument("--network", help="Boolean network JSON file (controller bn)")
-    ev.add_argument("--nodes", type=_int, default=20, help="RBN size N (controller rbn)")
-    ev.add_argument("--network-seed", type=_int, help="RBN generator seed (default: --seed)")
-    ev.add_argument("--fold", choices=("pairwise", "left"),
-                    help="gate reduction of the network (default: a file's own, else the "
-                         "authors' pairwise)")
+    add_strategy_options(ev)
     ev.add_argument("--trials", type=_int, default=100, help="trials S")
-    ev.add_argument("--seed", type=_int, default=1, help="experiment seed")
-    ev.add_argument("--evaluation", type=_int, default=0, help="evaluation index within the seed")
     ev.add_argument("--profile", default=DEFAULT_PROFILE,
                     help="paper, argos or a YAML file (note: `study` defaults to argos)")
     ev.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -139,7 +145,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     from kilobot_sim.trajectories import add_parser as add_trajectories_parser
 
-    add_trajectories_parser(sub, _int, _float)
+    add_trajectories_parser(sub, _int, add_strategy_options)
     from kilobot_sim.nodes.launcher import add_launch_parser
 
     add_launch_parser(sub, _Parser)

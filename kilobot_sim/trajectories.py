@@ -191,26 +191,12 @@ def _save(fig, path: Path) -> list[Path]:
 
 
 # ---- the command --------------------------------------------------------------------------------
-def add_parser(sub, int_type, float_type):
+def add_parser(sub, int_type, add_strategy_options):
     from kilobot_sim.config import DEFAULT_PROFILE
 
     tr = sub.add_parser("trajectories", help="draw one trial's paths, a coverage heatmap over "
                                              "many trials, or an animation")
-    tr.add_argument("--controller", choices=("lmcrw", "bn", "rbn"), default="lmcrw",
-                    help="the controller of every robot")
-    tr.add_argument("--rho", type=float_type, default=0.75,
-                    help="LMCRW turn concentration, 0 <= rho < 1")
-    tr.add_argument("--alpha", type=float_type, default=1.8,
-                    help="LMCRW stability index, 0 < alpha <= 2")
-    tr.add_argument("--network", help="Boolean network JSON file (controller bn)")
-    tr.add_argument("--nodes", type=int_type, default=20, help="RBN size N (controller rbn)")
-    tr.add_argument("--network-seed", type=int_type, help="RBN generator seed (default: --seed)")
-    tr.add_argument("--fold", choices=("pairwise", "left"),
-                    help="gate reduction of the network (default: a file's own, else the "
-                         "authors' pairwise)")
-    tr.add_argument("--seed", type=int_type, default=1, help="experiment seed")
-    tr.add_argument("--evaluation", type=int_type, default=0,
-                    help="evaluation index within the seed")
+    add_strategy_options(tr)
     tr.add_argument("--trial", type=int_type, default=0, help="the trial to draw")
     tr.add_argument("--every", type=int_type, default=10, help="record poses every k steps")
     tr.add_argument("--coverage-trials", type=int_type, default=0,
