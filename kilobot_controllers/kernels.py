@@ -67,7 +67,7 @@ def symmetric_stable(alpha, v, w):
             * (np.cos(v - alpha * v) / w) ** ((1.0 - alpha) / alpha))
 
 
-@kernel()
+@kernel(borrows=True)
 def lmcrw_decide(cf, ct, crng, r):
     """One LMCRW decision: side, |theta| (wrapped Cauchy), then straight |X| * c (alpha-stable)."""
     left = uniform(crng, r) < 0.5
@@ -88,7 +88,7 @@ def gate(g, a, b):
     return a ^ b
 
 
-@kernel()
+@kernel(borrows=True)
 def bn_step(state, out, inputs, neg, k, gates, left_fold, scratch):
     """One synchronous update of all nodes from `state` into `out`.
 
@@ -130,12 +130,13 @@ def bn_decode(state):
     return theta, d
 
 
-@kernel()
+@kernel(borrows=True)
 def bn_decide(state, nxt, inputs, neg, k, gates, left_fold, scratch):
     """Decode the current state, then step the network once (in place)."""
     theta, straight = bn_decode(state)
     bn_step(state, nxt, inputs, neg, k, gates, left_fold, scratch)
-    state[:] = nxt
+    for i in range(state.shape[0]):  # a slice assignment would allocate (borrows=True)
+        state[i] = nxt[i]
     return theta, straight
 
 
@@ -146,14 +147,14 @@ def turn_kilo_ticks(theta_abs, ct):
     return np.int64(theta_abs * ct[CT_TURN_KT_PER_RAD] + 0.5)
 
 
-@kernel()
+@kernel(borrows=True)
 def decide(r, kind, cf, ct, crng, bn_state, bn_next, inputs, neg, k, gates, left_fold, scratch):
     if kind == KIND_LMCRW:
         return lmcrw_decide(cf, ct, crng, r)
     return bn_decide(bn_state[r], bn_next, inputs, neg, k, gates, left_fold, scratch)
 
 
-@kernel()
+@kernel(borrows=True)
 def controller_tick(r, kt, kind, cf, ct, cs, crng, bn_state, bn_next, inputs, neg, k, gates,
                     left_fold, scratch):
     """Motor mode of robot r for the step that starts at kilo-tick `kt`.

@@ -31,8 +31,13 @@ def kernel_cache_dir() -> str:
 KERNEL_CACHE_DIR = kernel_cache_dir()
 
 
-def kernel(**options):
+def kernel(borrows: bool = False, **options):
     """numba.njit for the project's kernels: cached in KERNEL_CACHE_DIR, numpy error model.
+
+    borrows=True is for a small kernel on the hot path that allocates nothing and only reads
+    and writes arrays its caller holds: numba then emits no reference counting for it. Without
+    it, every array argument of every call costs an atomic increment and decrement, which made
+    up 8% of a trial's time in the controller ticks alone (11 array arguments each).
 
     numba picks a function's cache folder when it is decorated; the user's own setting is put
     back at once, so other numba code in the process keeps its cache where it was.
@@ -41,6 +46,8 @@ def kernel(**options):
         users = numba.config.CACHE_DIR
         numba.config.CACHE_DIR = KERNEL_CACHE_DIR
         try:
+            if borrows:
+                options["_nrt"] = False
             return numba.njit(cache=True, error_model="numpy", **options)(function)
         finally:
             numba.config.CACHE_DIR = users

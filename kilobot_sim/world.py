@@ -176,8 +176,11 @@ I_MODE, I_LAST_MODE, I_STAMP, I_PINNED, I_FOUND, I_SIZE = range(6)
 T_STEP, T_NPAIRS, T_BEACON_KT, T_NFOUND, T_SIZE = range(5)
 
 #: Verlet skin: the candidate pair list holds every pair closer than a diameter plus this margin,
-#: and is rebuilt as soon as any body has moved half of it since the last build.
-SKIN_M = 0.05
+#: and is rebuilt as soon as any body has moved half of it since the last build. The skin sets
+#: only the speed, never the result: contacts are always within a diameter, and the list keeps
+#: them in the same (i, j) order. 0.03 m was the fastest of 0.015 to 0.05 under both profiles
+#: (fewer candidate pairs per pass against more rebuilds).
+SKIN_M = 0.03
 
 
 @kernel()
