@@ -126,15 +126,18 @@ def _ziggurat_rest(z, layer, u):
         u = np.float64(w >> np.uint64(11)) * TWO_POW_M53
 
 
-@kernel()
+@kernel(borrows=True)
 def normal_pairs(state, i, out):
     """Fill out (n, 2) with independent standard normals by the ziggurat, one 64-bit draw per
     row in the common case: each 32-bit half gives a layer (7 bits), a sign (1) and a position
     (24 bits, ample for the 1e-4 wheel-speed jitter these feed). The rare rejected halves are
-    finished in a second pass, after every row's first draw, so the hot loop makes no calls."""
-    z = state[i]
+    finished in a second pass, after every row's first draw, so the hot loop makes no calls; that
+    pass recomputes only the rows it needs (row r's word is mix64(state + (r + 1) * GOLDEN))."""
+    z0 = state[i]
+    z = z0
     n = out.shape[0]
     rejected = 0
+    first = n
     for r in range(n):
         z = z + GOLDEN
         w = mix64(z)
@@ -148,11 +151,11 @@ def normal_pairs(state, i, out):
             else:
                 out[r, h] = np.nan
                 rejected += 1
-    if rejected:
-        z2 = state[i]
-        for r in range(n):
-            z2 = z2 + GOLDEN
-            w = mix64(z2)
+                first = min(first, r)
+    r = first
+    while rejected > 0:
+        if np.isnan(out[r, 0]) or np.isnan(out[r, 1]):
+            w = mix64(z0 + np.uint64(r + 1) * GOLDEN)
             for h in range(2):
                 if np.isnan(out[r, h]):
                     bits = (w >> np.uint64(32 * h)) & np.uint64(0xFFFFFFFF)
@@ -161,6 +164,8 @@ def normal_pairs(state, i, out):
                     u = np.float64(bits >> np.uint64(8)) * TWO_POW_M24
                     z, x = _ziggurat_rest(z, layer, u)
                     out[r, h] = sign * x
+                    rejected -= 1
+        r += 1
     state[i] = z
 
 

@@ -21,7 +21,7 @@ from kilobot_controllers.kernels import (
 )
 from kilobot_sim import kernel
 from kilobot_sim.config import WorldConfig
-from kilobot_sim.rng import normal, normal_pairs, uniform
+from kilobot_sim.rng import GOLDEN, normal, normal_pairs, uniform
 
 (WP_DT, WP_ARENA_R, WP_BODY_R, WP_BODY_OFF, WP_WHEEL_BASE, WP_V, WP_TURN_V, WP_BIAS_MEAN,
  WP_BIAS_SD, WP_FACTOR_SD, WP_OBST_R, WP_TARGET_MARGIN, WP_DET_RANGE, WP_DET_NOISE,
@@ -207,23 +207,61 @@ def init_trial(wp, wi, rng, target, fs, ist, tc):
 
 
 @kernel()
+def _half_angle_series(h2):
+    """sin(h) / h and cos(h) from h2 = h^2 by their Taylor series, exact to rounding for
+    |h| < 0.25 (the next term is below 1e-17)."""
+    sinc = 1.0 - h2 * (1 / 6) * (1.0 - h2 * (1 / 20) * (1.0 - h2 * (1 / 42) * (
+        1.0 - h2 * (1 / 72) * (1.0 - h2 * (1 / 110)))))
+    ch = 1.0 - h2 * 0.5 * (1.0 - h2 * (1 / 12) * (1.0 - h2 * (1 / 30) * (
+        1.0 - h2 * (1 / 56) * (1.0 - h2 * (1 / 90)))))
+    return sinc, ch
+
+
+@kernel()
 def motion_constants(vl, vr, dt, base):
     """Exact differential-drive motion over one step with these wheel speeds: the rotation by
     w*dt (cos, sin), half of it (cos, sin) and the chord travelled by the reference point."""
     half = 0.5 * (vr - vl) / base * dt
     if abs(half) < 0.25:
-        # Taylor series, exact to rounding for |half| < 0.25 (the next term is below 1e-17)
-        h2 = half * half
-        sinc = 1.0 - h2 * (1 / 6) * (1.0 - h2 * (1 / 20) * (1.0 - h2 * (1 / 42) * (
-            1.0 - h2 * (1 / 72) * (1.0 - h2 * (1 / 110)))))
-        ch = 1.0 - h2 * 0.5 * (1.0 - h2 * (1 / 12) * (1.0 - h2 * (1 / 30) * (
-            1.0 - h2 * (1 / 56) * (1.0 - h2 * (1 / 90)))))
+        sinc, ch = _half_angle_series(half * half)
         sh = half * sinc
     else:
         sinc = np.sin(half) / half
         ch, sh = np.cos(half), np.sin(half)
     # the full-step rotation by the double-angle formulas
     return (ch * ch - sh * sh, 2.0 * sh * ch, ch, sh, 0.5 * (vl + vr) * dt * sinc)
+
+
+@kernel(borrows=True)
+def jittered_motion_constants(wv, jz, jitter, dt, base, mc):
+    """motion_constants of every robot at once, for wheel speeds wv[0] (left), wv[1] (right)
+    times the step's factors 1 + jitter * jz[:, 0], jz[:, 1], into mc's rows (rotation cos, sin,
+    half-rotation cos, sin, chord, and the half angle in row 5).
+
+    The same operations as motion_constants, in a loop without branches that the compiler
+    vectorises across robots (the constants are some 50 floating-point operations a
+    robot, redone every step); the rare robot with |half| >= 0.25 is then redone by
+    motion_constants itself, so every value is the one it returns."""
+    n = mc.shape[1]
+    wl, wr = wv[0], wv[1]
+    rc, rs, hc, hs, chord, halves = mc[0], mc[1], mc[2], mc[3], mc[4], mc[5]
+    for i in range(n):
+        vl = wl[i] * (1.0 + jitter * jz[i, 0])
+        vr = wr[i] * (1.0 + jitter * jz[i, 1])
+        half = 0.5 * (vr - vl) / base * dt
+        sinc, ch = _half_angle_series(half * half)
+        sh = half * sinc
+        rc[i] = ch * ch - sh * sh
+        rs[i] = 2.0 * sh * ch
+        hc[i] = ch
+        hs[i] = sh
+        chord[i] = 0.5 * (vl + vr) * dt * sinc
+        halves[i] = half
+    for i in range(n):
+        if not abs(halves[i]) < 0.25:
+            vl = wl[i] * (1.0 + jitter * jz[i, 0])
+            vr = wr[i] * (1.0 + jitter * jz[i, 1])
+            rc[i], rs[i], hc[i], hs[i], chord[i] = motion_constants(vl, vr, dt, base)
 
 
 @kernel()
@@ -299,7 +337,7 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
     (4) detection of the target.
 
     Motion is exact differential drive over the step; its constants are recomputed on a mode
-    change (or every step when the profile jitters wheel speeds).
+    change, or every step for all robots at once when the profile jitters wheel speeds.
 
     Contacts are resolved by projection, in Gauss-Seidel passes over a Verlet list of candidate
     pairs: every body is first kept inside the wall (and out of an obstacle target); the first
@@ -336,6 +374,13 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
     v, turn_v, dt, base = wp[WP_V], wp[WP_TURN_V], wp[WP_DT], wp[WP_WHEEL_BASE]
     next_due = -1
     jz = np.empty((n, 2))  # the step's wheel-speed jitter normals, (left, right) per robot
+    wv = np.empty((2, n))  # with jitter: each robot's wheel speeds (left, right) before it
+    mc = np.empty((6, n))  # with jitter: the step's motion constants (jittered_motion_constants)
+    if jitter > 0.0:
+        for i in range(n):
+            if ist[i, I_LAST_MODE] >= 0:  # a robot whose mode stays needs its speeds now
+                wv[0, i], wv[1, i] = wheel_speeds(ist[i, I_LAST_MODE], fs[i, F_BIAS_L],
+                                                  fs[i, F_BIAS_R], v, turn_v)
     for _ in range(n_steps):
         step = tc[T_STEP]
         if step >= wi[WI_STEPS]:
@@ -355,27 +400,30 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
         any_moved = False
         if jitter > 0.0:
             normal_pairs(rng, 0, jz)
+            for i in range(n):
+                m = ist[i, I_MODE]
+                if m != ist[i, I_LAST_MODE]:
+                    wv[0, i], wv[1, i] = wheel_speeds(m, fs[i, F_BIAS_L], fs[i, F_BIAS_R], v,
+                                                      turn_v)
+            jittered_motion_constants(wv, jz, jitter, dt, base, mc)
         for i in range(n):
             m = ist[i, I_MODE]
             if jitter > 0.0:
-                vl, vr = wheel_speeds(m, fs[i, F_BIAS_L], fs[i, F_BIAS_R], v, turn_v)
-                vl *= 1.0 + jitter * jz[i, 0]
-                vr *= 1.0 + jitter * jz[i, 1]
-                (fs[i, F_RCOS], fs[i, F_RSIN], fs[i, F_HCOS], fs[i, F_HSIN],
-                 fs[i, F_CHORD]) = motion_constants(vl, vr, dt, base)
-            elif m != ist[i, I_LAST_MODE]:
-                vl, vr = wheel_speeds(m, fs[i, F_BIAS_L], fs[i, F_BIAS_R], v, turn_v)
-                (fs[i, F_RCOS], fs[i, F_RSIN], fs[i, F_HCOS], fs[i, F_HSIN],
-                 fs[i, F_CHORD]) = motion_constants(vl, vr, dt, base)
+                rc, rs, hc, hs, chord = mc[0, i], mc[1, i], mc[2, i], mc[3, i], mc[4, i]
+            else:
+                if m != ist[i, I_LAST_MODE]:
+                    vl, vr = wheel_speeds(m, fs[i, F_BIAS_L], fs[i, F_BIAS_R], v, turn_v)
+                    (fs[i, F_RCOS], fs[i, F_RSIN], fs[i, F_HCOS], fs[i, F_HSIN],
+                     fs[i, F_CHORD]) = motion_constants(vl, vr, dt, base)
+                rc, rs = fs[i, F_RCOS], fs[i, F_RSIN]
+                hc, hs, chord = fs[i, F_HCOS], fs[i, F_HSIN], fs[i, F_CHORD]
             ist[i, I_LAST_MODE] = m
             ci, si = fs[i, F_C], fs[i, F_S]
             fs[i, F_PBX] = fs[i, F_X] + off * ci
             fs[i, F_PBY] = fs[i, F_Y] + off * si
             if m != STOP:
-                chord, hc, hs = fs[i, F_CHORD], fs[i, F_HCOS], fs[i, F_HSIN]
                 fs[i, F_X] += chord * (ci * hc - si * hs)
                 fs[i, F_Y] += chord * (si * hc + ci * hs)
-                rc, rs = fs[i, F_RCOS], fs[i, F_RSIN]
                 nc = ci * rc - si * rs
                 ns = si * rc + ci * rs
                 # keep the heading a unit vector (rounding drift over 10^5 rotations)
@@ -468,9 +516,14 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
                 # the target transmits; each robot hears it if its noisy distance is in range
                 tc[T_BEACON_KT] = kt_done
                 for i in range(n):
+                    if ist[i, I_FOUND] >= 0:
+                        # a robot that has found the target still takes its normal's two draws
+                        # from the stream (the others' noise stays what it was), unused
+                        rng[0] += GOLDEN + GOLDEN
+                        continue
                     dx, dy = fs[i, F_X] - tx, fs[i, F_Y] - ty
                     noisy = np.sqrt(dx * dx + dy * dy) + wp[WP_DET_NOISE] * normal(rng, 0)
-                    if ist[i, I_FOUND] < 0 and noisy <= wp[WP_DET_RANGE]:
+                    if noisy <= wp[WP_DET_RANGE]:
                         ist[i, I_FOUND] = done
                         tc[T_NFOUND] += 1
         if wi[WI_EARLY_END] != 0 and tc[T_NFOUND] >= n:

@@ -163,6 +163,24 @@ def test_argos_beacon_range_and_timing():
     assert w.first_passage_steps.tolist() == [11, -1, -1]
 
 
+def test_a_robot_that_has_found_the_target_still_takes_its_beacon_draws():
+    """The beacon's noise comes from the world stream robot after robot; a robot that has found
+    the target skips the arithmetic but not its draws, so the others hear what they would."""
+    cfg = load_profile("argos", detection_noise_sd_m=0.05)
+    runs = []
+    for pre_found in (False, True):
+        w = W.TrialWorld(cfg, 4, 0, 2)
+        w.ist[:, W.I_FOUND] = -1
+        if pre_found:
+            w.ist[0, W.I_FOUND] = 0
+        for _ in range(3000):
+            w.step([STRAIGHT] * cfg.robots)
+        runs.append(w.first_passage_steps)
+    assert (runs[0][1:] >= 0).sum() >= 3  # others found the target on the way
+    assert np.array_equal(runs[0][1:], runs[1][1:])
+    assert runs[1][0] == 0
+
+
 def test_argos_target_blocks_robots():
     cfg = free_space("argos", robots=1)
     w = placed_world(cfg, [[-0.2, 0.0, 0.0]], target=(0.0, 0.0))
@@ -281,3 +299,61 @@ def test_ziggurat_normal_pairs_are_standard_normal_and_independent():
     assert 0.8 < tail < 1.2
     assert abs(np.corrcoef(z[:, 0], z[:, 1])[0, 1]) < 0.01
     assert abs(np.corrcoef(z[:-1, 0], z[1:, 0])[0, 1]) < 0.01
+
+
+def test_normal_pairs_equal_a_draw_by_draw_ziggurat():
+    """The batched ziggurat (second pass recomputing only rows with a rejected half) gives the
+    normals, and leaves the stream where, a plain row-by-row reading of its rule gives: row r's
+    word is the stream's (r + 1)-th, rejected halves are finished in row order from the stream
+    after the last row."""
+    from kilobot_sim.rng import (GOLDEN, TWO_POW_M24, ZIG_X, _ziggurat_rest, mix64, new_stream,
+                                 normal_pairs)
+
+    st = new_stream(5, 0, 0, -1, 0)
+    mask = (1 << 64) - 1
+    rejections = 0
+    for _ in range(300):
+        z0 = int(st[0])
+        expected = np.empty((20, 2))
+        pending = []
+        for r in range(20):
+            w = int(mix64(np.uint64((z0 + (r + 1) * int(GOLDEN)) & mask)))
+            for h in range(2):
+                bits = (w >> (32 * h)) & 0xFFFFFFFF
+                layer, sign = bits & 127, 1.0 if (bits >> 7) & 1 else -1.0
+                x = float(bits >> 8) * TWO_POW_M24 * ZIG_X[layer]
+                if x < ZIG_X[layer + 1]:
+                    expected[r, h] = sign * x
+                else:
+                    pending.append((r, h, layer, sign, float(bits >> 8) * TWO_POW_M24))
+        z = np.uint64((z0 + 20 * int(GOLDEN)) & mask)
+        for r, h, layer, sign, u in pending:
+            z, x = _ziggurat_rest(z, layer, u)
+            z = np.uint64(z)  # back from a Python int, which numba could take for int64
+            expected[r, h] = sign * x
+        rejections += len(pending)
+        out = np.empty((20, 2))
+        normal_pairs(st, 0, out)
+        assert np.array_equal(out, expected)
+        assert int(st[0]) == int(z)
+    assert rejections > 50  # the second pass was exercised
+
+
+def test_jittered_motion_constants_equal_motion_constants_robot_by_robot():
+    """The vectorised per-step constants are motion_constants' own values for every robot,
+    the series branch and (speeds large enough for |half| >= 0.25) the trigonometric one."""
+    rng = np.random.default_rng(3)
+    n = 37
+    wv = rng.normal(0.0, 0.02, (2, n))
+    wv[:, :5] *= 200.0  # |half| well past 0.25
+    jz = rng.normal(size=(n, 2))
+    mc = np.empty((6, n))
+    dt, base, jitter = 0.1, 0.025, 1e-4
+    W.jittered_motion_constants(wv, jz, jitter, dt, base, mc)
+    big = 0
+    for i in range(n):
+        vl = wv[0, i] * (1.0 + jitter * jz[i, 0])
+        vr = wv[1, i] * (1.0 + jitter * jz[i, 1])
+        assert tuple(mc[:5, i]) == W.motion_constants(vl, vr, dt, base)
+        big += abs(0.5 * (vr - vl) / base * dt) >= 0.25
+    assert 0 < big < n
