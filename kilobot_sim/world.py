@@ -166,8 +166,10 @@ def wheel_speeds(mode, bl, br, v, turn_v):
 # A trial's state lives in a few arrays so the step loop runs inside one kernel call (numba
 # reference-counts every array argument of a call; few arrays and few calls keep that off the
 # hot path):
-#   fs[r, F_*]  float64 per robot: pose, body centre, motion constants, wheel bias, Verlet anchor,
-#               body centre at the start of the step (what friction measures displacement from)
+#   fs[r, F_*]  float64 per robot: pose, body centre, motion constants of the current mode
+#               (unused with wheel-speed jitter: advance redraws them every step into its own
+#               per-step array), wheel bias, Verlet anchor, body centre at the start of the step
+#               (what friction measures displacement from)
 #   ist[r, I_*] int64 per robot: motor mode, last mode, contact bookkeeping, first passage step
 #   tc[T_*]     int64 per trial: steps done, candidate-pair count, last beacon kilo-tick
 (F_X, F_Y, F_C, F_S, F_BX, F_BY, F_RCOS, F_RSIN, F_HCOS, F_HSIN, F_CHORD, F_BIAS_L, F_BIAS_R,
