@@ -61,10 +61,16 @@ def uniform_open(state, i):
 
 @kernel()
 def normal(state, i):
-    """Standard normal by Box-Muller (one value per two uniforms)."""
+    """Standard normal by Box-Muller (one value per two uniforms; skip_normal skips them)."""
     u1 = uniform_open(state, i)
     u2 = uniform(state, i)
     return np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * np.pi * u2)
+
+
+@kernel()
+def skip_normal(state, i):
+    """Move the stream past the draws of one normal() without computing it."""
+    state[i] += GOLDEN + GOLDEN
 
 
 @kernel()

@@ -21,7 +21,7 @@ from kilobot_controllers.kernels import (
 )
 from kilobot_sim import kernel
 from kilobot_sim.config import WorldConfig
-from kilobot_sim.rng import GOLDEN, normal, normal_pairs, uniform
+from kilobot_sim.rng import normal, normal_pairs, skip_normal, uniform
 
 (WP_DT, WP_ARENA_R, WP_BODY_R, WP_BODY_OFF, WP_WHEEL_BASE, WP_V, WP_TURN_V, WP_BIAS_MEAN,
  WP_BIAS_SD, WP_FACTOR_SD, WP_OBST_R, WP_TARGET_MARGIN, WP_DET_RANGE, WP_DET_NOISE,
@@ -376,8 +376,10 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
     v, turn_v, dt, base = wp[WP_V], wp[WP_TURN_V], wp[WP_DT], wp[WP_WHEEL_BASE]
     next_due = -1
     jz = np.empty((n, 2))  # the step's wheel-speed jitter normals, (left, right) per robot
-    wv = np.empty((2, n))  # with jitter: each robot's wheel speeds (left, right) before it
-    mc = np.empty((6, n))  # with jitter: the step's motion constants (jittered_motion_constants)
+    # with jitter (else empty): each robot's wheel speeds (left, right) before it, and the
+    # step's motion constants (jittered_motion_constants)
+    wv = np.empty((2, n if jitter > 0.0 else 0))
+    mc = np.empty((6, n if jitter > 0.0 else 0))
     if jitter > 0.0:
         for i in range(n):
             if ist[i, I_LAST_MODE] >= 0:  # a robot whose mode stays needs its speeds now
@@ -519,9 +521,9 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
                 tc[T_BEACON_KT] = kt_done
                 for i in range(n):
                     if ist[i, I_FOUND] >= 0:
-                        # a robot that has found the target still takes its normal's two draws
-                        # from the stream (the others' noise stays what it was), unused
-                        rng[0] += GOLDEN + GOLDEN
+                        # a robot that has found the target still takes its normal's draws from
+                        # the stream (the others' noise stays what it was), unused
+                        skip_normal(rng, 0)
                         continue
                     dx, dy = fs[i, F_X] - tx, fs[i, F_Y] - ty
                     noisy = np.sqrt(dx * dx + dy * dy) + wp[WP_DET_NOISE] * normal(rng, 0)
