@@ -134,14 +134,17 @@ def _ziggurat_rest(z, layer, u):
 
 @kernel(borrows=True)
 def normal_pairs(state, i, out):
-    """Fill out (n, 2) with independent standard normals by the ziggurat, one 64-bit draw per
-    row in the common case: each 32-bit half gives a layer (7 bits), a sign (1) and a position
-    (24 bits, ample for the 1e-4 wheel-speed jitter these feed). The rare rejected halves are
-    finished in a second pass, after every row's first draw, so the hot loop makes no calls; that
-    pass recomputes only the rows it needs (row r's word is mix64(state + (r + 1) * GOLDEN))."""
+    """Fill out (2, n) with independent standard normals by the ziggurat, one 64-bit draw per
+    column in the common case: row r of the stream's draws gives out[0, r] from its low 32-bit
+    half and out[1, r] from its high one; each half gives a layer (7 bits), a sign (1) and a
+    position (24 bits, ample for the 1e-4 wheel-speed jitter these feed). The rare rejected
+    halves are finished in a second pass, in column order after every column's first draw, so
+    the hot loop makes no calls; that pass recomputes only the columns it needs (column r's word
+    is mix64(state + (r + 1) * GOLDEN)). Two rows of n, not n pairs, so that the jittered
+    motion constants read each robot's two normals as contiguous vectors."""
     z0 = state[i]
     z = z0
-    n = out.shape[0]
+    n = out.shape[1]
     rejected = 0
     first = n
     for r in range(n):
@@ -153,23 +156,23 @@ def normal_pairs(state, i, out):
             sign = np.float64((bits >> np.uint64(7)) & np.uint64(1)) * 2.0 - 1.0
             x = np.float64(bits >> np.uint64(8)) * TWO_POW_M24 * ZIG_X[layer]
             if x < ZIG_X[layer + 1]:
-                out[r, h] = sign * x
+                out[h, r] = sign * x
             else:
-                out[r, h] = np.nan
+                out[h, r] = np.nan
                 rejected += 1
                 first = min(first, r)
     r = first
     while rejected > 0:
-        if np.isnan(out[r, 0]) or np.isnan(out[r, 1]):
+        if np.isnan(out[0, r]) or np.isnan(out[1, r]):
             w = mix64(z0 + np.uint64(r + 1) * GOLDEN)
             for h in range(2):
-                if np.isnan(out[r, h]):
+                if np.isnan(out[h, r]):
                     bits = (w >> np.uint64(32 * h)) & np.uint64(0xFFFFFFFF)
                     layer = np.int64(bits & np.uint64(127))
                     sign = np.float64((bits >> np.uint64(7)) & np.uint64(1)) * 2.0 - 1.0
                     u = np.float64(bits >> np.uint64(8)) * TWO_POW_M24
                     z, x = _ziggurat_rest(z, layer, u)
-                    out[r, h] = sign * x
+                    out[h, r] = sign * x
                     rejected -= 1
         r += 1
     state[i] = z

@@ -237,33 +237,34 @@ def motion_constants(vl, vr, dt, base):
 @kernel(borrows=True)
 def jittered_motion_constants(wv, jz, jitter, dt, base, mc):
     """motion_constants of every robot at once, for wheel speeds wv[0] (left), wv[1] (right)
-    times the step's factors 1 + jitter * jz[:, 0], jz[:, 1], into mc's rows (rotation cos, sin,
+    times the step's factors 1 + jitter * jz[0], jz[1], into mc's rows (rotation cos, sin,
     half-rotation cos, sin, chord, and the half angle in row 5).
 
     The same operations as motion_constants, in a loop without branches that the compiler
     vectorises across robots (the constants are some 50 floating-point operations a
     robot, redone every step); the rare robot with |half| >= 0.25 is then redone by
-    motion_constants itself, so every value is the one it returns."""
+    motion_constants itself, so every value is the one it returns. Every array is indexed in
+    full (mc[k, i], not a row view's [i]) and laid out robot-last: with views, or with the
+    normals as (n, 2) pairs, the compiler kept the loop scalar, at 2.5 times the cost."""
     n = mc.shape[1]
-    wl, wr = wv[0], wv[1]
-    rc, rs, hc, hs, chord, halves = mc[0], mc[1], mc[2], mc[3], mc[4], mc[5]
     for i in range(n):
-        vl = wl[i] * (1.0 + jitter * jz[i, 0])
-        vr = wr[i] * (1.0 + jitter * jz[i, 1])
+        vl = wv[0, i] * (1.0 + jitter * jz[0, i])
+        vr = wv[1, i] * (1.0 + jitter * jz[1, i])
         half = 0.5 * (vr - vl) / base * dt
         sinc, ch = _half_angle_series(half * half)
         sh = half * sinc
-        rc[i] = ch * ch - sh * sh
-        rs[i] = 2.0 * sh * ch
-        hc[i] = ch
-        hs[i] = sh
-        chord[i] = 0.5 * (vl + vr) * dt * sinc
-        halves[i] = half
+        mc[0, i] = ch * ch - sh * sh
+        mc[1, i] = 2.0 * sh * ch
+        mc[2, i] = ch
+        mc[3, i] = sh
+        mc[4, i] = 0.5 * (vl + vr) * dt * sinc
+        mc[5, i] = half
     for i in range(n):
-        if not abs(halves[i]) < 0.25:
-            vl = wl[i] * (1.0 + jitter * jz[i, 0])
-            vr = wr[i] * (1.0 + jitter * jz[i, 1])
-            rc[i], rs[i], hc[i], hs[i], chord[i] = motion_constants(vl, vr, dt, base)
+        if not abs(mc[5, i]) < 0.25:
+            vl = wv[0, i] * (1.0 + jitter * jz[0, i])
+            vr = wv[1, i] * (1.0 + jitter * jz[1, i])
+            mc[0, i], mc[1, i], mc[2, i], mc[3, i], mc[4, i] = motion_constants(vl, vr, dt,
+                                                                                   base)
 
 
 @kernel()
@@ -375,7 +376,7 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
     kt_num, kt_den = wi[WI_KT_NUM], wi[WI_KT_DEN]
     v, turn_v, dt, base = wp[WP_V], wp[WP_TURN_V], wp[WP_DT], wp[WP_WHEEL_BASE]
     next_due = -1
-    jz = np.empty((n, 2))  # the step's wheel-speed jitter normals, (left, right) per robot
+    jz = np.empty((2, n))  # the step's wheel-speed jitter normals: left row, right row
     # with jitter (else empty): each robot's wheel speeds (left, right) before it, and the
     # step's motion constants (jittered_motion_constants)
     wv = np.empty((2, n if jitter > 0.0 else 0))

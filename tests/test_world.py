@@ -287,9 +287,9 @@ def test_ziggurat_normal_pairs_are_standard_normal_and_independent():
     st = new_stream(11, 0, 0, -1, 0)
     rows = []
     for _ in range(400):
-        out = np.empty((500, 2))
+        out = np.empty((2, 500))
         normal_pairs(st, 0, out)
-        rows.append(out.copy())
+        rows.append(out.T.copy())
     z = np.concatenate(rows)
     flat = z.ravel()
     assert np.isfinite(flat).all()
@@ -332,9 +332,9 @@ def test_normal_pairs_equal_a_draw_by_draw_ziggurat():
             z = np.uint64(z)  # back from a Python int, which numba could take for int64
             expected[r, h] = sign * x
         rejections += len(pending)
-        out = np.empty((20, 2))
+        out = np.empty((2, 20))
         normal_pairs(st, 0, out)
-        assert np.array_equal(out, expected)
+        assert np.array_equal(out.T, expected)
         assert int(st[0]) == int(z)
     assert rejections > 50  # the second pass was exercised
 
@@ -346,14 +346,14 @@ def test_jittered_motion_constants_equal_motion_constants_robot_by_robot():
     n = 37
     wv = rng.normal(0.0, 0.02, (2, n))
     wv[:, :5] *= 200.0  # |half| well past 0.25
-    jz = rng.normal(size=(n, 2))
+    jz = rng.normal(size=(2, n))
     mc = np.empty((6, n))
     dt, base, jitter = 0.1, 0.025, 1e-4
     W.jittered_motion_constants(wv, jz, jitter, dt, base, mc)
     big = 0
     for i in range(n):
-        vl = wv[0, i] * (1.0 + jitter * jz[i, 0])
-        vr = wv[1, i] * (1.0 + jitter * jz[i, 1])
+        vl = wv[0, i] * (1.0 + jitter * jz[0, i])
+        vr = wv[1, i] * (1.0 + jitter * jz[1, i])
         assert tuple(mc[:5, i]) == W.motion_constants(vl, vr, dt, base)
         big += abs(0.5 * (vr - vl) / base * dt) >= 0.25
     assert 0 < big < n
