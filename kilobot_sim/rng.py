@@ -67,6 +67,11 @@ def normal(state, i):
     return np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * np.pi * u2)
 
 
+#: the largest |normal()| can be: sqrt(-2 log u1) with u1 >= 2^-54 (uniform_open's least value),
+#: times |cos| <= 1, is sqrt(108 log 2) = 8.6524...; rounded up
+NORMAL_MAX = 8.66
+
+
 @kernel()
 def skip_normal(state, i):
     """Move the stream past the draws of one normal() without computing it."""

@@ -21,7 +21,7 @@ from kilobot_controllers.kernels import (
 )
 from kilobot_sim import kernel
 from kilobot_sim.config import WorldConfig
-from kilobot_sim.rng import normal, normal_pairs, skip_normal, uniform
+from kilobot_sim.rng import NORMAL_MAX, normal, normal_pairs, skip_normal, uniform
 
 (WP_DT, WP_ARENA_R, WP_BODY_R, WP_BODY_OFF, WP_WHEEL_BASE, WP_V, WP_TURN_V, WP_BIAS_MEAN,
  WP_BIAS_SD, WP_FACTOR_SD, WP_OBST_R, WP_TARGET_MARGIN, WP_DET_RANGE, WP_DET_NOISE,
@@ -371,6 +371,9 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
     half_skin2 = 0.25 * SKIN_M * SKIN_M
     beacon = wi[WI_DETECT] != 0
     det2 = wp[WP_DET_RANGE] * wp[WP_DET_RANGE]
+    # beyond this distance no robot hears the beacon: normal() never exceeds NORMAL_MAX in size
+    hear = wp[WP_DET_RANGE] + abs(wp[WP_DET_NOISE]) * NORMAL_MAX
+    hear2 = hear * hear * (1.0 + 1e-12)
     iterations = wi[WI_COLL_ITERS]
     mu_wall, mu_robot = wp[WP_WALL_MU], wp[WP_ROBOT_MU]
     kt_num, kt_den = wi[WI_KT_NUM], wi[WI_KT_DEN]
@@ -521,12 +524,13 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
                 # the target transmits; each robot hears it if its noisy distance is in range
                 tc[T_BEACON_KT] = kt_done
                 for i in range(n):
-                    if ist[i, I_FOUND] >= 0:
-                        # a robot that has found the target still takes its normal's draws from
-                        # the stream (the others' noise stays what it was), unused
+                    dx, dy = fs[i, F_X] - tx, fs[i, F_Y] - ty
+                    if ist[i, I_FOUND] >= 0 or dx * dx + dy * dy > hear2:
+                        # found already, or too far to hear it whatever the noise: the robot
+                        # still takes its normal's draws from the stream (the others' noise
+                        # stays what it was), unused
                         skip_normal(rng, 0)
                         continue
-                    dx, dy = fs[i, F_X] - tx, fs[i, F_Y] - ty
                     noisy = np.sqrt(dx * dx + dy * dy) + wp[WP_DET_NOISE] * normal(rng, 0)
                     if noisy <= wp[WP_DET_RANGE]:
                         ist[i, I_FOUND] = done

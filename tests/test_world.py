@@ -181,6 +181,38 @@ def test_a_robot_that_has_found_the_target_still_takes_its_beacon_draws():
     assert runs[1][0] == 0
 
 
+def test_beacon_hearing_equals_the_rule_drawn_robot_by_robot():
+    """Stopped robots from 0.05 to 0.75 m off the target, noise sd 0.1 m (a robot beyond
+    0.1 + 8.66 * 0.1 = 0.966 m would skip the arithmetic, not its draws): who hears, and when,
+    equals the MODEL.md rule read draw by draw from the world stream in Python."""
+    from kilobot_sim.rng import NORMAL_MAX, TWO_POW_M53, normal
+
+    # no value of normal() is out of NORMAL_MAX: its largest is at uniform_open's least value
+    assert math.sqrt(-2.0 * math.log(0.5 * TWO_POW_M53)) <= NORMAL_MAX
+    sd = 0.1
+    cfg = free_space("argos", robots=8, detection_noise_sd_m=sd, wheel_speed_factor_sd=0.0,
+                     target_is_obstacle=False)
+    dist = np.linspace(0.05, 0.75, 8)
+    angle = np.linspace(0.0, 2 * math.pi, 8, endpoint=False)
+    w = placed_world(cfg, np.c_[dist * np.cos(angle), dist * np.sin(angle), angle],
+                     target=(0.0, 0.0))
+    stream = w.rng.copy()
+    expected = np.full(8, -1)
+    last_kt = 0
+    for step in range(1, 3001):
+        w.step([STOP] * 8)
+        kt = (step * 31) // 10
+        if kt > last_kt + 32:
+            last_kt = kt
+            for i in range(8):
+                z = normal(stream, 0)  # every robot takes its draws, found or not
+                if expected[i] < 0 and dist[i] + sd * z <= 0.1:
+                    expected[i] = step
+    assert np.array_equal(w.first_passage_steps, expected)
+    assert (expected[dist <= 0.35] > 0).all() and (expected[dist > 0.6] < 0).all()
+    assert int(w.rng[0]) == int(stream[0])
+
+
 def test_argos_target_blocks_robots():
     cfg = free_space("argos", robots=1)
     w = placed_world(cfg, [[-0.2, 0.0, 0.0]], target=(0.0, 0.0))
