@@ -76,7 +76,7 @@ def record(cfg: WorldConfig, spec, seed: int, trial: int, evaluation: int = 0, e
                   bn_state, bn_next, inputs, neg, k, gates, left_fold, scratch)
         frames.append(W.poses_of(fs))
         steps.append(int(tc[W.T_STEP]))
-    return Trajectory(np.array(steps), np.array(frames), tgt.copy(), ist[:, W.I_FOUND].copy(),
+    return Trajectory(np.array(steps), np.array(frames), tgt.copy(), ist[W.I_FOUND].copy(),
                       cfg.step_s)
 
 

@@ -165,15 +165,16 @@ def wheel_speeds(mode, bl, br, v, turn_v):
 # ---- the trial state and its step ---------------------------------------------------------------
 # A trial's state lives in a few arrays so the step loop runs inside one kernel call (numba
 # reference-counts every array argument of a call; few arrays and few calls keep that off the
-# hot path):
-#   fs[r, F_*]  float64 per robot: pose, body centre, motion constants of the current mode
-#               (unused with wheel-speed jitter: advance redraws them every step into its own
-#               per-step array), wheel bias, Verlet anchor, body centre at the start of the step
-#               (what friction measures displacement from)
-#   ist[r, I_*] int64 per robot: motor mode, last mode, contact bookkeeping, first passage step
+# hot path). Per-robot arrays are laid out field-major, robot last, so that the loops over robots
+# read and write contiguous rows (the motion constants' loop vectorises; the motion loop itself
+# stays scalar at 20 robots, but reads fewer cache lines than with one row per robot):
+#   fs[F_*, r]  float64 per robot: pose, body centre, motion constants of the current mode (with
+#               wheel-speed jitter, of the current step), wheel bias, Verlet anchor, body centre
+#               at the start of the step (what friction measures displacement from)
+#   ist[I_*, r] int64 per robot: motor mode, last mode, contact bookkeeping, first passage step
 #   tc[T_*]     int64 per trial: steps done, candidate-pair count, last beacon kilo-tick
-(F_X, F_Y, F_C, F_S, F_BX, F_BY, F_RCOS, F_RSIN, F_HCOS, F_HSIN, F_CHORD, F_BIAS_L, F_BIAS_R,
- F_ANCHOR_X, F_ANCHOR_Y, F_PBX, F_PBY, F_SIZE) = range(18)
+(F_X, F_Y, F_C, F_S, F_BX, F_BY, F_RCOS, F_RSIN, F_HCOS, F_HSIN, F_CHORD, F_HALF, F_BIAS_L,
+ F_BIAS_R, F_ANCHOR_X, F_ANCHOR_Y, F_PBX, F_PBY, F_SIZE) = range(19)
 I_MODE, I_LAST_MODE, I_STAMP, I_PINNED, I_FOUND, I_SIZE = range(6)
 T_STEP, T_NPAIRS, T_BEACON_KT, T_NFOUND, T_SIZE = range(5)
 
@@ -188,20 +189,20 @@ SKIN_M = 0.03
 @kernel()
 def init_trial(wp, wi, rng, target, fs, ist, tc):
     """Place target and robots and draw the wheel biases from the trial's world stream."""
-    n = fs.shape[0]
+    n = fs.shape[1]
     x, y, c, s = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
     place_trial(wp, wi, rng, x, y, c, s, target)
     bias = np.empty((n, 2))
     draw_biases(wp, rng, bias)
     fs[:, :] = 0.0
     for i in range(n):
-        fs[i, F_X], fs[i, F_Y], fs[i, F_C], fs[i, F_S] = x[i], y[i], c[i], s[i]
-        fs[i, F_BIAS_L], fs[i, F_BIAS_R] = bias[i, 0], bias[i, 1]
-        ist[i, I_MODE] = STOP
-        ist[i, I_LAST_MODE] = -1
-        ist[i, I_STAMP] = 0
-        ist[i, I_PINNED] = 0
-        ist[i, I_FOUND] = -1
+        fs[F_X, i], fs[F_Y, i], fs[F_C, i], fs[F_S, i] = x[i], y[i], c[i], s[i]
+        fs[F_BIAS_L, i], fs[F_BIAS_R, i] = bias[i, 0], bias[i, 1]
+        ist[I_MODE, i] = STOP
+        ist[I_LAST_MODE, i] = -1
+        ist[I_STAMP, i] = 0
+        ist[I_PINNED, i] = 0
+        ist[I_FOUND, i] = -1
     tc[T_STEP] = 0
     tc[T_NPAIRS] = -1
     tc[T_BEACON_KT] = 0
@@ -235,36 +236,36 @@ def motion_constants(vl, vr, dt, base):
 
 
 @kernel(borrows=True)
-def jittered_motion_constants(wv, jz, jitter, dt, base, mc):
+def jittered_motion_constants(wv, jz, jitter, dt, base, fs):
     """motion_constants of every robot at once, for wheel speeds wv[0] (left), wv[1] (right)
-    times the step's factors 1 + jitter * jz[0], jz[1], into mc's rows (rotation cos, sin,
-    half-rotation cos, sin, chord, and the half angle in row 5).
+    times the step's factors 1 + jitter * jz[0], jz[1], into fs's rows F_RCOS ... F_CHORD
+    (rotation cos, sin, half-rotation cos, sin, chord), and the half angle into F_HALF.
 
     The same operations as motion_constants, in a loop without branches that the compiler
     vectorises across robots (the constants are some 50 floating-point operations a
     robot, redone every step); the rare robot with |half| >= 0.25 is then redone by
     motion_constants itself, so every value is the one it returns. Every array is indexed in
-    full (mc[k, i], not a row view's [i]) and laid out robot-last: with views, or with the
+    full (fs[k, i], not a row view's [i]) and laid out robot-last: with views, or with the
     normals as (n, 2) pairs, the compiler kept the loop scalar, at 2.5 times the cost."""
-    n = mc.shape[1]
+    n = fs.shape[1]
     for i in range(n):
         vl = wv[0, i] * (1.0 + jitter * jz[0, i])
         vr = wv[1, i] * (1.0 + jitter * jz[1, i])
         half = 0.5 * (vr - vl) / base * dt
         sinc, ch = _half_angle_series(half * half)
         sh = half * sinc
-        mc[0, i] = ch * ch - sh * sh
-        mc[1, i] = 2.0 * sh * ch
-        mc[2, i] = ch
-        mc[3, i] = sh
-        mc[4, i] = 0.5 * (vl + vr) * dt * sinc
-        mc[5, i] = half
+        fs[F_RCOS, i] = ch * ch - sh * sh
+        fs[F_RSIN, i] = 2.0 * sh * ch
+        fs[F_HCOS, i] = ch
+        fs[F_HSIN, i] = sh
+        fs[F_CHORD, i] = 0.5 * (vl + vr) * dt * sinc
+        fs[F_HALF, i] = half
     for i in range(n):
-        if not abs(mc[5, i]) < 0.25:
+        if not abs(fs[F_HALF, i]) < 0.25:
             vl = wv[0, i] * (1.0 + jitter * jz[0, i])
             vr = wv[1, i] * (1.0 + jitter * jz[1, i])
-            mc[0, i], mc[1, i], mc[2, i], mc[3, i], mc[4, i] = motion_constants(vl, vr, dt,
-                                                                                   base)
+            (fs[F_RCOS, i], fs[F_RSIN, i], fs[F_HCOS, i], fs[F_HSIN, i],
+             fs[F_CHORD, i]) = motion_constants(vl, vr, dt, base)
 
 
 @kernel()
@@ -315,13 +316,13 @@ def _held_normal(bxi, byi, tx, ty, obstacle, reach, wall):
 
 @kernel()
 def _rebuild_pairs(fs, reach, pairs):
-    n = fs.shape[0]
+    n = fs.shape[1]
     count = 0
     for i in range(n):
-        fs[i, F_ANCHOR_X], fs[i, F_ANCHOR_Y] = fs[i, F_BX], fs[i, F_BY]
+        fs[F_ANCHOR_X, i], fs[F_ANCHOR_Y, i] = fs[F_BX, i], fs[F_BY, i]
     for i in range(n - 1):
         for j in range(i + 1, n):
-            dx, dy = fs[j, F_BX] - fs[i, F_BX], fs[j, F_BY] - fs[i, F_BY]
+            dx, dy = fs[F_BX, j] - fs[F_BX, i], fs[F_BY, j] - fs[F_BY, i]
             if dx * dx + dy * dy < reach * reach:
                 pairs[count, 0], pairs[count, 1] = i, j
                 count += 1
@@ -336,7 +337,7 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
     an experiment: nothing after it can change a first passage record).
 
     Each step: (1) controllers give a motor mode per robot, unless `external`, where the caller
-    has put the modes in ist[:, I_MODE] (the ROS lockstep); (2) motion; (3) contacts;
+    has put the modes in ist[I_MODE] (the ROS lockstep); (2) motion; (3) contacts;
     (4) detection of the target.
 
     Motion is exact differential drive over the step; its constants are recomputed on a mode
@@ -356,7 +357,7 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
     followed by containment, so no robot ever ends a step outside the arena. Contacts never
     turn a robot: they move its body, never its heading.
     """
-    n = fs.shape[0]
+    n = fs.shape[1]
     jitter = wp[WP_FACTOR_SD]
     rb = wp[WP_BODY_R]
     off = wp[WP_BODY_OFF]
@@ -380,15 +381,13 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
     v, turn_v, dt, base = wp[WP_V], wp[WP_TURN_V], wp[WP_DT], wp[WP_WHEEL_BASE]
     next_due = -1
     jz = np.empty((2, n))  # the step's wheel-speed jitter normals: left row, right row
-    # with jitter (else empty): each robot's wheel speeds (left, right) before it, and the
-    # step's motion constants (jittered_motion_constants)
+    # with jitter (else empty): each robot's wheel speeds (left, right) before it
     wv = np.empty((2, n if jitter > 0.0 else 0))
-    mc = np.empty((6, n if jitter > 0.0 else 0))
     if jitter > 0.0:
         for i in range(n):
-            if ist[i, I_LAST_MODE] >= 0:  # a robot whose mode stays needs its speeds now
-                wv[0, i], wv[1, i] = wheel_speeds(ist[i, I_LAST_MODE], fs[i, F_BIAS_L],
-                                                  fs[i, F_BIAS_R], v, turn_v)
+            if ist[I_LAST_MODE, i] >= 0:  # a robot whose mode stays needs its speeds now
+                wv[0, i], wv[1, i] = wheel_speeds(ist[I_LAST_MODE, i], fs[F_BIAS_L, i],
+                                                  fs[F_BIAS_R, i], v, turn_v)
     for _ in range(n_steps):
         step = tc[T_STEP]
         if step >= wi[WI_STEPS]:
@@ -399,60 +398,68 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
             next_due = np.int64(1) << 62
             for r in range(n):
                 if kt >= cs[r, CS_DUE]:
-                    ist[r, I_MODE] = controller_tick(r, kt, kind, cf, ct, cs, crng, bn_state,
+                    ist[I_MODE, r] = controller_tick(r, kt, kind, cf, ct, cs, crng, bn_state,
                                                      bn_next, inputs, neg, k, gates, left_fold,
                                                      scratch)
                 next_due = min(next_due, cs[r, CS_DUE])
-        # (2) motion, and (3a) containment of each body
-        far = -1.0 if tc[T_NPAIRS] < 0 else 0.0
-        any_moved = False
+        # (2) motion constants: on a mode change, or (jitter) every step for all robots
         if jitter > 0.0:
             normal_pairs(rng, 0, jz)
             for i in range(n):
-                m = ist[i, I_MODE]
-                if m != ist[i, I_LAST_MODE]:
-                    wv[0, i], wv[1, i] = wheel_speeds(m, fs[i, F_BIAS_L], fs[i, F_BIAS_R], v,
+                m = ist[I_MODE, i]
+                if m != ist[I_LAST_MODE, i]:
+                    wv[0, i], wv[1, i] = wheel_speeds(m, fs[F_BIAS_L, i], fs[F_BIAS_R, i], v,
                                                       turn_v)
-            jittered_motion_constants(wv, jz, jitter, dt, base, mc)
+            jittered_motion_constants(wv, jz, jitter, dt, base, fs)
+        else:
+            for i in range(n):
+                m = ist[I_MODE, i]
+                if m != ist[I_LAST_MODE, i]:
+                    vl, vr = wheel_speeds(m, fs[F_BIAS_L, i], fs[F_BIAS_R, i], v, turn_v)
+                    (fs[F_RCOS, i], fs[F_RSIN, i], fs[F_HCOS, i], fs[F_HSIN, i],
+                     fs[F_CHORD, i]) = motion_constants(vl, vr, dt, base)
+        # (2) motion of every robot (a stopped one keeps its pose exactly), with selects
+        # rather than branches; a body outside the wall or in the target obstacle is marked
+        # held (pinned, stamped) for (3a)
         for i in range(n):
-            m = ist[i, I_MODE]
-            if jitter > 0.0:
-                rc, rs, hc, hs, chord = mc[0, i], mc[1, i], mc[2, i], mc[3, i], mc[4, i]
-            else:
-                if m != ist[i, I_LAST_MODE]:
-                    vl, vr = wheel_speeds(m, fs[i, F_BIAS_L], fs[i, F_BIAS_R], v, turn_v)
-                    (fs[i, F_RCOS], fs[i, F_RSIN], fs[i, F_HCOS], fs[i, F_HSIN],
-                     fs[i, F_CHORD]) = motion_constants(vl, vr, dt, base)
-                rc, rs = fs[i, F_RCOS], fs[i, F_RSIN]
-                hc, hs, chord = fs[i, F_HCOS], fs[i, F_HSIN], fs[i, F_CHORD]
-            ist[i, I_LAST_MODE] = m
-            ci, si = fs[i, F_C], fs[i, F_S]
-            fs[i, F_PBX] = fs[i, F_X] + off * ci
-            fs[i, F_PBY] = fs[i, F_Y] + off * si
-            if m != STOP:
-                fs[i, F_X] += chord * (ci * hc - si * hs)
-                fs[i, F_Y] += chord * (si * hc + ci * hs)
-                nc = ci * rc - si * rs
-                ns = si * rc + ci * rs
-                # keep the heading a unit vector (rounding drift over 10^5 rotations)
-                norm = 1.5 - 0.5 * (nc * nc + ns * ns)
-                ci, si = nc * norm, ns * norm
-                fs[i, F_C], fs[i, F_S] = ci, si
-            bxi = fs[i, F_X] + off * ci
-            byi = fs[i, F_Y] + off * si
-            held = bxi * bxi + byi * byi > wall2
-            if obstacle:
-                held |= (bxi - tx) * (bxi - tx) + (byi - ty) * (byi - ty) < reach2
-            ist[i, I_STAMP] = 0
-            if held:
-                bxi, byi = _contain(bxi, byi, fs[i, F_PBX], fs[i, F_PBY], tx, ty, obstacle, reach,
-                                    wall, mu_wall)
-                ist[i, I_STAMP] = 1
+            m = ist[I_MODE, i]
+            moving = m != STOP
+            ist[I_LAST_MODE, i] = m
+            x, y, ci, si = fs[F_X, i], fs[F_Y, i], fs[F_C, i], fs[F_S, i]
+            rc, rs, hc, hs = fs[F_RCOS, i], fs[F_RSIN, i], fs[F_HCOS, i], fs[F_HSIN, i]
+            chord = fs[F_CHORD, i]
+            fs[F_PBX, i] = x + off * ci
+            fs[F_PBY, i] = y + off * si
+            mx = x + chord * (ci * hc - si * hs)
+            my = y + chord * (si * hc + ci * hs)
+            nc = ci * rc - si * rs
+            ns = si * rc + ci * rs
+            # keep the heading a unit vector (rounding drift over 10^5 rotations)
+            norm = 1.5 - 0.5 * (nc * nc + ns * ns)
+            nc, ns = nc * norm, ns * norm
+            x, y = (mx, my) if moving else (x, y)
+            ci, si = (nc, ns) if moving else (ci, si)
+            fs[F_X, i], fs[F_Y, i], fs[F_C, i], fs[F_S, i] = x, y, ci, si
+            bxi = x + off * ci
+            byi = y + off * si
+            fs[F_BX, i], fs[F_BY, i] = bxi, byi
+            ox, oy = bxi - tx, byi - ty
+            held = (bxi * bxi + byi * byi > wall2) | (obstacle & (ox * ox + oy * oy < reach2))
+            ist[I_PINNED, i] = held
+            ist[I_STAMP, i] = held
+        # (3a) containment of each held body
+        any_moved = False
+        for i in range(n):
+            if ist[I_PINNED, i]:
+                fs[F_BX, i], fs[F_BY, i] = _contain(fs[F_BX, i], fs[F_BY, i], fs[F_PBX, i],
+                                                    fs[F_PBY, i], tx, ty, obstacle, reach, wall,
+                                                    mu_wall)
                 any_moved = True
-            ist[i, I_PINNED] = held
-            fs[i, F_BX], fs[i, F_BY] = bxi, byi
-            if far >= 0.0:
-                dx, dy = bxi - fs[i, F_ANCHOR_X], byi - fs[i, F_ANCHOR_Y]
+        far = -1.0  # the largest squared move of a body since the pair list was built
+        if tc[T_NPAIRS] >= 0:
+            far = 0.0
+            for i in range(n):
+                dx, dy = fs[F_BX, i] - fs[F_ANCHOR_X, i], fs[F_BY, i] - fs[F_ANCHOR_Y, i]
                 far = max(far, dx * dx + dy * dy)
         # (3b) pairwise contacts
         if far < 0.0 or far > half_skin2:
@@ -463,9 +470,9 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
             any_moved = False
             for q in range(m_pairs):
                 i, j = pairs[q, 0], pairs[q, 1]
-                if p > 1 and ist[i, I_STAMP] < p - 1 and ist[j, I_STAMP] < p - 1:
+                if p > 1 and ist[I_STAMP, i] < p - 1 and ist[I_STAMP, j] < p - 1:
                     continue  # neither body moved since this pair was last checked
-                dx, dy = fs[j, F_BX] - fs[i, F_BX], fs[j, F_BY] - fs[i, F_BY]
+                dx, dy = fs[F_BX, j] - fs[F_BX, i], fs[F_BY, j] - fs[F_BY, i]
                 d2 = dx * dx + dy * dy
                 if d2 < diam2:
                     d = np.sqrt(d2)
@@ -473,8 +480,8 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
                     depth = diam - d
                     # slip: j's displacement relative to i since the step began, across the
                     # centre line; friction holds up to mu * depth of it (Coulomb)
-                    slip = ((fs[j, F_BX] - fs[j, F_PBX] - fs[i, F_BX] + fs[i, F_PBX]) * -ny
-                            + (fs[j, F_BY] - fs[j, F_PBY] - fs[i, F_BY] + fs[i, F_PBY]) * nx)
+                    slip = ((fs[F_BX, j] - fs[F_PBX, j] - fs[F_BX, i] + fs[F_PBX, i]) * -ny
+                            + (fs[F_BY, j] - fs[F_PBY, j] - fs[F_BY, i] + fs[F_PBY, i]) * nx)
                     hold = min(abs(slip), mu_robot * depth)
                     hold = hold if slip > 0.0 else -hold
                     # (gx, gy): the change of B_j - B_i that ends the overlap and the held slip
@@ -482,50 +489,56 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
                     # a free body takes half; a body held by the wall or target moves only
                     # along it (the least total displacement that satisfies the contact)
                     wx, wy = 0.5 * gx, 0.5 * gy
-                    pin_i, pin_j = ist[i, I_PINNED], ist[j, I_PINNED]
+                    pin_i, pin_j = ist[I_PINNED, i], ist[I_PINNED, j]
                     if pin_i != pin_j:
                         h = i if pin_i else j
-                        mx, my = _held_normal(fs[h, F_BX], fs[h, F_BY], tx, ty, obstacle, reach,
+                        mx, my = _held_normal(fs[F_BX, h], fs[F_BY, h], tx, ty, obstacle, reach,
                                               wall)
                         gm = gx * mx + gy * my
                         wx, wy = 0.5 * (gx - gm * mx), 0.5 * (gy - gm * my)
                         if pin_i:
                             wx, wy = gx - wx, gy - wy
                     # i moves by (wx, wy) - g, j by (wx, wy)
-                    ux, uy = fs[i, F_BX] + wx - gx, fs[i, F_BY] + wy - gy
-                    vx, vy = fs[j, F_BX] + wx, fs[j, F_BY] + wy
-                    fs[i, F_BX], fs[i, F_BY] = _contain(ux, uy, 0.0, 0.0, tx, ty, obstacle,
+                    ux, uy = fs[F_BX, i] + wx - gx, fs[F_BY, i] + wy - gy
+                    vx, vy = fs[F_BX, j] + wx, fs[F_BY, j] + wy
+                    fs[F_BX, i], fs[F_BY, i] = _contain(ux, uy, 0.0, 0.0, tx, ty, obstacle,
                                                         reach, wall, 0.0)
-                    fs[j, F_BX], fs[j, F_BY] = _contain(vx, vy, 0.0, 0.0, tx, ty, obstacle,
+                    fs[F_BX, j], fs[F_BY, j] = _contain(vx, vy, 0.0, 0.0, tx, ty, obstacle,
                                                         reach, wall, 0.0)
-                    if fs[i, F_BX] != ux or fs[i, F_BY] != uy:
-                        ist[i, I_PINNED] = 1
-                    if fs[j, F_BX] != vx or fs[j, F_BY] != vy:
-                        ist[j, I_PINNED] = 1
-                    ist[i, I_STAMP] = p
-                    ist[j, I_STAMP] = p
+                    if fs[F_BX, i] != ux or fs[F_BY, i] != uy:
+                        ist[I_PINNED, i] = 1
+                    if fs[F_BX, j] != vx or fs[F_BY, j] != vy:
+                        ist[I_PINNED, j] = 1
+                    ist[I_STAMP, i] = p
+                    ist[I_STAMP, j] = p
                     any_moved = True
             p += 1
         # (4) detection, after the step
         done = step + 1
         tc[T_STEP] = done
+        # the reference point of every body that contacts moved
         for i in range(n):
-            if ist[i, I_STAMP] > 0:
-                fs[i, F_X] = fs[i, F_BX] - off * fs[i, F_C]
-                fs[i, F_Y] = fs[i, F_BY] - off * fs[i, F_S]
-            if not beacon and ist[i, I_FOUND] < 0:
-                dx, dy = fs[i, F_X] - tx, fs[i, F_Y] - ty
-                if dx * dx + dy * dy <= det2:
-                    ist[i, I_FOUND] = done
-                    tc[T_NFOUND] += 1
+            moved = ist[I_STAMP, i] > 0
+            x, y, bxi, byi = fs[F_X, i], fs[F_Y, i], fs[F_BX, i], fs[F_BY, i]
+            px, py = bxi - off * fs[F_C, i], byi - off * fs[F_S, i]
+            fs[F_X, i], fs[F_Y, i] = (px, py) if moved else (x, y)
+        if not beacon:
+            hits = 0
+            for i in range(n):
+                dx, dy = fs[F_X, i] - tx, fs[F_Y, i] - ty
+                found = ist[I_FOUND, i]
+                hit = (found < 0) & (dx * dx + dy * dy <= det2)
+                ist[I_FOUND, i] = done if hit else found
+                hits += hit
+            tc[T_NFOUND] += hits
         if beacon:
             kt_done = kilo_ticks(done, kt_num, kt_den)
             if kt_done > tc[T_BEACON_KT] + wi[WI_BEACON_PERIOD]:
                 # the target transmits; each robot hears it if its noisy distance is in range
                 tc[T_BEACON_KT] = kt_done
                 for i in range(n):
-                    dx, dy = fs[i, F_X] - tx, fs[i, F_Y] - ty
-                    if ist[i, I_FOUND] >= 0 or dx * dx + dy * dy > hear2:
+                    dx, dy = fs[F_X, i] - tx, fs[F_Y, i] - ty
+                    if ist[I_FOUND, i] >= 0 or dx * dx + dy * dy > hear2:
                         # found already, or too far to hear it whatever the noise: the robot
                         # still takes its normal's draws from the stream (the others' noise
                         # stays what it was), unused
@@ -533,7 +546,7 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
                         continue
                     noisy = np.sqrt(dx * dx + dy * dy) + wp[WP_DET_NOISE] * normal(rng, 0)
                     if noisy <= wp[WP_DET_RANGE]:
-                        ist[i, I_FOUND] = done
+                        ist[I_FOUND, i] = done
                         tc[T_NFOUND] += 1
         if wi[WI_EARLY_END] != 0 and tc[T_NFOUND] >= n:
             break
@@ -541,8 +554,8 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
 
 def new_trial_arrays(n_robots: int):
     """(rng, target, fs, ist, pairs, tc) for one trial of n_robots."""
-    return (np.zeros(1, np.uint64), np.zeros(2), np.zeros((n_robots, F_SIZE)),
-            np.zeros((n_robots, I_SIZE), np.int64),
+    return (np.zeros(1, np.uint64), np.zeros(2), np.zeros((F_SIZE, n_robots)),
+            np.zeros((I_SIZE, n_robots), np.int64),
             np.zeros((max(n_robots * (n_robots - 1) // 2, 1), 2), np.int64),
             np.zeros(T_SIZE, np.int64))
 
@@ -578,7 +591,7 @@ class TrialWorld:
             raise ValueError(f"expected modes of shape ({self.cfg.robots},), got {modes.shape}")
         if self.done:
             raise RuntimeError("the trial has ended")
-        self.ist[:, I_MODE] = modes
+        self.ist[I_MODE] = modes
         advance(self.wp, self.wi, self.rng, self.target, self.fs, self.ist, self.pairs, self.tc,
                 1, True, *self._no_controller)
 
@@ -592,7 +605,7 @@ class TrialWorld:
 
     @property
     def first_passage_steps(self) -> np.ndarray:
-        return self.ist[:, I_FOUND].copy()
+        return self.ist[I_FOUND].copy()
 
     def poses(self) -> np.ndarray:
         """(robots, 3): x, y of the reference point and heading in radians."""
@@ -605,14 +618,14 @@ class TrialWorld:
 @kernel()
 def write_poses(fs, out):
     """(robots, 3) poses: reference point x, y and heading in radians."""
-    for r in range(fs.shape[0]):
-        out[r, 0] = fs[r, F_X]
-        out[r, 1] = fs[r, F_Y]
-        out[r, 2] = np.arctan2(fs[r, F_S], fs[r, F_C])
+    for r in range(fs.shape[1]):
+        out[r, 0] = fs[F_X, r]
+        out[r, 1] = fs[F_Y, r]
+        out[r, 2] = np.arctan2(fs[F_S, r], fs[F_C, r])
 
 
 def poses_of(fs: np.ndarray) -> np.ndarray:
-    out = np.empty((fs.shape[0], 3))
+    out = np.empty((fs.shape[1], 3))
     write_poses(fs, out)
     return out
 

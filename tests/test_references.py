@@ -140,7 +140,7 @@ def circle_first_passages(cfg, worlds):
     out, clear = [], []
     for w in worlds:
         x0, y0, h0 = w.poses()[0]
-        bl, br = w.fs[0, W.F_BIAS_L], w.fs[0, W.F_BIAS_R]
+        bl, br = w.fs[W.F_BIAS_L, 0], w.fs[W.F_BIAS_R, 0]
         vl, vr = cfg.straight_speed_m_per_s + bl, cfg.straight_speed_m_per_s + br
         omega = (vr - vl) / cfg.wheel_base_m
         radius = 0.5 * (vl + vr) / omega

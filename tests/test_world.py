@@ -14,10 +14,10 @@ def placed_world(cfg, poses, biases=None, target=(5.0, 5.0)):
     """A TrialWorld with hand-placed robots (x, y, heading), wheel biases and target."""
     w = W.TrialWorld(cfg, 0, 0, 0)
     poses = np.asarray(poses, float)
-    w.fs[:, W.F_X], w.fs[:, W.F_Y] = poses[:, 0], poses[:, 1]
-    w.fs[:, W.F_C], w.fs[:, W.F_S] = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+    w.fs[W.F_X], w.fs[W.F_Y] = poses[:, 0], poses[:, 1]
+    w.fs[W.F_C], w.fs[W.F_S] = np.cos(poses[:, 2]), np.sin(poses[:, 2])
     b = np.zeros((len(poses), 2)) if biases is None else np.asarray(biases, float)
-    w.fs[:, W.F_BIAS_L], w.fs[:, W.F_BIAS_R] = b[:, 0], b[:, 1]
+    w.fs[W.F_BIAS_L], w.fs[W.F_BIAS_R] = b[:, 0], b[:, 1]
     w.target[:] = target
     w.tc[W.T_NPAIRS] = -1  # positions changed: rebuild the contact candidates
     return w
@@ -90,7 +90,7 @@ def test_bias_acts_when_any_wheel_is_on_and_stop_is_still():
 
 def test_bias_distribution_per_robot():
     cfg = load_profile("paper")
-    b = np.concatenate([W.TrialWorld(cfg, 3, 0, t).fs[:, [W.F_BIAS_L, W.F_BIAS_R]]
+    b = np.concatenate([W.TrialWorld(cfg, 3, 0, t).fs[[W.F_BIAS_L, W.F_BIAS_R]].T
                         for t in range(100)])
     assert b.mean() == pytest.approx(0.00015, abs=0.0002)
     assert b.std() == pytest.approx(0.0027, rel=0.08)
@@ -170,9 +170,9 @@ def test_a_robot_that_has_found_the_target_still_takes_its_beacon_draws():
     runs = []
     for pre_found in (False, True):
         w = W.TrialWorld(cfg, 4, 0, 2)
-        w.ist[:, W.I_FOUND] = -1
+        w.ist[W.I_FOUND] = -1
         if pre_found:
-            w.ist[0, W.I_FOUND] = 0
+            w.ist[W.I_FOUND, 0] = 0
         for _ in range(3000):
             w.step([STRAIGHT] * cfg.robots)
         runs.append(w.first_passage_steps)
@@ -379,13 +379,13 @@ def test_jittered_motion_constants_equal_motion_constants_robot_by_robot():
     wv = rng.normal(0.0, 0.02, (2, n))
     wv[:, :5] *= 200.0  # |half| well past 0.25
     jz = rng.normal(size=(2, n))
-    mc = np.empty((6, n))
+    mc = np.empty((W.F_SIZE, n))
     dt, base, jitter = 0.1, 0.025, 1e-4
     W.jittered_motion_constants(wv, jz, jitter, dt, base, mc)
     big = 0
     for i in range(n):
         vl = wv[0, i] * (1.0 + jitter * jz[0, i])
         vr = wv[1, i] * (1.0 + jitter * jz[1, i])
-        assert tuple(mc[:5, i]) == W.motion_constants(vl, vr, dt, base)
+        assert tuple(mc[W.F_RCOS:W.F_CHORD + 1, i]) == W.motion_constants(vl, vr, dt, base)
         big += abs(0.5 * (vr - vl) / base * dt) >= 0.25
     assert 0 < big < n
