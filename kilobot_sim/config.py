@@ -76,9 +76,13 @@ def _boolean():
     return check, "true or false"
 
 
+#: the most robots a world may hold (the world kernels lay per-robot state out in rows of this
+#: fixed length)
+MAX_ROBOTS = 200
+
 SCHEMA: dict[str, tuple[Callable[[Any], Any], str]] = {
     "profile": _choice(*PROFILES),
-    "robots": _number(1, 200, integer=True),
+    "robots": _number(1, MAX_ROBOTS, integer=True),
     "trial_length_s": _number(0, 1e6, lo_open=True),
     "kilo_ticks_per_s": _number(0, 1000, lo_open=True, integer=True),
     "step_s": _number(0, 10, lo_open=True),

@@ -38,8 +38,8 @@ def run_trial(wp, wi, seed, evaluation, trial, kind, cf, ct, inputs, neg, k, gat
     rng = np.empty(1, np.uint64)
     rng[0] = stream_seed(seed, evaluation, trial, WORLD, STREAM_WORLD)
     tgt = np.zeros(2)
-    fs = np.zeros((W.F_SIZE, n))
-    ist = np.zeros((W.I_SIZE, n), np.int64)
+    fs = np.zeros((W.F_SIZE, W.ROW))
+    ist = np.zeros((W.I_SIZE, W.ROW), np.int64)
     pairs = np.zeros((max(n * (n - 1) // 2, 1), 2), np.int64)
     tc = np.zeros(W.T_SIZE, np.int64)
     W.init_trial(wp, wi, rng, tgt, fs, ist, tc)
@@ -61,7 +61,7 @@ def run_trial(wp, wi, seed, evaluation, trial, kind, cf, ct, inputs, neg, k, gat
     W.advance(wp, wi, rng, tgt, fs, ist, pairs, tc, wi[W.WI_STEPS], False, kind, cf, ct, cs, crng,
               bn_state, bn_next, inputs, neg, k, gates, left_fold, scratch)
     target[:] = tgt
-    found[:] = ist[W.I_FOUND]
+    found[:] = ist[W.I_FOUND, :n]
     W.write_poses(fs, pose)
     K.segment_tallies(cs, ct, W.kilo_ticks(tc[W.T_STEP], wi[W.WI_KT_NUM], wi[W.WI_KT_DEN]),
                       segments)

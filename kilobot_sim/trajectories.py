@@ -70,13 +70,13 @@ def record(cfg: WorldConfig, spec, seed: int, trial: int, evaluation: int = 0, e
     scratch = np.zeros(2 * nn, np.uint8)
     inputs, neg, k, gates, left_fold = spec.network_arrays()
     cf, ct = spec.params(), timing_vector(cfg)
-    frames, steps = [W.poses_of(fs)], [0]
+    frames, steps = [W.poses_of(fs, n)], [0]
     while tc[W.T_STEP] < cfg.n_steps:
         W.advance(wp, wi, rng, tgt, fs, ist, pairs, tc, every, False, spec.kind, cf, ct, cs, crng,
                   bn_state, bn_next, inputs, neg, k, gates, left_fold, scratch)
-        frames.append(W.poses_of(fs))
+        frames.append(W.poses_of(fs, n))
         steps.append(int(tc[W.T_STEP]))
-    return Trajectory(np.array(steps), np.array(frames), tgt.copy(), ist[W.I_FOUND].copy(),
+    return Trajectory(np.array(steps), np.array(frames), tgt.copy(), ist[W.I_FOUND, :n].copy(),
                       cfg.step_s)
 
 

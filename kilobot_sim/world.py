@@ -20,7 +20,7 @@ from kilobot_controllers.kernels import (
     controller_tick,
 )
 from kilobot_sim import kernel
-from kilobot_sim.config import WorldConfig
+from kilobot_sim.config import MAX_ROBOTS, WorldConfig
 from kilobot_sim.rng import NORMAL_MAX, normal, normal_pairs, skip_normal, uniform
 
 (WP_DT, WP_ARENA_R, WP_BODY_R, WP_BODY_OFF, WP_WHEEL_BASE, WP_V, WP_TURN_V, WP_BIAS_MEAN,
@@ -165,9 +165,11 @@ def wheel_speeds(mode, bl, br, v, turn_v):
 # ---- the trial state and its step ---------------------------------------------------------------
 # A trial's state lives in a few arrays so the step loop runs inside one kernel call (numba
 # reference-counts every array argument of a call; few arrays and few calls keep that off the
-# hot path). Per-robot arrays are laid out field-major, robot last, so that the loops over robots
-# read and write contiguous rows (the motion constants' loop vectorises; the motion loop itself
-# stays scalar at 20 robots, but reads fewer cache lines than with one row per robot):
+# hot path). Per-robot arrays are laid out field-major in rows of ROW entries, robot r at entry r
+# (entries from the robot count on are unused). The rows' fixed length lets the loops over
+# robots index one flat array at constant distances, which the compiler vectorises with no
+# run-time overlap checks (with rows of the robot count's length it checked 228 pairs of rows
+# per call, costlier at 20 robots than the scalar loop):
 #   fs[F_*, r]  float64 per robot: pose, body centre, motion constants of the current mode (with
 #               wheel-speed jitter, of the current step), wheel bias, Verlet anchor, body centre
 #               at the start of the step (what friction measures displacement from)
@@ -176,6 +178,8 @@ def wheel_speeds(mode, bl, br, v, turn_v):
 (F_X, F_Y, F_C, F_S, F_BX, F_BY, F_RCOS, F_RSIN, F_HCOS, F_HSIN, F_CHORD, F_HALF, F_BIAS_L,
  F_BIAS_R, F_ANCHOR_X, F_ANCHOR_Y, F_PBX, F_PBY, F_SIZE) = range(19)
 I_MODE, I_LAST_MODE, I_STAMP, I_PINNED, I_FOUND, I_SIZE = range(6)
+#: the length of a per-robot row of fs, ist and advance's own per-robot arrays
+ROW = MAX_ROBOTS
 T_STEP, T_NPAIRS, T_BEACON_KT, T_NFOUND, T_SIZE = range(5)
 
 #: Verlet skin: the candidate pair list holds every pair closer than a diameter plus this margin,
@@ -189,7 +193,7 @@ SKIN_M = 0.03
 @kernel()
 def init_trial(wp, wi, rng, target, fs, ist, tc):
     """Place target and robots and draw the wheel biases from the trial's world stream."""
-    n = fs.shape[1]
+    n = wi[WI_ROBOTS]
     x, y, c, s = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
     place_trial(wp, wi, rng, x, y, c, s, target)
     bias = np.empty((n, 2))
@@ -236,36 +240,88 @@ def motion_constants(vl, vr, dt, base):
 
 
 @kernel(borrows=True)
-def jittered_motion_constants(wv, jz, jitter, dt, base, fs):
-    """motion_constants of every robot at once, for wheel speeds wv[0] (left), wv[1] (right)
+def jittered_motion_constants(wv, jz, jitter, dt, base, fs, n):
+    """motion_constants of robots 0..n-1 at once, for wheel speeds wv[0] (left), wv[1] (right)
     times the step's factors 1 + jitter * jz[0], jz[1], into fs's rows F_RCOS ... F_CHORD
-    (rotation cos, sin, half-rotation cos, sin, chord), and the half angle into F_HALF.
+    (rotation cos, sin, half-rotation cos, sin, chord), and the half angle into F_HALF; all
+    arrays have rows of ROW entries.
 
     The same operations as motion_constants, in a loop without branches that the compiler
     vectorises across robots (the constants are some 50 floating-point operations a
     robot, redone every step); the rare robot with |half| >= 0.25 is then redone by
-    motion_constants itself, so every value is the one it returns. Every array is indexed in
-    full (fs[k, i], not a row view's [i]) and laid out robot-last: with views, or with the
-    normals as (n, 2) pairs, the compiler kept the loop scalar, at 2.5 times the cost."""
-    n = fs.shape[1]
+    motion_constants itself, so every value is the one it returns."""
+    f, w, z = fs.reshape(-1), wv.reshape(-1), jz.reshape(-1)
     for i in range(n):
-        vl = wv[0, i] * (1.0 + jitter * jz[0, i])
-        vr = wv[1, i] * (1.0 + jitter * jz[1, i])
+        vl = w[i] * (1.0 + jitter * z[i])
+        vr = w[ROW + i] * (1.0 + jitter * z[ROW + i])
         half = 0.5 * (vr - vl) / base * dt
         sinc, ch = _half_angle_series(half * half)
         sh = half * sinc
-        fs[F_RCOS, i] = ch * ch - sh * sh
-        fs[F_RSIN, i] = 2.0 * sh * ch
-        fs[F_HCOS, i] = ch
-        fs[F_HSIN, i] = sh
-        fs[F_CHORD, i] = 0.5 * (vl + vr) * dt * sinc
-        fs[F_HALF, i] = half
+        f[F_RCOS * ROW + i] = ch * ch - sh * sh
+        f[F_RSIN * ROW + i] = 2.0 * sh * ch
+        f[F_HCOS * ROW + i] = ch
+        f[F_HSIN * ROW + i] = sh
+        f[F_CHORD * ROW + i] = 0.5 * (vl + vr) * dt * sinc
+        f[F_HALF * ROW + i] = half
     for i in range(n):
         if not abs(fs[F_HALF, i]) < 0.25:
             vl = wv[0, i] * (1.0 + jitter * jz[0, i])
             vr = wv[1, i] * (1.0 + jitter * jz[1, i])
             (fs[F_RCOS, i], fs[F_RSIN, i], fs[F_HCOS, i], fs[F_HSIN, i],
              fs[F_CHORD, i]) = motion_constants(vl, vr, dt, base)
+
+
+@kernel(borrows=True)
+def move_bodies(fs, ist, n, off, wall2, obstacle, tx, ty, reach2):
+    """One step of differential-drive motion for robots 0..n-1 from the motion constants in
+    fs; a stopped robot keeps its pose exactly. Marks (I_PINNED, I_STAMP) each body that ends
+    outside the wall or inside an obstacle target.
+
+    Selects rather than branches, on flat rows at constant distances: the compiler vectorises
+    it across robots."""
+    f, g = fs.reshape(-1), ist.reshape(-1)
+    for i in range(n):
+        m = g[I_MODE * ROW + i]
+        moving = m != STOP
+        g[I_LAST_MODE * ROW + i] = m
+        x, y = f[F_X * ROW + i], f[F_Y * ROW + i]
+        ci, si = f[F_C * ROW + i], f[F_S * ROW + i]
+        rc, rs = f[F_RCOS * ROW + i], f[F_RSIN * ROW + i]
+        hc, hs = f[F_HCOS * ROW + i], f[F_HSIN * ROW + i]
+        chord = f[F_CHORD * ROW + i]
+        f[F_PBX * ROW + i] = x + off * ci
+        f[F_PBY * ROW + i] = y + off * si
+        mx = x + chord * (ci * hc - si * hs)
+        my = y + chord * (si * hc + ci * hs)
+        nc = ci * rc - si * rs
+        ns = si * rc + ci * rs
+        # keep the heading a unit vector (rounding drift over 10^5 rotations)
+        norm = 1.5 - 0.5 * (nc * nc + ns * ns)
+        nc, ns = nc * norm, ns * norm
+        x, y = (mx, my) if moving else (x, y)
+        ci, si = (nc, ns) if moving else (ci, si)
+        f[F_X * ROW + i], f[F_Y * ROW + i] = x, y
+        f[F_C * ROW + i], f[F_S * ROW + i] = ci, si
+        bxi = x + off * ci
+        byi = y + off * si
+        f[F_BX * ROW + i], f[F_BY * ROW + i] = bxi, byi
+        ox, oy = bxi - tx, byi - ty
+        held = (bxi * bxi + byi * byi > wall2) | (obstacle & (ox * ox + oy * oy < reach2))
+        g[I_PINNED * ROW + i] = held
+        g[I_STAMP * ROW + i] = held
+
+
+@kernel(borrows=True)
+def reference_points(fs, ist, n, off):
+    """The reference point of every body (of robots 0..n-1) that contacts moved this step
+    (I_STAMP > 0), from its body centre; selects on flat rows, vectorised like move_bodies."""
+    f, g = fs.reshape(-1), ist.reshape(-1)
+    for i in range(n):
+        moved = g[I_STAMP * ROW + i] > 0
+        x, y = f[F_X * ROW + i], f[F_Y * ROW + i]
+        px = f[F_BX * ROW + i] - off * f[F_C * ROW + i]
+        py = f[F_BY * ROW + i] - off * f[F_S * ROW + i]
+        f[F_X * ROW + i], f[F_Y * ROW + i] = (px, py) if moved else (x, y)
 
 
 @kernel()
@@ -315,8 +371,7 @@ def _held_normal(bxi, byi, tx, ty, obstacle, reach, wall):
 
 
 @kernel()
-def _rebuild_pairs(fs, reach, pairs):
-    n = fs.shape[1]
+def _rebuild_pairs(fs, n, reach, pairs):
     count = 0
     for i in range(n):
         fs[F_ANCHOR_X, i], fs[F_ANCHOR_Y, i] = fs[F_BX, i], fs[F_BY, i]
@@ -357,7 +412,9 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
     followed by containment, so no robot ever ends a step outside the arena. Contacts never
     turn a robot: they move its body, never its heading.
     """
-    n = fs.shape[1]
+    if fs.shape[1] != ROW or ist.shape[1] != ROW:
+        raise ValueError("fs and ist need rows of ROW entries")
+    n = wi[WI_ROBOTS]
     jitter = wp[WP_FACTOR_SD]
     rb = wp[WP_BODY_R]
     off = wp[WP_BODY_OFF]
@@ -380,9 +437,10 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
     kt_num, kt_den = wi[WI_KT_NUM], wi[WI_KT_DEN]
     v, turn_v, dt, base = wp[WP_V], wp[WP_TURN_V], wp[WP_DT], wp[WP_WHEEL_BASE]
     next_due = -1
-    jz = np.empty((2, n))  # the step's wheel-speed jitter normals: left row, right row
-    # with jitter (else empty): each robot's wheel speeds (left, right) before it
-    wv = np.empty((2, n if jitter > 0.0 else 0))
+    jz = np.empty((2, ROW))  # the step's wheel-speed jitter normals: left row, right row
+    jz_n = jz[:, :n]
+    # with jitter: each robot's wheel speeds (left, right) before it
+    wv = np.zeros((2, ROW))
     if jitter > 0.0:
         for i in range(n):
             if ist[I_LAST_MODE, i] >= 0:  # a robot whose mode stays needs its speeds now
@@ -404,13 +462,13 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
                 next_due = min(next_due, cs[r, CS_DUE])
         # (2) motion constants: on a mode change, or (jitter) every step for all robots
         if jitter > 0.0:
-            normal_pairs(rng, 0, jz)
+            normal_pairs(rng, 0, jz_n)
             for i in range(n):
                 m = ist[I_MODE, i]
                 if m != ist[I_LAST_MODE, i]:
                     wv[0, i], wv[1, i] = wheel_speeds(m, fs[F_BIAS_L, i], fs[F_BIAS_R, i], v,
                                                       turn_v)
-            jittered_motion_constants(wv, jz, jitter, dt, base, fs)
+            jittered_motion_constants(wv, jz, jitter, dt, base, fs, n)
         else:
             for i in range(n):
                 m = ist[I_MODE, i]
@@ -418,35 +476,8 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
                     vl, vr = wheel_speeds(m, fs[F_BIAS_L, i], fs[F_BIAS_R, i], v, turn_v)
                     (fs[F_RCOS, i], fs[F_RSIN, i], fs[F_HCOS, i], fs[F_HSIN, i],
                      fs[F_CHORD, i]) = motion_constants(vl, vr, dt, base)
-        # (2) motion of every robot (a stopped one keeps its pose exactly), with selects
-        # rather than branches; a body outside the wall or in the target obstacle is marked
-        # held (pinned, stamped) for (3a)
-        for i in range(n):
-            m = ist[I_MODE, i]
-            moving = m != STOP
-            ist[I_LAST_MODE, i] = m
-            x, y, ci, si = fs[F_X, i], fs[F_Y, i], fs[F_C, i], fs[F_S, i]
-            rc, rs, hc, hs = fs[F_RCOS, i], fs[F_RSIN, i], fs[F_HCOS, i], fs[F_HSIN, i]
-            chord = fs[F_CHORD, i]
-            fs[F_PBX, i] = x + off * ci
-            fs[F_PBY, i] = y + off * si
-            mx = x + chord * (ci * hc - si * hs)
-            my = y + chord * (si * hc + ci * hs)
-            nc = ci * rc - si * rs
-            ns = si * rc + ci * rs
-            # keep the heading a unit vector (rounding drift over 10^5 rotations)
-            norm = 1.5 - 0.5 * (nc * nc + ns * ns)
-            nc, ns = nc * norm, ns * norm
-            x, y = (mx, my) if moving else (x, y)
-            ci, si = (nc, ns) if moving else (ci, si)
-            fs[F_X, i], fs[F_Y, i], fs[F_C, i], fs[F_S, i] = x, y, ci, si
-            bxi = x + off * ci
-            byi = y + off * si
-            fs[F_BX, i], fs[F_BY, i] = bxi, byi
-            ox, oy = bxi - tx, byi - ty
-            held = (bxi * bxi + byi * byi > wall2) | (obstacle & (ox * ox + oy * oy < reach2))
-            ist[I_PINNED, i] = held
-            ist[I_STAMP, i] = held
+        # (2) motion; a body outside the wall or in the target obstacle is marked held
+        move_bodies(fs, ist, n, off, wall2, obstacle, tx, ty, reach2)
         # (3a) containment of each held body
         any_moved = False
         for i in range(n):
@@ -463,7 +494,7 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
                 far = max(far, dx * dx + dy * dy)
         # (3b) pairwise contacts
         if far < 0.0 or far > half_skin2:
-            tc[T_NPAIRS] = _rebuild_pairs(fs, diam + SKIN_M, pairs)
+            tc[T_NPAIRS] = _rebuild_pairs(fs, n, diam + SKIN_M, pairs)
         m_pairs = tc[T_NPAIRS]
         p = 1
         while p <= iterations and (any_moved or p == 1):
@@ -516,12 +547,7 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
         # (4) detection, after the step
         done = step + 1
         tc[T_STEP] = done
-        # the reference point of every body that contacts moved
-        for i in range(n):
-            moved = ist[I_STAMP, i] > 0
-            x, y, bxi, byi = fs[F_X, i], fs[F_Y, i], fs[F_BX, i], fs[F_BY, i]
-            px, py = bxi - off * fs[F_C, i], byi - off * fs[F_S, i]
-            fs[F_X, i], fs[F_Y, i] = (px, py) if moved else (x, y)
+        reference_points(fs, ist, n, off)
         if not beacon:
             hits = 0
             for i in range(n):
@@ -554,8 +580,8 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
 
 def new_trial_arrays(n_robots: int):
     """(rng, target, fs, ist, pairs, tc) for one trial of n_robots."""
-    return (np.zeros(1, np.uint64), np.zeros(2), np.zeros((F_SIZE, n_robots)),
-            np.zeros((I_SIZE, n_robots), np.int64),
+    return (np.zeros(1, np.uint64), np.zeros(2), np.zeros((F_SIZE, ROW)),
+            np.zeros((I_SIZE, ROW), np.int64),
             np.zeros((max(n_robots * (n_robots - 1) // 2, 1), 2), np.int64),
             np.zeros(T_SIZE, np.int64))
 
@@ -591,7 +617,7 @@ class TrialWorld:
             raise ValueError(f"expected modes of shape ({self.cfg.robots},), got {modes.shape}")
         if self.done:
             raise RuntimeError("the trial has ended")
-        self.ist[I_MODE] = modes
+        self.ist[I_MODE, :self.cfg.robots] = modes
         advance(self.wp, self.wi, self.rng, self.target, self.fs, self.ist, self.pairs, self.tc,
                 1, True, *self._no_controller)
 
@@ -605,11 +631,11 @@ class TrialWorld:
 
     @property
     def first_passage_steps(self) -> np.ndarray:
-        return self.ist[I_FOUND].copy()
+        return self.ist[I_FOUND, :self.cfg.robots].copy()
 
     def poses(self) -> np.ndarray:
         """(robots, 3): x, y of the reference point and heading in radians."""
-        return poses_of(self.fs)
+        return poses_of(self.fs, self.cfg.robots)
 
     def body_centres(self) -> np.ndarray:
         return body_centres(self.cfg, self.poses())
@@ -618,14 +644,14 @@ class TrialWorld:
 @kernel()
 def write_poses(fs, out):
     """(robots, 3) poses: reference point x, y and heading in radians."""
-    for r in range(fs.shape[1]):
+    for r in range(out.shape[0]):
         out[r, 0] = fs[F_X, r]
         out[r, 1] = fs[F_Y, r]
         out[r, 2] = np.arctan2(fs[F_S, r], fs[F_C, r])
 
 
-def poses_of(fs: np.ndarray) -> np.ndarray:
-    out = np.empty((fs.shape[1], 3))
+def poses_of(fs: np.ndarray, n_robots: int) -> np.ndarray:
+    out = np.empty((n_robots, 3))
     write_poses(fs, out)
     return out
 

@@ -14,10 +14,11 @@ def placed_world(cfg, poses, biases=None, target=(5.0, 5.0)):
     """A TrialWorld with hand-placed robots (x, y, heading), wheel biases and target."""
     w = W.TrialWorld(cfg, 0, 0, 0)
     poses = np.asarray(poses, float)
-    w.fs[W.F_X], w.fs[W.F_Y] = poses[:, 0], poses[:, 1]
-    w.fs[W.F_C], w.fs[W.F_S] = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+    n = len(poses)
+    w.fs[W.F_X, :n], w.fs[W.F_Y, :n] = poses[:, 0], poses[:, 1]
+    w.fs[W.F_C, :n], w.fs[W.F_S, :n] = np.cos(poses[:, 2]), np.sin(poses[:, 2])
     b = np.zeros((len(poses), 2)) if biases is None else np.asarray(biases, float)
-    w.fs[W.F_BIAS_L], w.fs[W.F_BIAS_R] = b[:, 0], b[:, 1]
+    w.fs[W.F_BIAS_L, :n], w.fs[W.F_BIAS_R, :n] = b[:, 0], b[:, 1]
     w.target[:] = target
     w.tc[W.T_NPAIRS] = -1  # positions changed: rebuild the contact candidates
     return w
@@ -90,7 +91,7 @@ def test_bias_acts_when_any_wheel_is_on_and_stop_is_still():
 
 def test_bias_distribution_per_robot():
     cfg = load_profile("paper")
-    b = np.concatenate([W.TrialWorld(cfg, 3, 0, t).fs[[W.F_BIAS_L, W.F_BIAS_R]].T
+    b = np.concatenate([W.TrialWorld(cfg, 3, 0, t).fs[[W.F_BIAS_L, W.F_BIAS_R], :cfg.robots].T
                         for t in range(100)])
     assert b.mean() == pytest.approx(0.00015, abs=0.0002)
     assert b.std() == pytest.approx(0.0027, rel=0.08)
@@ -376,12 +377,13 @@ def test_jittered_motion_constants_equal_motion_constants_robot_by_robot():
     the series branch and (speeds large enough for |half| >= 0.25) the trigonometric one."""
     rng = np.random.default_rng(3)
     n = 37
-    wv = rng.normal(0.0, 0.02, (2, n))
+    wv = rng.normal(0.0, 0.02, (2, W.ROW))
     wv[:, :5] *= 200.0  # |half| well past 0.25
-    jz = rng.normal(size=(2, n))
-    mc = np.empty((W.F_SIZE, n))
+    jz = rng.normal(size=(2, W.ROW))
+    mc = np.full((W.F_SIZE, W.ROW), 7.0)
     dt, base, jitter = 0.1, 0.025, 1e-4
-    W.jittered_motion_constants(wv, jz, jitter, dt, base, mc)
+    W.jittered_motion_constants(wv, jz, jitter, dt, base, mc, n)
+    assert (mc[:, n:] == 7.0).all()  # robots from n on untouched
     big = 0
     for i in range(n):
         vl = wv[0, i] * (1.0 + jitter * jz[0, i])
@@ -389,3 +391,27 @@ def test_jittered_motion_constants_equal_motion_constants_robot_by_robot():
         assert tuple(mc[W.F_RCOS:W.F_CHORD + 1, i]) == W.motion_constants(vl, vr, dt, base)
         big += abs(0.5 * (vr - vl) / base * dt) >= 0.25
     assert 0 < big < n
+
+
+def test_a_world_of_max_robots_fills_its_rows_and_a_wrong_row_length_is_refused():
+    """Per-robot state lives in rows of ROW = MAX_ROBOTS entries: a world of that many robots
+    uses every entry (motion, contacts and detection see them all), and advance refuses
+    arrays with rows of another length instead of reading past them."""
+    from kilobot_sim.config import MAX_ROBOTS
+
+    cfg = load_profile("paper", robots=MAX_ROBOTS, arena_radius_m=1.5)
+    w = W.TrialWorld(cfg, 1, 0, 0)
+    start = w.poses()
+    for _ in range(64):
+        w.step([STRAIGHT] * MAX_ROBOTS)
+    moved = np.hypot(*(w.poses() - start)[:, :2].T)
+    # 2 s straight is 2 cm free; every robot moved, the last one included (a body held by
+    # others still gets pushed some way)
+    assert moved.shape == (MAX_ROBOTS,) and (moved > 0.0).all() and np.median(moved) > 0.015
+    c = w.body_centres()
+    d = np.hypot(*(c[:, None, :] - c[None, :, :]).transpose(2, 0, 1))
+    # residual overlap of jammed clusters, as in the long random runs
+    assert d[np.triu_indices(MAX_ROBOTS, 1)].min() >= 2 * cfg.body_radius_m - 1e-4
+    with pytest.raises(ValueError, match="ROW"):
+        W.advance(w.wp, w.wi, w.rng, w.target, w.fs[:, :MAX_ROBOTS - 1].copy(), w.ist,
+                  w.pairs, w.tc, 1, True, *w._no_controller)
