@@ -7,9 +7,11 @@ generation 0 of a fresh run; --generations runs more of the same run.
 Usage: python bench/ga_bench.py [--profile argos] [--generations 2] [--threads N] [--one-by-one]
 """
 import argparse
+import atexit
 import json
 import os
 import platform
+import shutil
 import sys
 import tempfile
 import time
@@ -37,6 +39,7 @@ def main():
 
     scale = make_scale("paper", {"sizes": [20], "ga_runs": 1})
     results = Path(tempfile.mkdtemp(prefix="kilobot-ga-bench-"))
+    atexit.register(shutil.rmtree, results, ignore_errors=True)  # the store is scratch
     backend = Local()
     if args.one_by_one:
         backend.pairs_per_call = 1

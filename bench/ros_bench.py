@@ -5,8 +5,10 @@
 Usage: python bench/ros_bench.py [--what lockstep,evaluate,ga] [--processes 2] [--ticks 1920]
 """
 import argparse
+import atexit
 import json
 import os
+import shutil
 import statistics
 import sys
 import tempfile
@@ -23,7 +25,9 @@ from msg_tools import contract as C  # noqa: E402
 def group(domain):
     env = C.dds_environment(os.environ)
     env["ROS_DOMAIN_ID"] = str(domain)
-    return ProcessGroup(env, Path(tempfile.mkdtemp(prefix="kilobot-bench-")))
+    logs = Path(tempfile.mkdtemp(prefix="kilobot-bench-"))
+    atexit.register(shutil.rmtree, logs, ignore_errors=True)  # the nodes' logs are scratch
+    return ProcessGroup(env, logs)
 
 
 def lockstep(processes: int, seconds: float, domain: int) -> dict:

@@ -4,9 +4,10 @@ process and per added worker. Prints JSON.
 Usage: python bench/study_bench.py [--profile argos] [--results DIR]
 """
 import argparse
-
+import atexit
 import json
 import os
+import shutil
 import sys
 import tempfile
 import time
@@ -33,6 +34,8 @@ def main():
     p.add_argument("--results", default=None)
     args = p.parse_args()
     results = Path(args.results or tempfile.mkdtemp(prefix="kilobot-study-bench-"))
+    if not args.results:  # a scratch store of our own
+        atexit.register(shutil.rmtree, results, ignore_errors=True)
     quick = SCALES["quick"]
     runner = StudyRunner(results, quick, "quick", args.profile, 1, Local(), progress=False)
     out = {"benchmark": "studies", "profile": args.profile, "cpus": os.cpu_count(), "quick": {}}
