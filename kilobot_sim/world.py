@@ -243,17 +243,18 @@ def motion_constants(vl, vr, dt, base):
 def jittered_motion_constants(wv, jz, jitter, dt, base, fs, n):
     """motion_constants of robots 0..n-1 at once, for wheel speeds wv[0] (left), wv[1] (right)
     times the step's factors 1 + jitter * jz[0], jz[1], into fs's rows F_RCOS ... F_CHORD
-    (rotation cos, sin, half-rotation cos, sin, chord), and the half angle into F_HALF; all
-    arrays have rows of ROW entries.
+    (rotation cos, sin, half-rotation cos, sin, chord), and the half angle into F_HALF. fs and
+    wv have rows of ROW entries; jz is the (2, n) array normal_pairs fills (as a strided view of
+    longer rows it made normal_pairs' own loop slower than the constants loop gained).
 
     The same operations as motion_constants, in a loop without branches that the compiler
     vectorises across robots (the constants are some 50 floating-point operations a
     robot, redone every step); the rare robot with |half| >= 0.25 is then redone by
     motion_constants itself, so every value is the one it returns."""
-    f, w, z = fs.reshape(-1), wv.reshape(-1), jz.reshape(-1)
+    f, w = fs.reshape(-1), wv.reshape(-1)
     for i in range(n):
-        vl = w[i] * (1.0 + jitter * z[i])
-        vr = w[ROW + i] * (1.0 + jitter * z[ROW + i])
+        vl = w[i] * (1.0 + jitter * jz[0, i])
+        vr = w[ROW + i] * (1.0 + jitter * jz[1, i])
         half = 0.5 * (vr - vl) / base * dt
         sinc, ch = _half_angle_series(half * half)
         sh = half * sinc
@@ -437,8 +438,7 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
     kt_num, kt_den = wi[WI_KT_NUM], wi[WI_KT_DEN]
     v, turn_v, dt, base = wp[WP_V], wp[WP_TURN_V], wp[WP_DT], wp[WP_WHEEL_BASE]
     next_due = -1
-    jz = np.empty((2, ROW))  # the step's wheel-speed jitter normals: left row, right row
-    jz_n = jz[:, :n]
+    jz = np.empty((2, n))  # the step's wheel-speed jitter normals: left row, right row
     # with jitter: each robot's wheel speeds (left, right) before it
     wv = np.zeros((2, ROW))
     if jitter > 0.0:
@@ -462,7 +462,7 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
                 next_due = min(next_due, cs[r, CS_DUE])
         # (2) motion constants: on a mode change, or (jitter) every step for all robots
         if jitter > 0.0:
-            normal_pairs(rng, 0, jz_n)
+            normal_pairs(rng, 0, jz)
             for i in range(n):
                 m = ist[I_MODE, i]
                 if m != ist[I_LAST_MODE, i]:

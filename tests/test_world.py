@@ -379,7 +379,7 @@ def test_jittered_motion_constants_equal_motion_constants_robot_by_robot():
     n = 37
     wv = rng.normal(0.0, 0.02, (2, W.ROW))
     wv[:, :5] *= 200.0  # |half| well past 0.25
-    jz = rng.normal(size=(2, W.ROW))
+    jz = rng.normal(size=(2, n))
     mc = np.full((W.F_SIZE, W.ROW), 7.0)
     dt, base, jitter = 0.1, 0.025, 1e-4
     W.jittered_motion_constants(wv, jz, jitter, dt, base, mc, n)
