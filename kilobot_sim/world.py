@@ -439,7 +439,8 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
     v, turn_v, dt, base = wp[WP_V], wp[WP_TURN_V], wp[WP_DT], wp[WP_WHEEL_BASE]
     next_due = -1
     jz = np.empty((2, n))  # the step's wheel-speed jitter normals: left row, right row
-    # with jitter: each robot's wheel speeds (left, right) before it
+    # each robot's wheel speeds (left, right), set on a mode change; with jitter every step
+    # needs them, so a robot whose mode carries over from an earlier call gets them now
     wv = np.zeros((2, ROW))
     if jitter > 0.0:
         for i in range(n):
@@ -460,22 +461,18 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
                                                      bn_next, inputs, neg, k, gates, left_fold,
                                                      scratch)
                 next_due = min(next_due, cs[r, CS_DUE])
-        # (2) motion constants: on a mode change, or (jitter) every step for all robots
+        # (2) motion constants: the wheel speeds on a mode change; their constants then too, or
+        # (jitter) every step for all robots
+        for i in range(n):
+            m = ist[I_MODE, i]
+            if m != ist[I_LAST_MODE, i]:
+                wv[0, i], wv[1, i] = wheel_speeds(m, fs[F_BIAS_L, i], fs[F_BIAS_R, i], v, turn_v)
+                if not jitter > 0.0:
+                    (fs[F_RCOS, i], fs[F_RSIN, i], fs[F_HCOS, i], fs[F_HSIN, i],
+                     fs[F_CHORD, i]) = motion_constants(wv[0, i], wv[1, i], dt, base)
         if jitter > 0.0:
             normal_pairs(rng, 0, jz)
-            for i in range(n):
-                m = ist[I_MODE, i]
-                if m != ist[I_LAST_MODE, i]:
-                    wv[0, i], wv[1, i] = wheel_speeds(m, fs[F_BIAS_L, i], fs[F_BIAS_R, i], v,
-                                                      turn_v)
             jittered_motion_constants(wv, jz, jitter, dt, base, fs, n)
-        else:
-            for i in range(n):
-                m = ist[I_MODE, i]
-                if m != ist[I_LAST_MODE, i]:
-                    vl, vr = wheel_speeds(m, fs[F_BIAS_L, i], fs[F_BIAS_R, i], v, turn_v)
-                    (fs[F_RCOS, i], fs[F_RSIN, i], fs[F_HCOS, i], fs[F_HSIN, i],
-                     fs[F_CHORD, i]) = motion_constants(vl, vr, dt, base)
         # (2) motion; a body outside the wall or in the target obstacle is marked held
         move_bodies(fs, ist, n, off, wall2, obstacle, tx, ty, reach2)
         # (3a) containment of each held body
