@@ -15,7 +15,7 @@ turn_duration: argos_160        # turn for (|theta| / pi) * 160 kilo-ticks (exec
 turn_kilo_ticks_per_pi: 160
 wheel_bias_mean_m_per_s: 0.00015
 wheel_bias_sd_m_per_s: 0.0027
-wheel_speed_factor_sd: 0.0001
+wheel_speed_factor_sd: 0.0001    # factor 1 + sd * z per wheel and step; z from a 4096-level normal grid
 target_is_obstacle: true
 target_obstacle_radius_m: 0.021
 target_placement: radius_uniform

@@ -5,6 +5,8 @@ trial, robot, purpose). A stream is one uint64 word held in an array, so the sam
 advances it inside the parallel batch kernel and inside a single controller node, and trial k of
 seed s sees the same numbers whatever batch, thread or process it runs in.
 """
+import statistics
+
 import numpy as np
 
 from kilobot_sim import kernel
@@ -90,96 +92,54 @@ def normal_pair(state, i):
             return u * f, v * f
 
 
-def _ziggurat_tables(layers: int = 128, r: float = 3.442619855899,
-                     v: float = 9.91256303526217e-3):
-    """Marsaglia and Tsang's ziggurat for the standard normal, 128 layers of area v: x[0] = v / f(r)
-    (the base strip's width), x[1] = r, ..., x[128] = 0, and f(x) = exp(-x^2 / 2) at each."""
-    x = np.zeros(layers + 1)
-    x[0], x[1] = v / np.exp(-0.5 * r * r), r
-    for i in range(1, layers - 1):
-        x[i + 1] = np.sqrt(-2.0 * np.log(v / x[i] + np.exp(-0.5 * x[i] * x[i])))
-    return x, np.exp(-0.5 * x * x)
+def _quantile_table(bits: int = 12) -> np.ndarray:
+    """The 2^bits quantiles of N(0, 1) at probabilities (k + 1/2) / 2^bits, scaled so that a
+    uniformly chosen entry has variance exactly 1 (its mean is 0 by symmetry)."""
+    size = 1 << bits
+    inv = statistics.NormalDist().inv_cdf
+    q = np.array([inv((k + 0.5) / size) for k in range(size)])
+    return q / np.sqrt(np.mean(q * q))
 
 
-ZIG_X, ZIG_F = _ziggurat_tables()
-ZIG_R = 3.442619855899
-TWO_POW_M24 = 1.0 / 16777216.0
-
-
-@kernel()
-def _u53(z):
-    z = z + GOLDEN
-    return z, np.float64(mix64(z) >> np.uint64(11)) * TWO_POW_M53
-
-
-@kernel()
-def _ziggurat_rest(z, layer, u):
-    """The ziggurat's rare branch (about 2.7% of draws): layer `layer` rejected the quick test
-    at position u; finish this normal's magnitude from the stream held in z."""
-    while True:
-        x = u * ZIG_X[layer]
-        if x < ZIG_X[layer + 1]:
-            return z, x
-        if layer == 0:  # the tail beyond r (Marsaglia 1964)
-            while True:
-                z, a = _u53(z)
-                z, b = _u53(z)
-                a = -np.log(1.0 - a) / ZIG_R
-                b = -np.log(1.0 - b)
-                if 2.0 * b > a * a:
-                    return z, ZIG_R + a
-        z, c = _u53(z)
-        if ZIG_F[layer] + c * (ZIG_F[layer + 1] - ZIG_F[layer]) < np.exp(-0.5 * x * x):
-            return z, x
-        z = z + GOLDEN
-        w = mix64(z)
-        layer = np.int64(w & np.uint64(127))
-        u = np.float64(w >> np.uint64(11)) * TWO_POW_M53
+#: normal_pairs' table: 4096 normal quantiles, 32 KiB, so it stays in the first-level cache
+QUANTILES = _quantile_table()
+QUANTILE_MASK = np.uint64(len(QUANTILES) - 1)
+#: the largest |normal_pairs()| value, 3.67 (the quantile at 1 - 1/8192, rescaled)
+QUANTILE_MAX = float(QUANTILES[-1])
+TWELVE = np.uint64(12)
 
 
 @kernel(borrows=True)
 def normal_pairs(state, i, out):
-    """Fill out (2, n) with independent standard normals by the ziggurat, one 64-bit draw per
-    column in the common case: row r of the stream's draws gives out[0, r] from its low 32-bit
-    half and out[1, r] from its high one; each half gives a layer (7 bits), a sign (1) and a
-    position (24 bits, ample for the 1e-4 wheel-speed jitter these feed). The rare rejected
-    halves are finished in a second pass, in column order after every column's first draw, so
-    the hot loop makes no calls; that pass recomputes only the columns it needs (column r's word
-    is mix64(state + (r + 1) * GOLDEN)). Two rows of n, not n pairs, so that the jittered
-    motion constants read each robot's two normals as contiguous vectors."""
-    z0 = state[i]
-    z = z0
-    n = out.shape[1]
-    rejected = 0
-    first = n
-    for r in range(n):
+    """Fill out (2, n) with independent draws of a discretised standard normal: a uniformly
+    chosen entry of QUANTILES, the 4096 quantiles of N(0, 1) at (k + 1/2) / 4096 scaled to
+    variance 1 (mean 0 and variance 1 exactly, every quantile of N(0, 1) to within 1/8192 in
+    probability, nothing beyond +-3.67). Five 12-bit indices come from each 64-bit draw, in the
+    order of out's entries (row 0, then row 1), so 2n values cost (2n + 4) // 5 draws and no
+    branch.
+
+    It feeds only the wheel-speed jitter (argos: sd 1e-4 of the wheel speed, redrawn for every
+    wheel and step), where a grid of 4096 levels is far finer than anything the motion can
+    show; the ziggurat it replaced cost three times as much. Two rows of n, not n pairs, so
+    that the jittered motion constants read each robot's two normals as contiguous vectors."""
+    f = out.reshape(-1)
+    m = f.shape[0]
+    z = state[i]
+    full = m // 5
+    for w in range(full):
         z = z + GOLDEN
-        w = mix64(z)
-        for h in range(2):
-            bits = (w >> np.uint64(32 * h)) & np.uint64(0xFFFFFFFF)
-            layer = np.int64(bits & np.uint64(127))
-            sign = np.float64((bits >> np.uint64(7)) & np.uint64(1)) * 2.0 - 1.0
-            x = np.float64(bits >> np.uint64(8)) * TWO_POW_M24 * ZIG_X[layer]
-            if x < ZIG_X[layer + 1]:
-                out[h, r] = sign * x
-            else:
-                out[h, r] = np.nan
-                rejected += 1
-                first = min(first, r)
-    r = first
-    while rejected > 0:
-        if np.isnan(out[0, r]) or np.isnan(out[1, r]):
-            w = mix64(z0 + np.uint64(r + 1) * GOLDEN)
-            for h in range(2):
-                if np.isnan(out[h, r]):
-                    bits = (w >> np.uint64(32 * h)) & np.uint64(0xFFFFFFFF)
-                    layer = np.int64(bits & np.uint64(127))
-                    sign = np.float64((bits >> np.uint64(7)) & np.uint64(1)) * 2.0 - 1.0
-                    u = np.float64(bits >> np.uint64(8)) * TWO_POW_M24
-                    z, x = _ziggurat_rest(z, layer, u)
-                    out[h, r] = sign * x
-                    rejected -= 1
-        r += 1
+        x = mix64(z)
+        f[5 * w] = QUANTILES[x & QUANTILE_MASK]
+        f[5 * w + 1] = QUANTILES[(x >> TWELVE) & QUANTILE_MASK]
+        f[5 * w + 2] = QUANTILES[(x >> np.uint64(24)) & QUANTILE_MASK]
+        f[5 * w + 3] = QUANTILES[(x >> np.uint64(36)) & QUANTILE_MASK]
+        f[5 * w + 4] = QUANTILES[(x >> np.uint64(48)) & QUANTILE_MASK]
+    if 5 * full < m:
+        z = z + GOLDEN
+        x = mix64(z)
+        for k in range(5 * full, m):
+            f[k] = QUANTILES[x & QUANTILE_MASK]
+            x = x >> TWELVE
     state[i] = z
 
 

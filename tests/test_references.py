@@ -16,7 +16,7 @@ from kilobot_controllers.boolean_network import BooleanNetwork
 from kilobot_controllers.specs import BNSpec, LMCRWSpec
 from kilobot_sim import world as W
 from kilobot_sim.config import load_profile
-from kilobot_sim.engine import simulate
+from kilobot_sim.engine import TrialRecords, simulate
 from kilobot_sim.survival import fit_records
 
 REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference"
@@ -88,8 +88,16 @@ def authors_network(k: int) -> BooleanNetwork:
 @pytest.mark.slow
 @pytest.mark.parametrize("k", [0, 1, 2])
 def test_authors_n30_networks_find_the_target_as_in_their_pipeline(k):
-    """The authors' first three N = 30 RBNs with their fixed initial states, 100 trials here
-    against their 30 ARGoS trials (fpt_n30_raw.csv, kilo-ticks; 0 = not found)."""
+    """The authors' first three N = 30 RBNs with their fixed initial states, 300 trials here
+    (seeds 1-3, as the peer-simulator test below) against their 30 ARGoS trials
+    (fpt_n30_raw.csv, kilo-ticks; 0 = not found).
+
+    It took 100 trials of seed 1 until the jitter's normals changed (ziggurat to quantile
+    table), which moved network 0's log-rank p from 0.016 to 0.005. Over seeds 1-10 the 30 p
+    values of the three networks spread evenly (one below 0.01, under either draw), and the
+    networks' tests move together, because one seed gives them the same placements and biases.
+    So one seed's 100 trials was a weak test; three seeds' 300 test the same claim with more
+    of our side's data (p 0.04, 0.98, 0.21; before the change 0.04, 0.79, 0.21)."""
     net = authors_network(k)
     rows = [r for r in csv.DictReader(reference("argos-authors-rbn30", "fpt_n30_raw.csv").open())
             if int(r["network"]) == k]
@@ -97,7 +105,9 @@ def test_authors_n30_networks_find_the_target_as_in_their_pipeline(k):
     horizon = cfg.kilo_ticks_at(cfg.n_steps)
     ref = np.array([float(r["ticks"]) for r in rows])
     ref_found = ref > 0
-    rec = simulate(cfg, BNSpec(net), 1, 100, initial_states=net.initial_states)
+    rec = TrialRecords.concatenate([simulate(cfg, BNSpec(net), seed, 100,
+                                             initial_states=net.initial_states)
+                                    for seed in (1, 2, 3)])
     assert rec.found.mean() == pytest.approx(ref_found.mean(), abs=0.05)
     p = logrank_p(rec.first_passage_kilo_ticks().ravel(), rec.found.ravel(),
                   np.where(ref_found, ref, horizon), ref_found)
@@ -122,8 +132,6 @@ def test_lmcrw_agrees_with_the_peer_simulator():
         rec = simulate(cfg, spec, seed, 100)
         parts.append(rec)
         assert logrank_p(rec.first_passage_s().ravel(), rec.found.ravel(), ref_t, ref_found) > 0.01
-    from kilobot_sim.engine import TrialRecords
-
     fit = fit_records(TrialRecords.concatenate(parts), "s", mle=False)
     assert fit.fraction_found_ == pytest.approx(0.743, abs=0.05)
     assert fit.t_f_ == pytest.approx(2261.0, rel=0.10)

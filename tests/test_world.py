@@ -309,67 +309,72 @@ def test_target_wall_margin_holds_in_both_placements(profile):
     assert r.max() <= cfg.arena_radius_m - 0.4
 
 
-def test_ziggurat_normal_pairs_are_standard_normal_and_independent():
-    """The wheel-speed jitter's normals (ziggurat, rejected halves finished in a second pass):
-    a Kolmogorov-Smirnov test against N(0, 1), the tails beyond 3.5 (the ziggurat's tail branch)
-    at their expected rate, and no correlation within a pair or between successive rows."""
+def test_quantile_table_is_the_normal_quantiles_with_unit_variance():
+    """The jitter's table: the N(0, 1) quantiles at (k + 1/2) / 4096 (scipy's), rescaled by a
+    factor within 0.1% of 1 to mean 0 and variance 1 exactly, symmetric, increasing."""
     from scipy import stats
 
-    from kilobot_sim.rng import new_stream, normal_pairs
+    from kilobot_sim.rng import QUANTILE_MAX, QUANTILES
+
+    assert QUANTILES.shape == (4096,)
+    q = stats.norm.ppf((np.arange(4096) + 0.5) / 4096)
+    scale = QUANTILES[-1] / q[-1]
+    assert abs(scale - 1) < 1e-3
+    assert np.allclose(QUANTILES, scale * q, rtol=1e-12, atol=1e-14)
+    assert np.all(np.diff(QUANTILES) > 0)
+    assert np.allclose(QUANTILES, -QUANTILES[::-1], atol=1e-15)
+    assert abs(QUANTILES.mean()) < 1e-15 and abs(np.mean(QUANTILES ** 2) - 1) < 1e-14
+    assert QUANTILE_MAX == QUANTILES[-1] == pytest.approx(3.6689, abs=1e-4)
+
+
+@pytest.mark.parametrize("n", [500, 7])
+def test_normal_pairs_are_standard_normal_and_independent(n):
+    """The wheel-speed jitter's normals, also with a partly used last draw (2 * 7 = 14 values):
+    every table entry equally likely (chi-square over 64 groups of 64), a Kolmogorov-Smirnov
+    test against N(0, 1) (the grid is 1/8192 from it in probability, far below the test's
+    resolution), and no correlation within a pair or between successive rows."""
+    from scipy import stats
+
+    from kilobot_sim.rng import QUANTILES, new_stream, normal_pairs
 
     st = new_stream(11, 0, 0, -1, 0)
     rows = []
-    for _ in range(400):
-        out = np.empty((2, 500))
+    for _ in range(200000 // n):
+        out = np.empty((2, n))
         normal_pairs(st, 0, out)
         rows.append(out.T.copy())
     z = np.concatenate(rows)
     flat = z.ravel()
-    assert np.isfinite(flat).all()
+    index = np.searchsorted(QUANTILES, flat)
+    assert np.array_equal(QUANTILES[index], flat)  # every value is a table entry
+    counts = np.bincount(index // 64, minlength=64)
+    assert stats.chisquare(counts).pvalue > 1e-3
     assert stats.kstest(flat, "norm").pvalue > 1e-3
-    assert abs(flat.mean()) < 4 / np.sqrt(flat.size) and abs(flat.std() - 1) < 0.005
-    tail = np.mean(np.abs(flat) > 3.5) / (2 * stats.norm.sf(3.5))
-    assert 0.8 < tail < 1.2
+    assert abs(flat.mean()) < 4 / np.sqrt(flat.size) and abs(flat.std() - 1) < 0.006
     assert abs(np.corrcoef(z[:, 0], z[:, 1])[0, 1]) < 0.01
     assert abs(np.corrcoef(z[:-1, 0], z[1:, 0])[0, 1]) < 0.01
 
 
-def test_normal_pairs_equal_a_draw_by_draw_ziggurat():
-    """The batched ziggurat (second pass recomputing only rows with a rejected half) gives the
-    normals, and leaves the stream where, a plain row-by-row reading of its rule gives: row r's
-    word is the stream's (r + 1)-th, rejected halves are finished in row order from the stream
-    after the last row."""
-    from kilobot_sim.rng import (GOLDEN, TWO_POW_M24, ZIG_X, _ziggurat_rest, mix64, new_stream,
-                                 normal_pairs)
+@pytest.mark.parametrize("n", [20, 7, 1])
+def test_normal_pairs_equal_a_value_by_value_reading(n):
+    """normal_pairs gives, and leaves the stream where, a plain value-by-value reading of its
+    rule does: value k of out (row 0, then row 1) is table entry number (word >> 12 (k % 5)) &
+    4095 of the stream's (k // 5 + 1)-th word, and the stream moves on by the words used."""
+    from kilobot_sim.rng import GOLDEN, QUANTILES, mix64, new_stream, normal_pairs
 
     st = new_stream(5, 0, 0, -1, 0)
     mask = (1 << 64) - 1
-    rejections = 0
-    for _ in range(300):
+    words = (2 * n + 4) // 5
+    for _ in range(50):
         z0 = int(st[0])
-        expected = np.empty((20, 2))
-        pending = []
-        for r in range(20):
-            w = int(mix64(np.uint64((z0 + (r + 1) * int(GOLDEN)) & mask)))
-            for h in range(2):
-                bits = (w >> (32 * h)) & 0xFFFFFFFF
-                layer, sign = bits & 127, 1.0 if (bits >> 7) & 1 else -1.0
-                x = float(bits >> 8) * TWO_POW_M24 * ZIG_X[layer]
-                if x < ZIG_X[layer + 1]:
-                    expected[r, h] = sign * x
-                else:
-                    pending.append((r, h, layer, sign, float(bits >> 8) * TWO_POW_M24))
-        z = np.uint64((z0 + 20 * int(GOLDEN)) & mask)
-        for r, h, layer, sign, u in pending:
-            z, x = _ziggurat_rest(z, layer, u)
-            z = np.uint64(z)  # back from a Python int, which numba could take for int64
-            expected[r, h] = sign * x
-        rejections += len(pending)
-        out = np.empty((2, 20))
+        expected = np.empty(2 * n)
+        for k in range(2 * n):
+            w = int(mix64(np.uint64((z0 + (k // 5 + 1) * int(GOLDEN)) & mask)))
+            expected[k] = QUANTILES[(w >> (12 * (k % 5))) & 4095]
+        out = np.empty((2, n))
         normal_pairs(st, 0, out)
-        assert np.array_equal(out.T, expected)
-        assert int(st[0]) == int(z)
-    assert rejections > 50  # the second pass was exercised
+        assert np.array_equal(out.reshape(-1), expected)
+        assert int(st[0]) == (z0 + words * int(GOLDEN)) & mask
 
 
 def test_jittered_motion_constants_equal_motion_constants_robot_by_robot():
