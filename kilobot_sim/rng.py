@@ -80,18 +80,6 @@ def skip_normal(state, i):
     state[i] += GOLDEN + GOLDEN
 
 
-@kernel()
-def normal_pair(state, i):
-    """Two independent standard normals by Marsaglia's polar method (no trigonometry)."""
-    while True:
-        u = 2.0 * uniform(state, i) - 1.0
-        v = 2.0 * uniform(state, i) - 1.0
-        s = u * u + v * v
-        if 0.0 < s < 1.0:
-            f = np.sqrt(-2.0 * np.log(s) / s)
-            return u * f, v * f
-
-
 def _quantile_table(bits: int = 12) -> np.ndarray:
     """The 2^bits quantiles of N(0, 1) at probabilities (k + 1/2) / 2^bits, scaled so that a
     uniformly chosen entry has variance exactly 1 (its mean is 0 by symmetry)."""
