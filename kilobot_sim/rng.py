@@ -99,18 +99,17 @@ TWELVE = np.uint64(12)
 
 @kernel(borrows=True)
 def normal_pairs(state, i, out):
-    """Fill out (2, n) with independent draws of a discretised standard normal: a uniformly
-    chosen entry of QUANTILES, the 4096 quantiles of N(0, 1) at (k + 1/2) / 4096 scaled to
-    variance 1 (mean 0 and variance 1 exactly, every quantile of N(0, 1) to within 1/8192 in
+    """Fill the 1-D array out (2n values: the left wheels', then the right's) with independent
+    draws of a discretised standard normal: a uniformly chosen entry of QUANTILES, the 4096
+    quantiles of N(0, 1) at (k + 1/2) / 4096 scaled to variance 1 (mean 0 and variance 1 exactly, every quantile of N(0, 1) to within 1/8192 in
     probability, nothing beyond +-3.67). Five 12-bit indices come from each 64-bit draw, in the
-    order of out's entries (row 0, then row 1), so 2n values cost (2n + 4) // 5 draws and no
-    branch.
+    order of out's entries, so 2n values cost (2n + 4) // 5 draws and no branch.
 
     It feeds only the wheel-speed jitter (argos: sd 1e-4 of the wheel speed, redrawn for every
     wheel and step), where a grid of 4096 levels is far finer than anything the motion can
-    show; the ziggurat it replaced cost three times as much. Two rows of n, not n pairs, so
-    that the jittered motion constants read each robot's two normals as contiguous vectors."""
-    f = out.reshape(-1)
+    show; the ziggurat it replaced cost three times as much. All left values, then all right
+    ones, not n pairs, so that the jittered motion constants read them as contiguous vectors."""
+    f = out  # a 1-D array: a reshape here would cost a library call on every step
     m = f.shape[0]
     z = state[i]
     full = m // 5

@@ -240,21 +240,22 @@ def motion_constants(vl, vr, dt, base):
 
 
 @kernel(borrows=True)
-def jittered_motion_constants(wv, jz, jitter, dt, base, fs, n):
-    """motion_constants of robots 0..n-1 at once, for wheel speeds wv[0] (left), wv[1] (right)
-    times the step's factors 1 + jitter * jz[0], jz[1], into fs's rows F_RCOS ... F_CHORD
-    (rotation cos, sin, half-rotation cos, sin, chord), and the half angle into F_HALF. fs and
-    wv have rows of ROW entries; jz is the (2, n) array normal_pairs fills (as a strided view of
-    longer rows it made normal_pairs' own loop slower than the constants loop gained).
+def jittered_motion_constants(w, jz, jitter, dt, base, f, n):
+    """motion_constants of robots 0..n-1 at once, for wheel speeds w[i] (left), w[ROW + i]
+    (right) times the step's factors 1 + jitter * jz[i], jz[n + i], into f's rows F_RCOS ...
+    F_CHORD (rotation cos, sin, half-rotation cos, sin, chord), and the half angle into F_HALF.
+    f and w are flat views of fs and of advance's wheel speeds, rows of ROW entries (flat views
+    made once per advance call: a reshape in here, every step, cost a library call each); jz
+    holds the 2n normals normal_pairs fills, left wheels then right (as a strided view of longer
+    rows it made normal_pairs' own loop slower than the constants loop gained).
 
     The same operations as motion_constants, in a loop without branches that the compiler
     vectorises across robots (the constants are some 50 floating-point operations a
     robot, redone every step); the rare robot with |half| >= 0.25 is then redone by
     motion_constants itself, so every value is the one it returns."""
-    f, w = fs.reshape(-1), wv.reshape(-1)
     for i in range(n):
-        vl = w[i] * (1.0 + jitter * jz[0, i])
-        vr = w[ROW + i] * (1.0 + jitter * jz[1, i])
+        vl = w[i] * (1.0 + jitter * jz[i])
+        vr = w[ROW + i] * (1.0 + jitter * jz[n + i])
         half = 0.5 * (vr - vl) / base * dt
         sinc, ch = _half_angle_series(half * half)
         sh = half * sinc
@@ -265,22 +266,21 @@ def jittered_motion_constants(wv, jz, jitter, dt, base, fs, n):
         f[F_CHORD * ROW + i] = 0.5 * (vl + vr) * dt * sinc
         f[F_HALF * ROW + i] = half
     for i in range(n):
-        if not abs(fs[F_HALF, i]) < 0.25:
-            vl = wv[0, i] * (1.0 + jitter * jz[0, i])
-            vr = wv[1, i] * (1.0 + jitter * jz[1, i])
-            (fs[F_RCOS, i], fs[F_RSIN, i], fs[F_HCOS, i], fs[F_HSIN, i],
-             fs[F_CHORD, i]) = motion_constants(vl, vr, dt, base)
+        if not abs(f[F_HALF * ROW + i]) < 0.25:
+            vl = w[i] * (1.0 + jitter * jz[i])
+            vr = w[ROW + i] * (1.0 + jitter * jz[n + i])
+            (f[F_RCOS * ROW + i], f[F_RSIN * ROW + i], f[F_HCOS * ROW + i], f[F_HSIN * ROW + i],
+             f[F_CHORD * ROW + i]) = motion_constants(vl, vr, dt, base)
 
 
 @kernel(borrows=True)
-def move_bodies(fs, ist, n, off, wall2, obstacle, tx, ty, reach2):
+def move_bodies(f, g, n, off, wall2, obstacle, tx, ty, reach2):
     """One step of differential-drive motion for robots 0..n-1 from the motion constants in
-    fs; a stopped robot keeps its pose exactly. Marks (I_PINNED, I_STAMP) each body that ends
-    outside the wall or inside an obstacle target.
+    f (a flat view of fs); a stopped robot keeps its pose exactly. Marks (I_PINNED, I_STAMP in
+    g, a flat view of ist) each body that ends outside the wall or inside an obstacle target.
 
     Selects rather than branches, on flat rows at constant distances: the compiler vectorises
     it across robots."""
-    f, g = fs.reshape(-1), ist.reshape(-1)
     for i in range(n):
         m = g[I_MODE * ROW + i]
         moving = m != STOP
@@ -313,10 +313,10 @@ def move_bodies(fs, ist, n, off, wall2, obstacle, tx, ty, reach2):
 
 
 @kernel(borrows=True)
-def reference_points(fs, ist, n, off):
+def reference_points(f, g, n, off):
     """The reference point of every body (of robots 0..n-1) that contacts moved this step
-    (I_STAMP > 0), from its body centre; selects on flat rows, vectorised like move_bodies."""
-    f, g = fs.reshape(-1), ist.reshape(-1)
+    (I_STAMP > 0), from its body centre; selects on the flat views f, g of fs, ist, vectorised
+    like move_bodies."""
     for i in range(n):
         moved = g[I_STAMP * ROW + i] > 0
         x, y = f[F_X * ROW + i], f[F_Y * ROW + i]
@@ -438,10 +438,13 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
     kt_num, kt_den = wi[WI_KT_NUM], wi[WI_KT_DEN]
     v, turn_v, dt, base = wp[WP_V], wp[WP_TURN_V], wp[WP_DT], wp[WP_WHEEL_BASE]
     next_due = -1
-    jz = np.empty((2, n))  # the step's wheel-speed jitter normals: left row, right row
+    jz = np.empty(2 * n)  # the step's wheel-speed jitter normals: left wheels, then right
     # each robot's wheel speeds (left, right), set on a mode change; with jitter every step
     # needs them, so a robot whose mode carries over from an earlier call gets them now
     wv = np.zeros((2, ROW))
+    # flat views for the vectorised per-robot loops, made once per call (a reshape is a call
+    # into numba's library, too dear to make in each of them every step)
+    f, g, w = fs.reshape(-1), ist.reshape(-1), wv.reshape(-1)
     if jitter > 0.0:
         for i in range(n):
             if ist[I_LAST_MODE, i] >= 0:  # a robot whose mode stays needs its speeds now
@@ -472,9 +475,9 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
                      fs[F_CHORD, i]) = motion_constants(wv[0, i], wv[1, i], dt, base)
         if jitter > 0.0:
             normal_pairs(rng, 0, jz)
-            jittered_motion_constants(wv, jz, jitter, dt, base, fs, n)
+            jittered_motion_constants(w, jz, jitter, dt, base, f, n)
         # (2) motion; a body outside the wall or in the target obstacle is marked held
-        move_bodies(fs, ist, n, off, wall2, obstacle, tx, ty, reach2)
+        move_bodies(f, g, n, off, wall2, obstacle, tx, ty, reach2)
         # (3a) containment of each held body
         any_moved = False
         for i in range(n):
@@ -544,7 +547,7 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
         # (4) detection, after the step
         done = step + 1
         tc[T_STEP] = done
-        reference_points(fs, ist, n, off)
+        reference_points(f, g, n, off)
         if not beacon:
             hits = 0
             for i in range(n):

@@ -340,9 +340,9 @@ def test_normal_pairs_are_standard_normal_and_independent(n):
     st = new_stream(11, 0, 0, -1, 0)
     rows = []
     for _ in range(200000 // n):
-        out = np.empty((2, n))
+        out = np.empty(2 * n)
         normal_pairs(st, 0, out)
-        rows.append(out.T.copy())
+        rows.append(out.reshape(2, n).T.copy())
     z = np.concatenate(rows)
     flat = z.ravel()
     index = np.searchsorted(QUANTILES, flat)
@@ -371,9 +371,9 @@ def test_normal_pairs_equal_a_value_by_value_reading(n):
         for k in range(2 * n):
             w = int(mix64(np.uint64((z0 + (k // 5 + 1) * int(GOLDEN)) & mask)))
             expected[k] = QUANTILES[(w >> (12 * (k % 5))) & 4095]
-        out = np.empty((2, n))
+        out = np.empty(2 * n)
         normal_pairs(st, 0, out)
-        assert np.array_equal(out.reshape(-1), expected)
+        assert np.array_equal(out, expected)
         assert int(st[0]) == (z0 + words * int(GOLDEN)) & mask
 
 
@@ -387,7 +387,8 @@ def test_jittered_motion_constants_equal_motion_constants_robot_by_robot():
     jz = rng.normal(size=(2, n))
     mc = np.full((W.F_SIZE, W.ROW), 7.0)
     dt, base, jitter = 0.1, 0.025, 1e-4
-    W.jittered_motion_constants(wv, jz, jitter, dt, base, mc, n)
+    W.jittered_motion_constants(wv.reshape(-1), jz.reshape(-1), jitter, dt, base,
+                                mc.reshape(-1), n)
     assert (mc[:, n:] == 7.0).all()  # robots from n on untouched
     big = 0
     for i in range(n):
