@@ -486,21 +486,24 @@ def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf
                                                     fs[F_PBY, i], tx, ty, obstacle, reach, wall,
                                                     mu_wall)
                 any_moved = True
-        far = -1.0  # the largest squared move of a body since the pair list was built
-        if tc[T_NPAIRS] >= 0:
-            far = 0.0
+        # has any body moved half the skin since the pair list was built? (an or of
+        # comparisons, not a max of squares: it vectorises, and it is the same test)
+        stale = tc[T_NPAIRS] < 0
+        if not stale:
             for i in range(n):
-                dx, dy = fs[F_BX, i] - fs[F_ANCHOR_X, i], fs[F_BY, i] - fs[F_ANCHOR_Y, i]
-                far = max(far, dx * dx + dy * dy)
+                dx = f[F_BX * ROW + i] - f[F_ANCHOR_X * ROW + i]
+                dy = f[F_BY * ROW + i] - f[F_ANCHOR_Y * ROW + i]
+                stale |= dx * dx + dy * dy > half_skin2
         # (3b) pairwise contacts
-        if far < 0.0 or far > half_skin2:
+        if stale:
             tc[T_NPAIRS] = _rebuild_pairs(fs, n, diam + SKIN_M, pairs)
         m_pairs = tc[T_NPAIRS]
         p = 1
         while p <= iterations and (any_moved or p == 1):
             any_moved = False
             for q in range(m_pairs):
-                i, j = pairs[q, 0], pairs[q, 1]
+                # unsigned, so that indexing by them needs no negative-index wraparound
+                i, j = np.uint64(pairs[q, 0]), np.uint64(pairs[q, 1])
                 if p > 1 and ist[I_STAMP, i] < p - 1 and ist[I_STAMP, j] < p - 1:
                     continue  # neither body moved since this pair was last checked
                 dx, dy = fs[F_BX, j] - fs[F_BX, i], fs[F_BY, j] - fs[F_BY, i]
