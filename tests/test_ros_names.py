@@ -71,7 +71,7 @@ def test_a_command_line_parameter_beats_the_params_file_in_every_node(
 def _sub(node, msg_type, topic, out, qos=None):
     from msg_tools import contract as C
 
-    node.create_subscription(msg_type, topic, out.append, qos or C.reliable_qos())
+    return node.create_subscription(msg_type, topic, out.append, qos or C.reliable_qos())
 
 
 def test_two_namespaced_swarms_on_one_domain_give_the_batch_engines_trials(tmp_path):
@@ -87,12 +87,17 @@ def test_two_namespaced_swarms_on_one_domain_give_the_batch_engines_trials(tmp_p
                                      lambda m, ns=ns: events[ns].append(json.loads(m.data)),
                                      C.latched_qos())
         _sub(node, C.MarkersMsg, f"/arena_a/{C.TOPIC_MARKERS}", markers, C.markers_qos())
-        _sub(node, C.CmdMsg, f"/arena_a/{C.cmd_vel_topic(7)}", cmds)
+        cmd_sub = _sub(node, C.CmdMsg, f"/arena_a/{C.cmd_vel_topic(7)}", cmds)
         procs = []
+        for ns in seeds:
+            procs.append(nodes.start(f"ctrl{ns[1:]}", N.CONTROLLER, "--robots", "0-19",
+                                     "--ros-args", "-p", "controller:=lmcrw", "-r",
+                                     f"__ns:={ns}"))
+        # the simulators wait for this listener's event subscriptions, not for its cmd_vel
+        # one: a trial of a few wall seconds could end before that one is matched
+        assert spin_until(ex, lambda: cmd_sub.get_publisher_count() >= 1, 120, procs)
         for ns, seed in seeds.items():
             remap = ["-r", f"__ns:={ns}"]
-            procs.append(nodes.start(f"ctrl{ns[1:]}", N.CONTROLLER, "--robots", "0-19",
-                                     "--ros-args", "-p", "controller:=lmcrw", *remap))
             procs.append(nodes.start(f"sim{ns[1:]}", N.SIMULATOR, "--ros-args", "-p",
                                      f"seed:={seed}", "-p", f"trial_length_s:={seconds}",
                                      "-p", "reply_timeout_s:=30.0",

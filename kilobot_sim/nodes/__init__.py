@@ -31,6 +31,26 @@ def node_options(prog: str, description: str, argv: list[str], add_options=None)
     return parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
 
 
+def note_interrupts() -> list:
+    """Ctrl-C as Python's default does it (KeyboardInterrupt), but noted in the list returned.
+    Installed before rclpy.init, which chains its own handler to it. A KeyboardInterrupt raised
+    while rclpy's C++ code calls back into Python (creating a message it takes) comes out as a
+    RuntimeError, with the context not yet shut down; the note tells that apart from a fault."""
+    import signal
+    import threading
+
+    noted: list = []
+    if threading.current_thread() is not threading.main_thread():
+        return noted  # only the main thread may set handlers; Python's default stays
+
+    def on_interrupt(signum, frame):
+        noted.append(signum)
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, on_interrupt)
+    return noted
+
+
 def ignore_further_interrupts() -> None:
     """For a node's last cleanup: Ctrl-C in a terminal reaches every process of the group and
     ros2 launch then sends its own SIGINT, which must not break the cleanup with a traceback."""
@@ -68,6 +88,7 @@ def run_node(prog: str, description: str, body, args=None, add_options=None, sto
 
     argv = sys.argv if args is None else args
     opts = node_options(prog, description, argv, add_options)
+    interrupted = note_interrupts()
     rclpy.init(args=argv)
     cleanup: list = []
     try:
@@ -79,16 +100,18 @@ def run_node(prog: str, description: str, body, args=None, add_options=None, sto
         sys.stderr.write(f"{prog}: error: {exc}\n")
         return 2
     except one_line_errors as exc:
-        if not rclpy.ok():  # Ctrl-C or SIGTERM shut the context down under a call
+        if interrupted or not rclpy.ok():  # Ctrl-C or SIGTERM stopped the node under a call
             return stopped
         sys.stderr.write(f"{prog}: error: {exc}\n")
         return 1
     except (KeyboardInterrupt, ExternalShutdownException):
         return stopped
     except Exception:
-        if rclpy.ok():
+        if rclpy.ok() and not interrupted:
             raise
-        # Ctrl-C or SIGTERM shut the context down under a call (a publish, a wait): a clean stop
+        # Ctrl-C or SIGTERM shut the context down under a call (a publish, a wait), or Ctrl-C
+        # came inside one of rclpy's own calls, which turns its KeyboardInterrupt into a
+        # RuntimeError (pybind11: "Unable to convert call argument"): a clean stop
         return stopped
     finally:
         ignore_further_interrupts()
