@@ -107,7 +107,7 @@ def normal_pairs(state, i, out):
 
     It feeds only the wheel-speed jitter (argos: sd 1e-4 of the wheel speed, redrawn for every
     wheel and step), where a grid of 4096 levels is far finer than anything the motion can
-    show; the ziggurat it replaced cost three times as much. All left values, then all right
+    show; the ziggurat it replaced cost about twice as much. All left values, then all right
     ones, not n pairs, so that the jittered motion constants read them as contiguous vectors."""
     f = out  # a 1-D array: a reshape here would cost a library call on every step
     m = f.shape[0]
