@@ -101,31 +101,32 @@ TWELVE = np.uint64(12)
 def normal_pairs(state, i, out):
     """Fill the 1-D array out (2n values: the left wheels', then the right's) with independent
     draws of a discretised standard normal: a uniformly chosen entry of QUANTILES, the 4096
-    quantiles of N(0, 1) at (k + 1/2) / 4096 scaled to variance 1 (mean 0 and variance 1 exactly, every quantile of N(0, 1) to within 1/8192 in
-    probability, nothing beyond +-3.67). Five 12-bit indices come from each 64-bit draw, in the
-    order of out's entries, so 2n values cost (2n + 4) // 5 draws and no branch.
+    quantiles of N(0, 1) at (k + 1/2) / 4096 scaled to variance 1 (mean 0 and variance 1
+    exactly, every quantile of N(0, 1) to within 1/8192 in probability, nothing beyond +-3.67).
+    Five 12-bit indices come from each 64-bit draw, in the order of out's entries, so 2n values
+    cost (2n + 4) // 5 draws and no branch. out is 1-D because a reshape in here would be a
+    library call on every step.
 
     It feeds only the wheel-speed jitter (argos: sd 1e-4 of the wheel speed, redrawn for every
     wheel and step), where a grid of 4096 levels is far finer than anything the motion can
     show; the ziggurat it replaced cost about twice as much. All left values, then all right
     ones, not n pairs, so that the jittered motion constants read them as contiguous vectors."""
-    f = out  # a 1-D array: a reshape here would cost a library call on every step
-    m = f.shape[0]
+    m = out.shape[0]
     z = state[i]
     full = m // 5
     for w in range(full):
         z = z + GOLDEN
         x = mix64(z)
-        f[5 * w] = QUANTILES[x & QUANTILE_MASK]
-        f[5 * w + 1] = QUANTILES[(x >> TWELVE) & QUANTILE_MASK]
-        f[5 * w + 2] = QUANTILES[(x >> np.uint64(24)) & QUANTILE_MASK]
-        f[5 * w + 3] = QUANTILES[(x >> np.uint64(36)) & QUANTILE_MASK]
-        f[5 * w + 4] = QUANTILES[(x >> np.uint64(48)) & QUANTILE_MASK]
+        out[5 * w] = QUANTILES[x & QUANTILE_MASK]
+        out[5 * w + 1] = QUANTILES[(x >> TWELVE) & QUANTILE_MASK]
+        out[5 * w + 2] = QUANTILES[(x >> np.uint64(24)) & QUANTILE_MASK]
+        out[5 * w + 3] = QUANTILES[(x >> np.uint64(36)) & QUANTILE_MASK]
+        out[5 * w + 4] = QUANTILES[(x >> np.uint64(48)) & QUANTILE_MASK]
     if 5 * full < m:
         z = z + GOLDEN
         x = mix64(z)
         for k in range(5 * full, m):
-            f[k] = QUANTILES[x & QUANTILE_MASK]
+            out[k] = QUANTILES[x & QUANTILE_MASK]
             x = x >> TWELVE
     state[i] = z
 
