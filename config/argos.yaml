@@ -28,7 +28,16 @@ start_placement: argos_spacing  # radius U(0, R), nearest robot/target farther t
 start_spacing_min_m: 0.08
 start_spacing_max_m: 0.25
 lmcrw_step_scale_kilo_ticks: 80
-collision_iterations: 6
-wall_friction_coefficient: 0.25   # Coulomb, robot-wall (ARGoS): sliding along the wall slows
-robot_friction_coefficient: 6.25  # Coulomb, robot-robot (ARGoS): touching robots carry each other
+# Contacts as ARGoS dynamics2d (Chipmunk) solves them: each robot a rigid body driven by velocity
+# servos toward its commanded motion, contacts by warm-started sequential impulses on the contact
+# points' velocities, restitution 0, overlaps never pushed out (README, Contacts).
+robot_mass_kg: 0.01
+robot_moment_of_inertia_kg_m2: 6.29e-6   # about the wheel-axle point (the centre of gravity)
+servo_max_force_n: 0.001          # the linear servo's cap (a vector: it also resists sideways motion)
+servo_max_torque_n_m: 0.001       # the angular servo's cap
+physics_substeps: 10              # physics steps per control step
+collision_iterations: 10          # sequential-impulse iterations per physics step
+wall_friction_coefficient: 0.25   # robot-wall: 2.5 x 0.1 (ARGoS static shapes)
+robot_friction_coefficient: 6.25  # robot-robot: 2.5 x 2.5
+target_friction_coefficient: 0.25 # robot-target ring: a static cylinder, as the wall
 compat: none                      # original-code: the authors' defects, on purpose (README)

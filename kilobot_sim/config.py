@@ -110,9 +110,15 @@ SCHEMA: dict[str, tuple[Callable[[Any], Any], str]] = {
     "start_spacing_min_m": _number(0, 10),
     "start_spacing_max_m": _number(0, 10),
     "lmcrw_step_scale_kilo_ticks": _number(0, 1e6, lo_open=True),
+    "robot_mass_kg": _number(0, 100, lo_open=True),
+    "robot_moment_of_inertia_kg_m2": _number(0, 100, lo_open=True),
+    "servo_max_force_n": _number(0, 1000, lo_open=True),
+    "servo_max_torque_n_m": _number(0, 1000, lo_open=True),
+    "physics_substeps": _number(1, 1000, integer=True),
     "collision_iterations": _number(1, 100, integer=True),
     "wall_friction_coefficient": _number(0, 100),
     "robot_friction_coefficient": _number(0, 100),
+    "target_friction_coefficient": _number(0, 100),
     "compat": _choice("none", "original-code"),
 }
 
@@ -122,6 +128,7 @@ SCHEMA: dict[str, tuple[Callable[[Any], Any], str]] = {
 ACTIVE_WHEN: dict[str, tuple[str, tuple]] = {
     "turn_kilo_ticks_per_pi": ("turn_duration", ("argos_160",)),
     "target_obstacle_radius_m": ("target_is_obstacle", (True,)),
+    "target_friction_coefficient": ("target_is_obstacle", (True,)),
     "detection_noise_sd_m": ("detection", ("beacon",)),
     "beacon_period_kilo_ticks": ("detection", ("beacon",)),
     "start_spacing_min_m": ("start_placement", ("argos_spacing",)),
@@ -170,9 +177,15 @@ class WorldConfig:
     start_spacing_min_m: float | None
     start_spacing_max_m: float | None
     lmcrw_step_scale_kilo_ticks: float
+    robot_mass_kg: float
+    robot_moment_of_inertia_kg_m2: float
+    servo_max_force_n: float
+    servo_max_torque_n_m: float
+    physics_substeps: int
     collision_iterations: int
     wall_friction_coefficient: float
     robot_friction_coefficient: float
+    target_friction_coefficient: float | None
     compat: str
 
     # ---- derived quantities -------------------------------------------------------------------

@@ -40,9 +40,11 @@ def run_trial(wp, wi, seed, evaluation, trial, kind, cf, ct, inputs, neg, k, gat
     tgt = np.zeros(2)
     fs = np.zeros((W.F_SIZE, W.ROW))
     ist = np.zeros((W.I_SIZE, W.ROW), np.int64)
-    pairs = np.zeros((max(n * (n - 1) // 2, 1), 2), np.int64)
+    n_pairs = max(n * (n - 1) // 2, 1)
+    pairs = np.zeros((n_pairs, 2), np.int64)
+    arb = np.zeros((W.A_SIZE, n_pairs))
     tc = np.zeros(W.T_SIZE, np.int64)
-    W.init_trial(wp, wi, rng, tgt, fs, ist, tc)
+    W.init_trial(wp, wi, rng, tgt, fs, ist, arb, tc)
 
     cs = np.zeros((n, K.CS_SIZE), np.int64)
     crng = np.empty(n, np.uint64)
@@ -58,7 +60,7 @@ def run_trial(wp, wi, seed, evaluation, trial, kind, cf, ct, inputs, neg, k, gat
     bn_next = np.zeros(nn, np.uint8)
     scratch = np.zeros(2 * nn, np.uint8)
 
-    W.advance(wp, wi, rng, tgt, fs, ist, pairs, tc, wi[W.WI_STEPS], False, kind, cf, ct, cs, crng,
+    W.advance(wp, wi, rng, tgt, fs, ist, pairs, arb, tc, wi[W.WI_STEPS], False, kind, cf, ct, cs, crng,
               bn_state, bn_next, inputs, neg, k, gates, left_fold, scratch)
     target[:] = tgt
     found[:] = ist[W.I_FOUND, :n]

@@ -50,9 +50,9 @@ def record(cfg: WorldConfig, spec, seed: int, trial: int, evaluation: int = 0, e
         raise ConfigError("every", every, "an integer number of steps >= 1")
     n = cfg.robots
     wp, wi = W.pack_world(cfg)
-    rng, tgt, fs, ist, pairs, tc = W.new_trial_arrays(n)
+    rng, tgt, fs, ist, pairs, arb, tc = W.new_trial_arrays(n)
     rng[0] = stream_seed(seed, evaluation, trial, WORLD, STREAM_WORLD)
-    W.init_trial(wp, wi, rng, tgt, fs, ist, tc)
+    W.init_trial(wp, wi, rng, tgt, fs, ist, arb, tc)
     # the controller arrays, as engine.run_trial builds them
     cs = np.zeros((n, K.CS_SIZE), np.int64)
     crng = np.empty(n, np.uint64)
@@ -72,7 +72,7 @@ def record(cfg: WorldConfig, spec, seed: int, trial: int, evaluation: int = 0, e
     cf, ct = spec.params(), timing_vector(cfg)
     frames, steps = [W.poses_of(fs, n)], [0]
     while tc[W.T_STEP] < cfg.n_steps:
-        W.advance(wp, wi, rng, tgt, fs, ist, pairs, tc, every, False, spec.kind, cf, ct, cs, crng,
+        W.advance(wp, wi, rng, tgt, fs, ist, pairs, arb, tc, every, False, spec.kind, cf, ct, cs, crng,
                   bn_state, bn_next, inputs, neg, k, gates, left_fold, scratch)
         frames.append(W.poses_of(fs, n))
         steps.append(int(tc[W.T_STEP]))

@@ -25,9 +25,10 @@ from kilobot_sim.rng import NORMAL_MAX, normal, normal_pairs, skip_normal, unifo
 
 (WP_DT, WP_ARENA_R, WP_BODY_R, WP_BODY_OFF, WP_WHEEL_BASE, WP_V, WP_TURN_V, WP_BIAS_MEAN,
  WP_BIAS_SD, WP_FACTOR_SD, WP_OBST_R, WP_TARGET_MARGIN, WP_DET_RANGE, WP_DET_NOISE,
- WP_SPACING_MIN, WP_SPACING_MAX, WP_WALL_MU, WP_ROBOT_MU, WP_SIZE) = range(19)
+ WP_SPACING_MIN, WP_SPACING_MAX, WP_WALL_MU, WP_ROBOT_MU, WP_RING_MU, WP_MASS, WP_MOMENT,
+ WP_FMAX, WP_TMAX, WP_SIZE) = range(24)
 (WI_ROBOTS, WI_STEPS, WI_KT_NUM, WI_KT_DEN, WI_TARGET_OBST, WI_TARGET_PLACE, WI_DETECT,
- WI_BEACON_PERIOD, WI_START_PLACE, WI_COLL_ITERS, WI_EARLY_END, WI_SIZE) = range(12)
+ WI_BEACON_PERIOD, WI_START_PLACE, WI_COLL_ITERS, WI_SUBSTEPS, WI_EARLY_END, WI_SIZE) = range(13)
 
 
 MAX_PLACEMENT_TRIES = 100_000
@@ -53,6 +54,11 @@ def pack_world(cfg: WorldConfig):
     wp[WP_SPACING_MAX] = cfg.start_spacing_max_m or 0
     wp[WP_WALL_MU] = cfg.wall_friction_coefficient
     wp[WP_ROBOT_MU] = cfg.robot_friction_coefficient
+    wp[WP_RING_MU] = cfg.target_friction_coefficient or 0
+    wp[WP_MASS] = cfg.robot_mass_kg
+    wp[WP_MOMENT] = cfg.robot_moment_of_inertia_kg_m2
+    wp[WP_FMAX] = cfg.servo_max_force_n
+    wp[WP_TMAX] = cfg.servo_max_torque_n_m
     wi = np.zeros(WI_SIZE, np.int64)
     wi[WI_ROBOTS] = cfg.robots
     wi[WI_STEPS] = cfg.n_steps
@@ -64,6 +70,7 @@ def pack_world(cfg: WorldConfig):
     wi[WI_BEACON_PERIOD] = cfg.beacon_period_kilo_ticks or 0
     wi[WI_START_PLACE] = cfg.start_placement == "argos_spacing"
     wi[WI_COLL_ITERS] = cfg.collision_iterations
+    wi[WI_SUBSTEPS] = cfg.physics_substeps
     wi[WI_EARLY_END] = 0  # the batch engine sets it per run (TrialWorld always runs to the end)
     return wp, wi
 
@@ -168,30 +175,46 @@ def wheel_speeds(mode, bl, br, v, turn_v):
 # hot path). Per-robot arrays are laid out field-major in rows of ROW entries, robot r at entry r
 # (entries from the robot count on are unused). The rows' fixed length lets the loops over
 # robots index one flat array at constant distances, which the compiler vectorises with no
-# run-time overlap checks (with rows of the robot count's length it checked 228 pairs of rows
-# per call, costlier at 20 robots than the scalar loop):
-#   fs[F_*, r]  float64 per robot: pose, body centre, motion constants of the current mode (with
-#               wheel-speed jitter, of the current step), wheel bias, Verlet anchor, body centre
-#               at the start of the step (what friction measures displacement from)
-#   ist[I_*, r] int64 per robot: motor mode, last mode, contact bookkeeping, first passage step
-#   tc[T_*]     int64 per trial: steps done, candidate-pair count, last beacon kilo-tick
-(F_X, F_Y, F_C, F_S, F_BX, F_BY, F_RCOS, F_RSIN, F_HCOS, F_HSIN, F_CHORD, F_HALF, F_BIAS_L,
- F_BIAS_R, F_ANCHOR_X, F_ANCHOR_Y, F_PBX, F_PBY, F_SIZE) = range(19)
-I_MODE, I_LAST_MODE, I_STAMP, I_PINNED, I_FOUND, I_SIZE = range(6)
+# run-time overlap checks:
+#   fs[F_*, r]  float64 per robot: pose (reference point = centre of gravity, heading as a unit
+#               vector), body centre, velocity, the servos' accumulated impulses and targets,
+#               wheel bias, Verlet anchor, the wall's and the target ring's contact impulses
+#   ist[I_*, r] int64 per robot: motor mode, last mode, first passage step, contact-cluster
+#               marks of the current step, last physics step in contact with wall and ring
+#   arb[A_*, q] float64 per candidate pair q (aligned with `pairs`): accumulated normal and
+#               tangent impulse of its contact, last physics step in contact
+#   tc[T_*]     int64 per trial: steps done, candidate-pair count, last beacon kilo-tick, robots
+#               found, physics steps done
+(F_X, F_Y, F_C, F_S, F_BX, F_BY, F_VX, F_VY, F_W, F_JX, F_JY, F_JW, F_TVX, F_TVY, F_TW,
+ F_BIAS_L, F_BIAS_R, F_ANCHOR_X, F_ANCHOR_Y, F_WALL_JN, F_WALL_JT, F_RING_JN, F_RING_JT,
+ F_SIZE) = range(24)
+I_MODE, I_LAST_MODE, I_FOUND, I_CLUSTER, I_WALL_STAMP, I_RING_STAMP, I_SIZE = range(7)
+A_JN, A_JT, A_STAMP, A_SIZE = range(4)
 #: the length of a per-robot row of fs, ist and advance's own per-robot arrays
 ROW = MAX_ROBOTS
-T_STEP, T_NPAIRS, T_BEACON_KT, T_NFOUND, T_SIZE = range(5)
+T_STEP, T_NPAIRS, T_BEACON_KT, T_NFOUND, T_SUBSTEP, T_SIZE = range(6)
+#: I_CLUSTER bits: near another robot, near the wall, near the target ring this step
+NEAR_ROBOT, NEAR_WALL, NEAR_RING = 1, 2, 4
+#: a contact absent for more physics steps than this starts afresh (Chipmunk's collision
+#: persistence: an arbiter keeps its impulses 3 steps, and is warm-started only when it was in
+#: contact the step before)
+PERSISTENCE = 3
+#: stamps of "never in contact" (gap > PERSISTENCE at any step)
+NEVER = -(1 << 40)
 
 #: Verlet skin: the candidate pair list holds every pair closer than a diameter plus this margin,
 #: and is rebuilt as soon as any body has moved half of it since the last build. The skin sets
 #: only the speed, never the result: contacts are always within a diameter, and the list keeps
-#: them in the same (i, j) order. 0.03 m was the fastest of 0.015 to 0.05 under both profiles
-#: (fewer candidate pairs per pass against more rebuilds).
+#: them in the same (i, j) order with their contact state.
 SKIN_M = 0.03
+#: margin on the bound of how far any body can travel in one control step; a pair or wall
+#: farther than the bound cannot come into contact during the step (contacts only slow bodies
+#: down: restitution 0, no position correction)
+REACH_SAFETY = 1.5
 
 
 @kernel()
-def init_trial(wp, wi, rng, target, fs, ist, tc):
+def init_trial(wp, wi, rng, target, fs, ist, arb, tc):
     """Place target and robots and draw the wheel biases from the trial's world stream."""
     n = wi[WI_ROBOTS]
     x, y, c, s = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
@@ -199,18 +222,24 @@ def init_trial(wp, wi, rng, target, fs, ist, tc):
     bias = np.empty((n, 2))
     draw_biases(wp, rng, bias)
     fs[:, :] = 0.0
+    off = wp[WP_BODY_OFF]
     for i in range(n):
         fs[F_X, i], fs[F_Y, i], fs[F_C, i], fs[F_S, i] = x[i], y[i], c[i], s[i]
+        fs[F_BX, i], fs[F_BY, i] = x[i] + off * c[i], y[i] + off * s[i]
         fs[F_BIAS_L, i], fs[F_BIAS_R, i] = bias[i, 0], bias[i, 1]
         ist[I_MODE, i] = STOP
         ist[I_LAST_MODE, i] = -1
-        ist[I_STAMP, i] = 0
-        ist[I_PINNED, i] = 0
         ist[I_FOUND, i] = -1
+        ist[I_CLUSTER, i] = 0
+        ist[I_WALL_STAMP, i] = NEVER
+        ist[I_RING_STAMP, i] = NEVER
+    arb[:, :] = 0.0
+    arb[A_STAMP, :] = NEVER
     tc[T_STEP] = 0
     tc[T_NPAIRS] = -1
     tc[T_BEACON_KT] = 0
     tc[T_NFOUND] = 0
+    tc[T_SUBSTEP] = 0
 
 
 @kernel()
@@ -225,368 +254,534 @@ def _half_angle_series(h2):
 
 
 @kernel()
-def motion_constants(vl, vr, dt, base):
-    """Exact differential-drive motion over one step with these wheel speeds: the rotation by
-    w*dt (cos, sin), half of it (cos, sin) and the chord travelled by the reference point."""
-    half = 0.5 * (vr - vl) / base * dt
-    if abs(half) < 0.25:
-        sinc, ch = _half_angle_series(half * half)
-        sh = half * sinc
+def rotate(c, s, theta):
+    """The unit vector (c, s) turned by theta, renormalised (rounding drift over 10^6 turns)."""
+    if abs(theta) < 0.25:
+        sinc, ct = _half_angle_series(theta * theta)
+        st = theta * sinc
     else:
-        sinc = np.sin(half) / half
-        ch, sh = np.cos(half), np.sin(half)
-    # the full-step rotation by the double-angle formulas
-    return (ch * ch - sh * sh, 2.0 * sh * ch, ch, sh, 0.5 * (vl + vr) * dt * sinc)
+        ct, st = np.cos(theta), np.sin(theta)
+    nc, ns = c * ct - s * st, s * ct + c * st
+    norm = 1.5 - 0.5 * (nc * nc + ns * ns)
+    return nc * norm, ns * norm
 
 
+# ---- (2) the servos' targets --------------------------------------------------------------------
 @kernel(borrows=True)
-def jittered_motion_constants(w, jz, jitter, dt, base, f, n):
-    """motion_constants of robots 0..n-1 at once, for wheel speeds w[i] (left), w[ROW + i]
-    (right) times the step's factors 1 + jitter * jz[i], jz[n + i], into f's rows F_RCOS ...
-    F_CHORD (rotation cos, sin, half-rotation cos, sin, chord), and the half angle into F_HALF.
-    f and w are flat views of fs and of advance's wheel speeds, rows of ROW entries (flat views
-    made once per advance call: a reshape in here, every step, cost a library call each); jz
-    holds the 2n normals normal_pairs fills, left wheels then right (as a strided view of longer
-    rows it made normal_pairs' own loop slower than the constants loop gained).
-
-    The same operations as motion_constants, in a loop without branches that the compiler
-    vectorises across robots (the constants are some 50 floating-point operations a
-    robot, redone every step); the rare robot with |half| >= 0.25 is then redone by
-    motion_constants itself, so every value is the one it returns."""
+def servo_targets(f, w, jz, jitter, base, n):
+    """Each robot's drive for this control step, as ARGoS sets its control body: a linear
+    velocity of (v_l + v_r) / 2 along the heading at the step's start and an angular velocity of
+    (v_r - v_l) / base, from wheel speeds w[i] (left), w[ROW + i] (right) times the step's factors
+    1 + jitter * jz[i], jz[n + i]. f and w are flat views of fs and of advance's wheel speeds."""
     for i in range(n):
         vl = w[i] * (1.0 + jitter * jz[i])
         vr = w[ROW + i] * (1.0 + jitter * jz[n + i])
-        half = 0.5 * (vr - vl) / base * dt
-        sinc, ch = _half_angle_series(half * half)
-        sh = half * sinc
-        f[F_RCOS * ROW + i] = ch * ch - sh * sh
-        f[F_RSIN * ROW + i] = 2.0 * sh * ch
-        f[F_HCOS * ROW + i] = ch
-        f[F_HSIN * ROW + i] = sh
-        f[F_CHORD * ROW + i] = 0.5 * (vl + vr) * dt * sinc
-        f[F_HALF * ROW + i] = half
-    for i in range(n):
-        if not abs(f[F_HALF * ROW + i]) < 0.25:
-            vl = w[i] * (1.0 + jitter * jz[i])
-            vr = w[ROW + i] * (1.0 + jitter * jz[n + i])
-            (f[F_RCOS * ROW + i], f[F_RSIN * ROW + i], f[F_HCOS * ROW + i], f[F_HSIN * ROW + i],
-             f[F_CHORD * ROW + i]) = motion_constants(vl, vr, dt, base)
+        lin = 0.5 * (vl + vr)
+        f[F_TVX * ROW + i] = lin * f[F_C * ROW + i]
+        f[F_TVY * ROW + i] = lin * f[F_S * ROW + i]
+        f[F_TW * ROW + i] = (vr - vl) / base
 
 
-@kernel(borrows=True)
-def move_bodies(f, g, n, off, wall2, obstacle, tx, ty, reach2):
-    """One step of differential-drive motion for robots 0..n-1 from the motion constants in
-    f (a flat view of fs); a stopped robot keeps its pose exactly. Marks (I_PINNED, I_STAMP in
-    g, a flat view of ist) each body that ends outside the wall or inside an obstacle target.
-
-    Selects rather than branches, on flat rows at constant distances: the compiler vectorises
-    it across robots."""
-    for i in range(n):
-        m = g[I_MODE * ROW + i]
-        moving = m != STOP
-        g[I_LAST_MODE * ROW + i] = m
-        x, y = f[F_X * ROW + i], f[F_Y * ROW + i]
-        ci, si = f[F_C * ROW + i], f[F_S * ROW + i]
-        rc, rs = f[F_RCOS * ROW + i], f[F_RSIN * ROW + i]
-        hc, hs = f[F_HCOS * ROW + i], f[F_HSIN * ROW + i]
-        chord = f[F_CHORD * ROW + i]
-        f[F_PBX * ROW + i] = x + off * ci
-        f[F_PBY * ROW + i] = y + off * si
-        mx = x + chord * (ci * hc - si * hs)
-        my = y + chord * (si * hc + ci * hs)
-        nc = ci * rc - si * rs
-        ns = si * rc + ci * rs
-        # keep the heading a unit vector (rounding drift over 10^5 rotations)
-        norm = 1.5 - 0.5 * (nc * nc + ns * ns)
-        nc, ns = nc * norm, ns * norm
-        x, y = (mx, my) if moving else (x, y)
-        ci, si = (nc, ns) if moving else (ci, si)
-        f[F_X * ROW + i], f[F_Y * ROW + i] = x, y
-        f[F_C * ROW + i], f[F_S * ROW + i] = ci, si
-        bxi = x + off * ci
-        byi = y + off * si
-        f[F_BX * ROW + i], f[F_BY * ROW + i] = bxi, byi
-        ox, oy = bxi - tx, byi - ty
-        held = (bxi * bxi + byi * byi > wall2) | (obstacle & (ox * ox + oy * oy < reach2))
-        g[I_PINNED * ROW + i] = held
-        g[I_STAMP * ROW + i] = held
-
-
-@kernel(borrows=True)
-def reference_points(f, g, n, off):
-    """The reference point of every body (of robots 0..n-1) that contacts moved this step
-    (I_STAMP > 0), from its body centre; selects on the flat views f, g of fs, ist, vectorised
-    like move_bodies."""
-    for i in range(n):
-        moved = g[I_STAMP * ROW + i] > 0
-        x, y = f[F_X * ROW + i], f[F_Y * ROW + i]
-        px = f[F_BX * ROW + i] - off * f[F_C * ROW + i]
-        py = f[F_BY * ROW + i] - off * f[F_S * ROW + i]
-        f[F_X * ROW + i], f[F_Y * ROW + i] = (px, py) if moved else (x, y)
-
-
+# ---- (3a) who may touch what this step ----------------------------------------------------------
 @kernel()
-def _contain(bxi, byi, pbx, pby, tx, ty, obstacle, reach, wall, mu):
-    """Body centre moved out of the target obstacle and back inside the wall.
-
-    With mu > 0 the wall has Coulomb friction: the projection onto the wall pushes with a normal
-    displacement (the penetration), and friction takes back up to mu times that much of the
-    tangential displacement since the step started at (pbx, pby). Sliding at an angle a to the
-    wall thus keeps 1 - mu * tan(a) of the tangential motion, and stops for tan(a) >= 1 / mu.
-    """
-    if obstacle:
-        dx, dy = bxi - tx, byi - ty
-        d2 = dx * dx + dy * dy
-        if d2 < reach * reach:
-            d = np.sqrt(d2)
-            if d > 1e-12:
-                bxi, byi = tx + dx / d * reach, ty + dy / d * reach
-            else:
-                bxi = tx + reach
-    r2 = bxi * bxi + byi * byi
-    if r2 > wall * wall:
-        r = np.sqrt(r2)
-        nx, ny = bxi / r, byi / r
-        bxi, byi = nx * wall, ny * wall
-        if mu > 0.0:
-            slide = (bxi - pbx) * -ny + (byi - pby) * nx
-            cut = min(abs(slide), mu * (r - wall))
-            cut = cut if slide > 0.0 else -cut
-            bxi, byi = bxi + cut * ny, byi - cut * nx
-            k = wall / np.sqrt(bxi * bxi + byi * byi)  # back onto the circle from its tangent
-            bxi, byi = bxi * k, byi * k
-    return bxi, byi
-
-
-@kernel()
-def _held_normal(bxi, byi, tx, ty, obstacle, reach, wall):
-    """Unit normal of what holds a body: the target obstacle it touches, else the wall."""
-    if obstacle:
-        dx, dy = bxi - tx, byi - ty
-        d2 = dx * dx + dy * dy
-        if d2 < (reach * (1.0 + 1e-9)) ** 2 and d2 > 0.0:
-            d = np.sqrt(d2)
-            return dx / d, dy / d
-    r = max(np.sqrt(bxi * bxi + byi * byi), 1e-300)
-    return bxi / r, byi / r
-
-
-@kernel()
-def _rebuild_pairs(fs, n, reach, pairs):
-    count = 0
+def _rebuild_pairs(fs, n, reach, pairs, arb, m_old):
+    """The Verlet list of pairs closer than `reach`, in (i, j) order, carrying over the contact
+    state of pairs that stay on it (both lists are sorted, so one merge pass finds them)."""
     for i in range(n):
         fs[F_ANCHOR_X, i], fs[F_ANCHOR_Y, i] = fs[F_BX, i], fs[F_BY, i]
+    old = pairs[:max(m_old, 0)].copy()
+    old_arb = arb[:, :max(m_old, 0)].copy()
+    count = 0
+    o = 0
     for i in range(n - 1):
         for j in range(i + 1, n):
             dx, dy = fs[F_BX, j] - fs[F_BX, i], fs[F_BY, j] - fs[F_BY, i]
             if dx * dx + dy * dy < reach * reach:
                 pairs[count, 0], pairs[count, 1] = i, j
+                while o < old.shape[0] and (old[o, 0] < i or (old[o, 0] == i and old[o, 1] < j)):
+                    o += 1
+                if o < old.shape[0] and old[o, 0] == i and old[o, 1] == j:
+                    arb[A_JN, count], arb[A_JT, count] = old_arb[A_JN, o], old_arb[A_JT, o]
+                    arb[A_STAMP, count] = old_arb[A_STAMP, o]
+                else:
+                    arb[A_JN, count], arb[A_JT, count], arb[A_STAMP, count] = 0.0, 0.0, NEVER
                 count += 1
     return count
 
 
 @kernel()
-def advance(wp, wi, rng, target, fs, ist, pairs, tc, n_steps, external, kind, cf, ct, cs, crng,
-            bn_state, bn_next, inputs, neg, k, gates, left_fold, scratch):
-    """Advance the trial by up to n_steps steps (never past its end; with wi[WI_EARLY_END], the
-    end comes as soon as every robot has found the target, as the authors' loop function ends
-    an experiment: nothing after it can change a first passage record).
+def mark_clusters(wp, wi, target, fs, ist, pairs, arb, tc, cand):
+    """Mark each robot that may touch another robot, the wall or the target ring during this
+    control step (ist[I_CLUSTER] bits), and list the candidate pairs in `cand`; returns their
+    count. A body moves at most REACH_SAFETY * step * the fastest speed any body has or is
+    driven toward, so a pair or wall beyond twice (once) that cannot come into contact."""
+    n = wi[WI_ROBOTS]
+    rb, off = wp[WP_BODY_R], wp[WP_BODY_OFF]
+    diam = 2.0 * rb
+    vmax = 0.0
+    for i in range(n):  # the body centres, from the poses (which a caller may have set)
+        fs[F_BX, i] = fs[F_X, i] + off * fs[F_C, i]
+        fs[F_BY, i] = fs[F_Y, i] + off * fs[F_S, i]
+    for i in range(n):
+        v2 = max(fs[F_VX, i] ** 2 + fs[F_VY, i] ** 2, fs[F_TVX, i] ** 2 + fs[F_TVY, i] ** 2)
+        vmax = max(vmax, np.sqrt(v2) + off * max(abs(fs[F_W, i]), abs(fs[F_TW, i])))
+    reach = REACH_SAFETY * wp[WP_DT] * vmax + 1e-9
+    # the Verlet list: rebuilt when any body has moved half the skin since it was built (an or
+    # of comparisons: it vectorises)
+    half_skin2 = 0.25 * SKIN_M * SKIN_M
+    stale = tc[T_NPAIRS] < 0
+    if not stale:
+        for i in range(n):
+            dx = fs[F_BX, i] - fs[F_ANCHOR_X, i]
+            dy = fs[F_BY, i] - fs[F_ANCHOR_Y, i]
+            stale |= dx * dx + dy * dy > half_skin2
+    if stale:
+        tc[T_NPAIRS] = _rebuild_pairs(fs, n, diam + SKIN_M, pairs, arb, tc[T_NPAIRS])
+    wall = wp[WP_ARENA_R] - rb - reach
+    wall2 = wall * wall
+    obstacle = wi[WI_TARGET_OBST] != 0
+    ring = rb + wp[WP_OBST_R] + reach
+    ring2 = ring * ring
+    tx, ty = target[0], target[1]
+    for i in range(n):
+        bx, by = fs[F_BX, i], fs[F_BY, i]
+        ox, oy = bx - tx, by - ty
+        near_wall = bx * bx + by * by > wall2
+        near_ring = obstacle & (ox * ox + oy * oy < ring2)
+        ist[I_CLUSTER, i] = NEAR_WALL * near_wall + NEAR_RING * near_ring
+    near = diam + 2.0 * reach
+    near2 = near * near
+    count = 0
+    for q in range(tc[T_NPAIRS]):
+        i, j = pairs[q, 0], pairs[q, 1]
+        dx, dy = fs[F_BX, j] - fs[F_BX, i], fs[F_BY, j] - fs[F_BY, i]
+        if dx * dx + dy * dy < near2:
+            cand[count] = q
+            count += 1
+            ist[I_CLUSTER, i] |= NEAR_ROBOT
+            ist[I_CLUSTER, j] |= NEAR_ROBOT
+    return count
 
-    Each step: (1) controllers give a motor mode per robot, unless `external`, where the caller
-    has put the modes in ist[I_MODE] (the ROS lockstep); (2) motion; (3) contacts;
-    (4) detection of the target.
 
-    Motion is exact differential drive over the step; its constants are recomputed on a mode
-    change, or every step for all robots at once when the profile jitters wheel speeds.
+# ---- (3b) robots in no contact: the servos' closed form -----------------------------------------
+@kernel(borrows=True)
+def free_motion(f, g, n, h, nsub, dv_max, dw_max, mass, moment, off):
+    """A control step of the robots outside every contact cluster (I_CLUSTER == 0), in closed
+    form. Each physics step first moves a body with the velocity the last one left it (semi-
+    implicit Euler, as Chipmunk integrates), then the servos pull its velocity toward their
+    targets by at most dv_max (linear, a vector) and dw_max (angular). A robot whose targets are
+    within one pull of its velocity therefore moves one physics step with its old velocity and
+    nsub - 1 with the targets, and its servos then hold no impulse (they had nothing left to do
+    in the last physics step). Selects on flat views, vectorised across robots; a free robot
+    farther from its targets (starting, stopping) is marked 8 and stepped by free_ramp."""
+    k = nsub - 1.0
+    for i in range(n):
+        free = g[I_CLUSTER * ROW + i] == 0
+        vx, vy, w = f[F_VX * ROW + i], f[F_VY * ROW + i], f[F_W * ROW + i]
+        tvx, tvy, tw = f[F_TVX * ROW + i], f[F_TVY * ROW + i], f[F_TW * ROW + i]
+        dvx, dvy, dw = tvx - vx, tvy - vy, tw - w
+        theta = h * w + k * h * tw
+        quick = ((dvx * dvx + dvy * dvy <= dv_max * dv_max) & (abs(dw) <= dw_max)
+                 & (abs(theta) < 0.25))
+        ok = free & quick
+        x = f[F_X * ROW + i] + h * vx + k * h * tvx
+        y = f[F_Y * ROW + i] + h * vy + k * h * tvy
+        sinc, ct = _half_angle_series(theta * theta)
+        st = theta * sinc
+        ci, si = f[F_C * ROW + i], f[F_S * ROW + i]
+        nc, ns = ci * ct - si * st, si * ct + ci * st
+        norm = 1.5 - 0.5 * (nc * nc + ns * ns)
+        nc, ns = nc * norm, ns * norm
+        last = nsub == 1
+        jx = mass * dvx if last else 0.0
+        jy = mass * dvy if last else 0.0
+        jw = moment * dw if last else 0.0
+        f[F_X * ROW + i] = x if ok else f[F_X * ROW + i]
+        f[F_Y * ROW + i] = y if ok else f[F_Y * ROW + i]
+        f[F_C * ROW + i] = nc if ok else ci
+        f[F_S * ROW + i] = ns if ok else si
+        f[F_VX * ROW + i] = tvx if ok else vx
+        f[F_VY * ROW + i] = tvy if ok else vy
+        f[F_W * ROW + i] = tw if ok else w
+        f[F_JX * ROW + i] = jx if ok else f[F_JX * ROW + i]
+        f[F_JY * ROW + i] = jy if ok else f[F_JY * ROW + i]
+        f[F_JW * ROW + i] = jw if ok else f[F_JW * ROW + i]
+        f[F_BX * ROW + i] = f[F_X * ROW + i] + off * f[F_C * ROW + i]
+        f[F_BY * ROW + i] = f[F_Y * ROW + i] + off * f[F_S * ROW + i]
+        g[I_CLUSTER * ROW + i] = 8 if free & (not quick) else g[I_CLUSTER * ROW + i]
 
-    Contacts are resolved by projection, in Gauss-Seidel passes over a Verlet list of candidate
-    pairs: every body is first kept inside the wall (and out of an obstacle target); the first
-    pass checks every candidate pair, later passes only pairs with a body moved since. Contacts
-    have Coulomb friction on displacements (position-based): a projection that removes a
-    penetration depth d may also take back up to mu * d of the displacement across the contact
-    normal made since the step began. At the wall (wall_friction_coefficient) that slows a
-    robot sliding along it; between robots (robot_friction_coefficient) it holds the slip
-    between the touching bodies, so that the two share the pusher's motion and move together
-    instead of glancing off. Two free bodies share a correction equally (equal masses and equal
-    motor forces: a pushed, stopped robot and its pusher move at half speed); a body held by the
-    wall or the target moves only along it, the other takes the rest. Each correction is
-    followed by containment, so no robot ever ends a step outside the arena. Contacts never
-    turn a robot: they move its body, never its heading.
+
+@kernel()
+def servo_pull(fs, i, mass, moment, f_max, t_max):
+    """One sequential-impulse pass of robot i's two servos (Chipmunk's pivot joint to a
+    kinematic control body with no position correction, and its gear joint): each adds the
+    impulse that would bring the velocity to its target, its accumulated impulse over the
+    physics step clamped to f_max (as a vector) and t_max."""
+    jx = fs[F_JX, i] + mass * (fs[F_TVX, i] - fs[F_VX, i])
+    jy = fs[F_JY, i] + mass * (fs[F_TVY, i] - fs[F_VY, i])
+    l2 = jx * jx + jy * jy
+    if l2 > f_max * f_max:
+        scale = f_max / np.sqrt(l2)
+        jx, jy = jx * scale, jy * scale
+    fs[F_VX, i] += (jx - fs[F_JX, i]) / mass
+    fs[F_VY, i] += (jy - fs[F_JY, i]) / mass
+    fs[F_JX, i], fs[F_JY, i] = jx, jy
+    jw = fs[F_JW, i] + moment * (fs[F_TW, i] - fs[F_W, i])
+    jw = min(max(jw, -t_max), t_max)
+    fs[F_W, i] += (jw - fs[F_JW, i]) / moment
+    fs[F_JW, i] = jw
+
+
+@kernel()
+def free_ramp(fs, ist, n, h, nsub, mass, moment, f_max, t_max, off):
+    """The free robots free_motion left (marked 8), physics step by physics step: the same
+    servo rule, with the pull clamped. Warm starting cancels in a body with no contact (it
+    applies the last accumulated impulse, which the first pass takes back), so each physics
+    step's impulse is the clamped pull from the velocity it starts with."""
+    for i in range(n):
+        if ist[I_CLUSTER, i] != 8:
+            continue
+        ist[I_CLUSTER, i] = 0
+        for _ in range(nsub):
+            fs[F_X, i] += h * fs[F_VX, i]
+            fs[F_Y, i] += h * fs[F_VY, i]
+            fs[F_C, i], fs[F_S, i] = rotate(fs[F_C, i], fs[F_S, i], h * fs[F_W, i])
+            fs[F_JX, i], fs[F_JY, i], fs[F_JW, i] = 0.0, 0.0, 0.0
+            servo_pull(fs, i, mass, moment, f_max, t_max)
+        fs[F_BX, i] = fs[F_X, i] + off * fs[F_C, i]
+        fs[F_BY, i] = fs[F_Y, i] + off * fs[F_S, i]
+
+
+# ---- (3c) contact clusters: sequential impulses -------------------------------------------------
+# a contact of the current physics step: its bodies (b = -1: the wall, -2: the target ring),
+# where its impulses live, normal, offsets of the contact point from each centre of gravity,
+# effective masses along the normal and the tangent, friction, accumulated impulses
+(C_NX, C_NY, C_R1X, C_R1Y, C_R2X, C_R2Y, C_NMASS, C_TMASS, C_MU, C_JN, C_JT, C_SIZE) = range(12)
+WALL, RING = -1, -2
+
+
+@kernel()
+def _contact_masses(cr, c, r1x, r1y, r2x, r2y, nx, ny, inv_m, inv_i, two_bodies):
+    cr[C_NX, c], cr[C_NY, c] = nx, ny
+    cr[C_R1X, c], cr[C_R1Y, c], cr[C_R2X, c], cr[C_R2Y, c] = r1x, r1y, r2x, r2y
+    rn1, rt1 = r1x * ny - r1y * nx, r1x * nx + r1y * ny
+    kn = inv_m + inv_i * rn1 * rn1
+    kt = inv_m + inv_i * rt1 * rt1
+    if two_bodies:
+        rn2, rt2 = r2x * ny - r2y * nx, r2x * nx + r2y * ny
+        kn += inv_m + inv_i * rn2 * rn2
+        kt += inv_m + inv_i * rt2 * rt2
+    cr[C_NMASS, c], cr[C_TMASS, c] = 1.0 / kn, 1.0 / kt
+
+
+@kernel()
+def _apply(fs, a, b, cr, c, jx, jy, inv_m, inv_i):
+    """Impulse (jx, jy) on body b at its contact point, and its opposite on body a."""
+    fs[F_VX, a] -= jx * inv_m
+    fs[F_VY, a] -= jy * inv_m
+    fs[F_W, a] -= inv_i * (cr[C_R1X, c] * jy - cr[C_R1Y, c] * jx)
+    if b >= 0:
+        fs[F_VX, b] += jx * inv_m
+        fs[F_VY, b] += jy * inv_m
+        fs[F_W, b] += inv_i * (cr[C_R2X, c] * jy - cr[C_R2Y, c] * jx)
+
+
+@kernel()
+def solve_clusters(wp, wi, target, fs, ist, pairs, arb, tc, cand, n_cand, members, cr, ci):
+    """A control step of the robots in contact clusters, as Chipmunk steps them: per physics step
+    (1) move every body with its velocity, (2) find the contacts (overlapping discs; the wall,
+    a circle; the target ring), (3) warm-start the contacts that were in contact the step before
+    and every servo with last step's accumulated impulses, (4) iterate sequential impulses over
+    the contacts, then the servos. A contact acts on the velocities of the material contact
+    points (v + w x r), restitution 0: the normal impulse stops the approach, never pushes out;
+    friction holds the tangential slip within mu times the normal impulse. Overlaps are never
+    corrected (ARGoS's collision slop of 0.1 m is far above any overlap), so they persist at
+    the size one physics step makes (a tenth of a millimetre)."""
+    n = wi[WI_ROBOTS]
+    nsub, iters = wi[WI_SUBSTEPS], wi[WI_COLL_ITERS]
+    h = wp[WP_DT] / nsub
+    rb, off = wp[WP_BODY_R], wp[WP_BODY_OFF]
+    diam = 2.0 * rb
+    mass, moment = wp[WP_MASS], wp[WP_MOMENT]
+    inv_m, inv_i = 1.0 / mass, 1.0 / moment
+    f_max, t_max = wp[WP_FMAX] * h, wp[WP_TMAX] * h
+    mu_robot, mu_wall, mu_ring = wp[WP_ROBOT_MU], wp[WP_WALL_MU], wp[WP_RING_MU]
+    face = wp[WP_ARENA_R]
+    ring_r = wp[WP_OBST_R]
+    tx, ty = target[0], target[1]
+    m = 0
+    for i in range(n):
+        if ist[I_CLUSTER, i] != 0:
+            members[m] = i
+            m += 1
+    if m == 0:
+        tc[T_SUBSTEP] += nsub  # the physics steps' clock runs on (contact gaps are timed by it)
+        return
+    for _ in range(nsub):
+        stamp = tc[T_SUBSTEP] + 1
+        tc[T_SUBSTEP] = stamp
+        # (1) positions
+        for u in range(m):
+            i = members[u]
+            fs[F_X, i] += h * fs[F_VX, i]
+            fs[F_Y, i] += h * fs[F_VY, i]
+            fs[F_C, i], fs[F_S, i] = rotate(fs[F_C, i], fs[F_S, i], h * fs[F_W, i])
+            fs[F_BX, i] = fs[F_X, i] + off * fs[F_C, i]
+            fs[F_BY, i] = fs[F_Y, i] + off * fs[F_S, i]
+        # (2) contacts, each with its accumulated impulses: kept from the step before (warm
+        # started, ci[3] = 1), kept but not warm started after a gap of up to PERSISTENCE steps,
+        # or new
+        nc = 0
+        for v in range(n_cand):
+            q = cand[v]
+            i, j = pairs[q, 0], pairs[q, 1]
+            dx, dy = fs[F_BX, j] - fs[F_BX, i], fs[F_BY, j] - fs[F_BY, i]
+            d2 = dx * dx + dy * dy
+            if d2 >= diam * diam:
+                continue
+            d = np.sqrt(d2)
+            nx, ny = (dx / d, dy / d) if d > 0.0 else (1.0, 0.0)
+            px, py = fs[F_BX, i] + 0.5 * dx, fs[F_BY, i] + 0.5 * dy
+            _contact_masses(cr, nc, px - fs[F_X, i], py - fs[F_Y, i], px - fs[F_X, j],
+                            py - fs[F_Y, j], nx, ny, inv_m, inv_i, True)
+            gap = stamp - arb[A_STAMP, q]
+            keep = gap <= PERSISTENCE
+            cr[C_JN, nc] = arb[A_JN, q] if keep else 0.0
+            cr[C_JT, nc] = arb[A_JT, q] if keep else 0.0
+            cr[C_MU, nc] = mu_robot
+            arb[A_STAMP, q] = stamp
+            ci[0, nc], ci[1, nc], ci[2, nc], ci[3, nc] = i, j, q, gap == 1
+            nc += 1
+        for u in range(m):
+            i = members[u]
+            flags = ist[I_CLUSTER, i]
+            bx, by = fs[F_BX, i], fs[F_BY, i]
+            if flags & NEAR_WALL:
+                rho = np.sqrt(bx * bx + by * by)
+                dist = face - rho - rb
+                if dist < 0.0:
+                    nx, ny = bx / rho, by / rho
+                    px, py = bx + nx * (rb + 0.5 * dist), by + ny * (rb + 0.5 * dist)
+                    _contact_masses(cr, nc, px - fs[F_X, i], py - fs[F_Y, i], 0.0, 0.0, nx, ny,
+                                    inv_m, inv_i, False)
+                    gap = stamp - ist[I_WALL_STAMP, i]
+                    keep = gap <= PERSISTENCE
+                    cr[C_JN, nc] = fs[F_WALL_JN, i] if keep else 0.0
+                    cr[C_JT, nc] = fs[F_WALL_JT, i] if keep else 0.0
+                    cr[C_MU, nc] = mu_wall
+                    ist[I_WALL_STAMP, i] = stamp
+                    ci[0, nc], ci[1, nc], ci[2, nc], ci[3, nc] = i, WALL, i, gap == 1
+                    nc += 1
+            if flags & NEAR_RING:
+                dx, dy = tx - bx, ty - by
+                d2 = dx * dx + dy * dy
+                reach = rb + ring_r
+                if d2 < reach * reach:
+                    d = np.sqrt(d2)
+                    nx, ny = (dx / d, dy / d) if d > 0.0 else (1.0, 0.0)
+                    t = 0.5 + (rb - 0.5 * reach) / d if d > 0.0 else 0.5
+                    px, py = bx + dx * t, by + dy * t
+                    _contact_masses(cr, nc, px - fs[F_X, i], py - fs[F_Y, i], 0.0, 0.0, nx, ny,
+                                    inv_m, inv_i, False)
+                    gap = stamp - ist[I_RING_STAMP, i]
+                    keep = gap <= PERSISTENCE
+                    cr[C_JN, nc] = fs[F_RING_JN, i] if keep else 0.0
+                    cr[C_JT, nc] = fs[F_RING_JT, i] if keep else 0.0
+                    cr[C_MU, nc] = mu_ring
+                    ist[I_RING_STAMP, i] = stamp
+                    ci[0, nc], ci[1, nc], ci[2, nc], ci[3, nc] = i, RING, i, gap == 1
+                    nc += 1
+        # (3) warm start: the contacts first, then the servos
+        for c in range(nc):
+            if ci[3, c]:
+                nx, ny, jn, jt = cr[C_NX, c], cr[C_NY, c], cr[C_JN, c], cr[C_JT, c]
+                _apply(fs, ci[0, c], ci[1, c], cr, c, nx * jn - ny * jt, ny * jn + nx * jt,
+                       inv_m, inv_i)
+        for u in range(m):
+            i = members[u]
+            fs[F_VX, i] += fs[F_JX, i] * inv_m
+            fs[F_VY, i] += fs[F_JY, i] * inv_m
+            fs[F_W, i] += fs[F_JW, i] * inv_i
+        # (4) sequential impulses
+        for _ in range(iters):
+            for c in range(nc):
+                a, b = ci[0, c], ci[1, c]
+                nx, ny = cr[C_NX, c], cr[C_NY, c]
+                # relative velocity of the contact points (b's minus a's)
+                vrx = -(fs[F_VX, a] - cr[C_R1Y, c] * fs[F_W, a])
+                vry = -(fs[F_VY, a] + cr[C_R1X, c] * fs[F_W, a])
+                if b >= 0:
+                    vrx += fs[F_VX, b] - cr[C_R2Y, c] * fs[F_W, b]
+                    vry += fs[F_VY, b] + cr[C_R2X, c] * fs[F_W, b]
+                vrn = vrx * nx + vry * ny
+                vrt = -vrx * ny + vry * nx
+                jn_old = cr[C_JN, c]
+                jn_acc = max(jn_old - vrn * cr[C_NMASS, c], 0.0)
+                jt_max = cr[C_MU, c] * jn_acc
+                jt_old = cr[C_JT, c]
+                jt_acc = min(max(jt_old - vrt * cr[C_TMASS, c], -jt_max), jt_max)
+                cr[C_JN, c], cr[C_JT, c] = jn_acc, jt_acc
+                jn, jt = jn_acc - jn_old, jt_acc - jt_old
+                _apply(fs, a, b, cr, c, nx * jn - ny * jt, ny * jn + nx * jt, inv_m, inv_i)
+            for u in range(m):
+                servo_pull(fs, members[u], mass, moment, f_max, t_max)
+        for c in range(nc):
+            b, slot = ci[1, c], ci[2, c]
+            if b >= 0:
+                arb[A_JN, slot], arb[A_JT, slot] = cr[C_JN, c], cr[C_JT, c]
+            elif b == WALL:
+                fs[F_WALL_JN, slot], fs[F_WALL_JT, slot] = cr[C_JN, c], cr[C_JT, c]
+            else:
+                fs[F_RING_JN, slot], fs[F_RING_JT, slot] = cr[C_JN, c], cr[C_JT, c]
+
+
+@kernel()
+def physics_scratch(n, cap):
+    """physics_step's work arrays for n robots and a pair list of cap entries."""
+    return (np.empty(cap, np.int64), np.empty(n, np.int64), np.empty((C_SIZE, cap + 2 * n)),
+            np.empty((4, cap + 2 * n), np.int64))
+
+
+@kernel()
+def physics_step(wp, wi, target, fs, ist, pairs, arb, tc, f, g, cand, members, cr, ci):
+    """(3) One control step of physics toward the servo targets in fs: mark who may touch what,
+    move the free robots in closed form, solve the contact clusters by sequential impulses over
+    wi[WI_SUBSTEPS] physics steps. f, g are flat views of fs, ist."""
+    n = wi[WI_ROBOTS]
+    nsub = wi[WI_SUBSTEPS]
+    h = wp[WP_DT] / nsub
+    mass, moment = wp[WP_MASS], wp[WP_MOMENT]
+    n_cand = mark_clusters(wp, wi, target, fs, ist, pairs, arb, tc, cand)
+    free_motion(f, g, n, h, nsub, wp[WP_FMAX] * h / mass, wp[WP_TMAX] * h / moment, mass,
+                moment, wp[WP_BODY_OFF])
+    free_ramp(fs, ist, n, h, nsub, mass, moment, wp[WP_FMAX] * h, wp[WP_TMAX] * h,
+              wp[WP_BODY_OFF])
+    solve_clusters(wp, wi, target, fs, ist, pairs, arb, tc, cand, n_cand, members, cr, ci)
+
+
+# ---- the step -----------------------------------------------------------------------------------
+@kernel()
+def decide_modes(r_count, kt, next_due, ist, kind, cf, ct, cs, crng, bn_state, bn_next, inputs,
+                 neg, k, gates, left_fold, scratch):
+    """(1) Each robot whose segment has ended takes its controller's next motor mode; returns
+    the kilo-tick at which the next one is due (none is before it)."""
+    due = np.int64(1) << 62
+    for r in range(r_count):
+        if kt >= cs[r, CS_DUE]:
+            ist[I_MODE, r] = controller_tick(r, kt, kind, cf, ct, cs, crng, bn_state, bn_next,
+                                             inputs, neg, k, gates, left_fold, scratch)
+        due = min(due, cs[r, CS_DUE])
+    return due
+
+
+@kernel()
+def detect(wp, wi, rng, target, fs, ist, tc, done, hear2):
+    """(4) Target detection after the step: the reference point within range (proximity), or
+    the beacon heard when the target transmits (its noisy distance in range)."""
+    n = wi[WI_ROBOTS]
+    tx, ty = target[0], target[1]
+    kt_num, kt_den = wi[WI_KT_NUM], wi[WI_KT_DEN]
+    if wi[WI_DETECT] == 0:
+        det2 = wp[WP_DET_RANGE] * wp[WP_DET_RANGE]
+        hits = 0
+        for i in range(n):
+            dx, dy = fs[F_X, i] - tx, fs[F_Y, i] - ty
+            found = ist[I_FOUND, i]
+            hit = (found < 0) & (dx * dx + dy * dy <= det2)
+            ist[I_FOUND, i] = done if hit else found
+            hits += hit
+        tc[T_NFOUND] += hits
+        return
+    kt_done = kilo_ticks(done, kt_num, kt_den)
+    if kt_done > tc[T_BEACON_KT] + wi[WI_BEACON_PERIOD]:
+        # the target transmits; each robot hears it if its noisy distance is in range
+        tc[T_BEACON_KT] = kt_done
+        for i in range(n):
+            dx, dy = fs[F_X, i] - tx, fs[F_Y, i] - ty
+            if ist[I_FOUND, i] >= 0 or dx * dx + dy * dy > hear2:
+                # found already, or too far to hear it whatever the noise: the robot still
+                # takes its normal's draws from the stream (the others' noise stays what it
+                # was), unused
+                skip_normal(rng, 0)
+                continue
+            noisy = np.sqrt(dx * dx + dy * dy) + wp[WP_DET_NOISE] * normal(rng, 0)
+            if noisy <= wp[WP_DET_RANGE]:
+                ist[I_FOUND, i] = done
+                tc[T_NFOUND] += 1
+
+
+@kernel()
+def advance(wp, wi, rng, target, fs, ist, pairs, arb, tc, n_steps, external, kind, cf, ct, cs,
+            crng, bn_state, bn_next, inputs, neg, k, gates, left_fold, scratch):
+    """Advance the trial by up to n_steps control steps (never past its end; with
+    wi[WI_EARLY_END], the end comes as soon as every robot has found the target, as the
+    authors' loop function ends an experiment: nothing after it can change a first passage
+    record).
+
+    Each step: (1) decide modes: controllers give a motor mode per robot, unless `external`,
+    where the caller has put the modes in ist[I_MODE] (the ROS lockstep); (2) servo targets
+    from the wheel speeds; (3) physics: mark who may touch what, move the free robots in closed
+    form, and solve the contact clusters by sequential impulses over wi[WI_SUBSTEPS] physics
+    steps; (4) detection of the target.
     """
     if fs.shape[1] != ROW or ist.shape[1] != ROW:
         raise ValueError("fs and ist need rows of ROW entries")
     n = wi[WI_ROBOTS]
     jitter = wp[WP_FACTOR_SD]
-    rb = wp[WP_BODY_R]
     off = wp[WP_BODY_OFF]
-    diam = 2.0 * rb
-    diam2 = diam * diam
-    wall = wp[WP_ARENA_R] - rb
-    wall2 = wall * wall
-    obstacle = wi[WI_TARGET_OBST] != 0
-    reach = rb + wp[WP_OBST_R]
-    reach2 = reach * reach
-    tx, ty = target[0], target[1]
-    half_skin2 = 0.25 * SKIN_M * SKIN_M
-    beacon = wi[WI_DETECT] != 0
-    det2 = wp[WP_DET_RANGE] * wp[WP_DET_RANGE]
     # beyond this distance no robot hears the beacon: normal() never exceeds NORMAL_MAX in size
     hear = wp[WP_DET_RANGE] + abs(wp[WP_DET_NOISE]) * NORMAL_MAX
     hear2 = hear * hear * (1.0 + 1e-12)
-    iterations = wi[WI_COLL_ITERS]
-    mu_wall, mu_robot = wp[WP_WALL_MU], wp[WP_ROBOT_MU]
     kt_num, kt_den = wi[WI_KT_NUM], wi[WI_KT_DEN]
-    v, turn_v, dt, base = wp[WP_V], wp[WP_TURN_V], wp[WP_DT], wp[WP_WHEEL_BASE]
+    v, turn_v, base = wp[WP_V], wp[WP_TURN_V], wp[WP_WHEEL_BASE]
     next_due = -1
-    jz = np.empty(2 * n)  # the step's wheel-speed jitter normals: left wheels, then right
-    # each robot's wheel speeds (left, right), set on a mode change; with jitter every step
-    # needs them, so a robot whose mode carries over from an earlier call gets them now
+    jz = np.zeros(2 * n)  # the step's wheel-speed jitter normals: left wheels, then right
+    # each robot's wheel speeds (left, right), set on a mode change; a robot whose mode carries
+    # over from an earlier call gets them now
     wv = np.zeros((2, ROW))
+    for i in range(n):
+        if ist[I_LAST_MODE, i] >= 0:
+            wv[0, i], wv[1, i] = wheel_speeds(ist[I_LAST_MODE, i], fs[F_BIAS_L, i],
+                                              fs[F_BIAS_R, i], v, turn_v)
     # flat views for the vectorised per-robot loops, made once per call (a reshape is a call
     # into numba's library, too dear to make in each of them every step)
     f, g, w = fs.reshape(-1), ist.reshape(-1), wv.reshape(-1)
-    if jitter > 0.0:
-        for i in range(n):
-            if ist[I_LAST_MODE, i] >= 0:  # a robot whose mode stays needs its speeds now
-                wv[0, i], wv[1, i] = wheel_speeds(ist[I_LAST_MODE, i], fs[F_BIAS_L, i],
-                                                  fs[F_BIAS_R, i], v, turn_v)
+    cand, members, cr, ci = physics_scratch(n, pairs.shape[0])
     for _ in range(n_steps):
         step = tc[T_STEP]
         if step >= wi[WI_STEPS]:
             break
         kt = kilo_ticks(step, kt_num, kt_den)
-        # (1) controllers: a robot mid-segment keeps its mode; none is due before next_due
+        # (1) modes: a robot mid-segment keeps its mode; none is due before next_due
         if not external and kt >= next_due:
-            next_due = np.int64(1) << 62
-            for r in range(n):
-                if kt >= cs[r, CS_DUE]:
-                    ist[I_MODE, r] = controller_tick(r, kt, kind, cf, ct, cs, crng, bn_state,
-                                                     bn_next, inputs, neg, k, gates, left_fold,
-                                                     scratch)
-                next_due = min(next_due, cs[r, CS_DUE])
-        # (2) motion constants: the wheel speeds on a mode change; their constants then too, or
-        # (jitter) every step for all robots
+            next_due = decide_modes(n, kt, next_due, ist, kind, cf, ct, cs, crng, bn_state,
+                                    bn_next, inputs, neg, k, gates, left_fold, scratch)
+        # (2) servo targets from the wheel speeds (set on a mode change; jittered every step)
         for i in range(n):
-            m = ist[I_MODE, i]
-            if m != ist[I_LAST_MODE, i]:
-                wv[0, i], wv[1, i] = wheel_speeds(m, fs[F_BIAS_L, i], fs[F_BIAS_R, i], v, turn_v)
-                if not jitter > 0.0:
-                    (fs[F_RCOS, i], fs[F_RSIN, i], fs[F_HCOS, i], fs[F_HSIN, i],
-                     fs[F_CHORD, i]) = motion_constants(wv[0, i], wv[1, i], dt, base)
+            mode = ist[I_MODE, i]
+            if mode != ist[I_LAST_MODE, i]:
+                wv[0, i], wv[1, i] = wheel_speeds(mode, fs[F_BIAS_L, i], fs[F_BIAS_R, i], v,
+                                                  turn_v)
+                ist[I_LAST_MODE, i] = mode
         if jitter > 0.0:
             normal_pairs(rng, 0, jz)
-            jittered_motion_constants(w, jz, jitter, dt, base, f, n)
-        # (2) motion; a body outside the wall or in the target obstacle is marked held
-        move_bodies(f, g, n, off, wall2, obstacle, tx, ty, reach2)
-        # (3a) containment of each held body
-        any_moved = False
-        for i in range(n):
-            if ist[I_PINNED, i]:
-                fs[F_BX, i], fs[F_BY, i] = _contain(fs[F_BX, i], fs[F_BY, i], fs[F_PBX, i],
-                                                    fs[F_PBY, i], tx, ty, obstacle, reach, wall,
-                                                    mu_wall)
-                any_moved = True
-        # has any body moved half the skin since the pair list was built? (an or of
-        # comparisons, not a max of squares: it vectorises, and it is the same test)
-        stale = tc[T_NPAIRS] < 0
-        if not stale:
-            for i in range(n):
-                dx = f[F_BX * ROW + i] - f[F_ANCHOR_X * ROW + i]
-                dy = f[F_BY * ROW + i] - f[F_ANCHOR_Y * ROW + i]
-                stale |= dx * dx + dy * dy > half_skin2
-        # (3b) pairwise contacts
-        if stale:
-            tc[T_NPAIRS] = _rebuild_pairs(fs, n, diam + SKIN_M, pairs)
-        m_pairs = tc[T_NPAIRS]
-        p = 1
-        while p <= iterations and (any_moved or p == 1):
-            any_moved = False
-            for q in range(m_pairs):
-                # unsigned, so that indexing by them needs no negative-index wraparound
-                i, j = np.uint64(pairs[q, 0]), np.uint64(pairs[q, 1])
-                if p > 1 and ist[I_STAMP, i] < p - 1 and ist[I_STAMP, j] < p - 1:
-                    continue  # neither body moved since this pair was last checked
-                dx, dy = fs[F_BX, j] - fs[F_BX, i], fs[F_BY, j] - fs[F_BY, i]
-                d2 = dx * dx + dy * dy
-                if d2 < diam2:
-                    d = np.sqrt(d2)
-                    nx, ny = (dx / d, dy / d) if d > 1e-12 else (1.0, 0.0)
-                    depth = diam - d
-                    # slip: j's displacement relative to i since the step began, across the
-                    # centre line; friction holds up to mu * depth of it (Coulomb)
-                    slip = ((fs[F_BX, j] - fs[F_PBX, j] - fs[F_BX, i] + fs[F_PBX, i]) * -ny
-                            + (fs[F_BY, j] - fs[F_PBY, j] - fs[F_BY, i] + fs[F_PBY, i]) * nx)
-                    hold = min(abs(slip), mu_robot * depth)
-                    hold = hold if slip > 0.0 else -hold
-                    # (gx, gy): the change of B_j - B_i that ends the overlap and the held slip
-                    gx, gy = depth * nx + hold * ny, depth * ny - hold * nx
-                    # a free body takes half; a body held by the wall or target moves only
-                    # along it (the least total displacement that satisfies the contact)
-                    wx, wy = 0.5 * gx, 0.5 * gy
-                    pin_i, pin_j = ist[I_PINNED, i], ist[I_PINNED, j]
-                    if pin_i != pin_j:
-                        h = i if pin_i else j
-                        mx, my = _held_normal(fs[F_BX, h], fs[F_BY, h], tx, ty, obstacle, reach,
-                                              wall)
-                        gm = gx * mx + gy * my
-                        wx, wy = 0.5 * (gx - gm * mx), 0.5 * (gy - gm * my)
-                        if pin_i:
-                            wx, wy = gx - wx, gy - wy
-                    # i moves by (wx, wy) - g, j by (wx, wy)
-                    ux, uy = fs[F_BX, i] + wx - gx, fs[F_BY, i] + wy - gy
-                    vx, vy = fs[F_BX, j] + wx, fs[F_BY, j] + wy
-                    fs[F_BX, i], fs[F_BY, i] = _contain(ux, uy, 0.0, 0.0, tx, ty, obstacle,
-                                                        reach, wall, 0.0)
-                    fs[F_BX, j], fs[F_BY, j] = _contain(vx, vy, 0.0, 0.0, tx, ty, obstacle,
-                                                        reach, wall, 0.0)
-                    if fs[F_BX, i] != ux or fs[F_BY, i] != uy:
-                        ist[I_PINNED, i] = 1
-                    if fs[F_BX, j] != vx or fs[F_BY, j] != vy:
-                        ist[I_PINNED, j] = 1
-                    ist[I_STAMP, i] = p
-                    ist[I_STAMP, j] = p
-                    any_moved = True
-            p += 1
-        # (4) detection, after the step
+        servo_targets(f, w, jz, jitter, base, n)
+        # (3) physics
+        physics_step(wp, wi, target, fs, ist, pairs, arb, tc, f, g, cand, members, cr, ci)
+        # (4) detection
         done = step + 1
         tc[T_STEP] = done
-        reference_points(f, g, n, off)
-        if not beacon:
-            hits = 0
-            for i in range(n):
-                dx, dy = fs[F_X, i] - tx, fs[F_Y, i] - ty
-                found = ist[I_FOUND, i]
-                hit = (found < 0) & (dx * dx + dy * dy <= det2)
-                ist[I_FOUND, i] = done if hit else found
-                hits += hit
-            tc[T_NFOUND] += hits
-        if beacon:
-            kt_done = kilo_ticks(done, kt_num, kt_den)
-            if kt_done > tc[T_BEACON_KT] + wi[WI_BEACON_PERIOD]:
-                # the target transmits; each robot hears it if its noisy distance is in range
-                tc[T_BEACON_KT] = kt_done
-                for i in range(n):
-                    dx, dy = fs[F_X, i] - tx, fs[F_Y, i] - ty
-                    if ist[I_FOUND, i] >= 0 or dx * dx + dy * dy > hear2:
-                        # found already, or too far to hear it whatever the noise: the robot
-                        # still takes its normal's draws from the stream (the others' noise
-                        # stays what it was), unused
-                        skip_normal(rng, 0)
-                        continue
-                    noisy = np.sqrt(dx * dx + dy * dy) + wp[WP_DET_NOISE] * normal(rng, 0)
-                    if noisy <= wp[WP_DET_RANGE]:
-                        ist[I_FOUND, i] = done
-                        tc[T_NFOUND] += 1
+        detect(wp, wi, rng, target, fs, ist, tc, done, hear2)
         if wi[WI_EARLY_END] != 0 and tc[T_NFOUND] >= n:
             break
 
 
 def new_trial_arrays(n_robots: int):
-    """(rng, target, fs, ist, pairs, tc) for one trial of n_robots."""
+    """(rng, target, fs, ist, pairs, arb, tc) for one trial of n_robots."""
+    n_pairs = max(n_robots * (n_robots - 1) // 2, 1)
     return (np.zeros(1, np.uint64), np.zeros(2), np.zeros((F_SIZE, ROW)),
-            np.zeros((I_SIZE, ROW), np.int64),
-            np.zeros((max(n_robots * (n_robots - 1) // 2, 1), 2), np.int64),
-            np.zeros(T_SIZE, np.int64))
+            np.zeros((I_SIZE, ROW), np.int64), np.zeros((n_pairs, 2), np.int64),
+            np.zeros((A_SIZE, n_pairs)), np.zeros(T_SIZE, np.int64))
 
 
 class TrialWorld:
@@ -601,9 +796,10 @@ class TrialWorld:
 
         self.cfg = cfg
         self.wp, self.wi = pack_world(cfg)
-        self.rng, self.target, self.fs, self.ist, self.pairs, self.tc = new_trial_arrays(cfg.robots)
+        (self.rng, self.target, self.fs, self.ist, self.pairs, self.arb,
+         self.tc) = new_trial_arrays(cfg.robots)
         self.rng[0] = stream_seed(seed, evaluation, trial, WORLD, STREAM_WORLD)
-        init_trial(self.wp, self.wi, self.rng, self.target, self.fs, self.ist, self.tc)
+        init_trial(self.wp, self.wi, self.rng, self.target, self.fs, self.ist, self.arb, self.tc)
         # advance() with external modes never calls a controller: placeholder arrays
         from kilobot_controllers import kernels as K
         from kilobot_controllers.specs import NO_NETWORK
@@ -621,8 +817,8 @@ class TrialWorld:
         if self.done:
             raise RuntimeError("the trial has ended")
         self.ist[I_MODE, :self.cfg.robots] = modes
-        advance(self.wp, self.wi, self.rng, self.target, self.fs, self.ist, self.pairs, self.tc,
-                1, True, *self._no_controller)
+        advance(self.wp, self.wi, self.rng, self.target, self.fs, self.ist, self.pairs, self.arb,
+                self.tc, 1, True, *self._no_controller)
 
     @property
     def step_index(self) -> int:

@@ -65,7 +65,8 @@ CHANGES = [
     ("paper", "wheel_bias_mean_m_per_s", 0.001, {}),
     ("paper", "wheel_bias_sd_m_per_s", 0.001, {}),
     ("paper", "wheel_speed_factor_sd", 0.01, {}),
-    ("paper", "target_is_obstacle", True, {"target_obstacle_radius_m": 0.021}),
+    ("paper", "target_is_obstacle", True, {"target_obstacle_radius_m": 0.021,
+                                            "target_friction_coefficient": 0.25}),
     ("argos", "target_obstacle_radius_m", 0.04, {}),
     ("paper", "target_placement", "radius_uniform", {}),
     ("paper", "target_wall_margin_m", 0.2, {}),
@@ -79,6 +80,12 @@ CHANGES = [
     ("argos", "start_spacing_max_m", 0.15, {}),
     ("paper", "lmcrw_step_scale_kilo_ticks", 400, {}),
     ("paper", "collision_iterations", 1, {}),
+    ("paper", "robot_mass_kg", 0.02, {}),
+    ("paper", "robot_moment_of_inertia_kg_m2", 1e-6, {}),
+    ("paper", "servo_max_force_n", 0.0005, {}),
+    ("paper", "servo_max_torque_n_m", 1e-5, {}),
+    ("paper", "physics_substeps", 3, {}),
+    ("argos", "target_friction_coefficient", 2.0, {}),
     ("argos", "wall_friction_coefficient", 0.0, {}),
     ("argos", "robot_friction_coefficient", 0.0, {}),
     ("argos", "compat", "original-code", {}),  # a BN controller's left turns
@@ -104,7 +111,10 @@ def test_every_key_is_covered_by_a_change_or_is_a_label():
 
 @pytest.mark.parametrize("profile, key, value, needs", CHANGES, ids=[c[1] for c in CHANGES])
 def test_every_key_changes_the_run(profile, key, value, needs):
-    base = load_profile(profile, trial_length_s=120.0)
+    # robots touch the target ring rarely (0.6% of robot-time in ARGoS): in 3 trials of 120 s
+    # none does, in 600 s some do
+    base = load_profile(profile, trial_length_s=600.0 if key == "target_friction_coefficient"
+                        else 120.0)
     changed = base.replace(**{key: value, **needs})
     assert getattr(changed, key) == value
     assert differs(outcome(base, key), outcome(changed, key))

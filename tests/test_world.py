@@ -28,14 +28,38 @@ def free_space(profile="paper", robots=1, **over):
     return load_profile(profile, robots=robots, arena_radius_m=5.0, **over)
 
 
+def servo_path(target, step_pull, n_physics, h):
+    """Distance (or angle) covered in n_physics physics steps of length h from rest by a servo
+    that pulls the velocity toward `target` by at most step_pull a step; each physics step moves
+    with the velocity the one before left (the solver's order, as Chipmunk's)."""
+    v, covered = 0.0, 0.0
+    for _ in range(n_physics):
+        covered += h * v
+        v += max(-step_pull, min(step_pull, target - v))
+    return covered
+
+
+def physics_h(cfg):
+    return cfg.step_s / cfg.physics_substeps
+
+
 def test_straight_speed_matches_model():
+    """From rest the linear servo (1 mN on 10 g) reaches 1 cm/s in 0.1 s, then holds it."""
     cfg = free_space()
     w = placed_world(cfg, [[0.1, -0.2, 0.7]])
     for _ in range(320):  # 10 s
         w.step([STRAIGHT])
     x, y, h = w.poses()[0]
-    assert math.hypot(x - 0.1, y + 0.2) == pytest.approx(0.01 * 10, rel=1e-9)
+    pull = cfg.servo_max_force_n / cfg.robot_mass_kg * physics_h(cfg)
+    expected = servo_path(0.01, pull, 320 * cfg.physics_substeps, physics_h(cfg))
+    assert expected == pytest.approx(0.1 - 0.01 * 0.1 / 2, abs=2e-5)  # the ramp costs 0.5 mm
+    assert math.hypot(x - 0.1, y + 0.2) == pytest.approx(expected, rel=1e-9)
+    assert math.atan2(y + 0.2, x - 0.1) == pytest.approx(0.7, abs=1e-12)
     assert h == pytest.approx(0.7, abs=1e-12)
+
+
+def angular_pull(cfg):
+    return cfg.servo_max_torque_n_m / cfg.robot_moment_of_inertia_kg_m2 * physics_h(cfg)
 
 
 def test_left_pivot_turns_at_45_deg_per_s_about_the_left_wheel():
@@ -46,9 +70,13 @@ def test_left_pivot_turns_at_45_deg_per_s_about_the_left_wheel():
     for _ in range(64):  # 2 s
         w.step([LEFT])
     x, y, h = w.poses()[0]
-    assert h - h0 == pytest.approx(math.pi / 2, abs=1e-9)  # anticlockwise
+    turned = servo_path(math.pi / 4, angular_pull(cfg), 640, physics_h(cfg))
+    assert h - h0 == pytest.approx(turned, abs=1e-12)  # anticlockwise
+    assert turned == pytest.approx(math.pi / 2, abs=0.01)
+    # the linear servo follows the heading of each control step's start: the pivot wheel stays
+    # put to within the chords' sagitta
     wheel_now = np.array([x - 0.0125 * math.sin(h), y + 0.0125 * math.cos(h)])
-    assert np.allclose(wheel_now, left_wheel, atol=1e-12)
+    assert np.linalg.norm(wheel_now - left_wheel) < 5e-4
 
 
 def test_right_pivot_turns_clockwise():
@@ -56,7 +84,9 @@ def test_right_pivot_turns_clockwise():
     w = placed_world(cfg, [[0.0, 0.0, 0.0]])
     for _ in range(32):
         w.step([RIGHT])
-    assert w.poses()[0, 2] == pytest.approx(-math.pi / 4, abs=1e-9)
+    turned = servo_path(-math.pi / 4, angular_pull(cfg), 320, physics_h(cfg))
+    assert w.poses()[0, 2] == pytest.approx(turned, abs=1e-12)
+    assert turned == pytest.approx(-math.pi / 4, abs=0.01)
 
 
 def test_bias_makes_straight_motion_trace_the_predicted_circle():
@@ -69,9 +99,10 @@ def test_bias_makes_straight_motion_trace_the_predicted_circle():
     centre = np.array([0.0, radius])  # turning left (vr > vl) from heading 0
     for _ in range(500):
         w.step([STRAIGHT])
-        assert np.linalg.norm(w.poses()[0, :2] - centre) == pytest.approx(radius, rel=1e-9)
+        # a polygon of chords along each control step's starting heading: within 2% of it
+        assert np.linalg.norm(w.poses()[0, :2] - centre) == pytest.approx(radius, rel=0.02)
     omega = (vr - vl) / 0.025
-    turned = omega * 500 / 32
+    turned = servo_path(omega, angular_pull(cfg), 5000, physics_h(cfg))
     h = w.poses()[0, 2]
     assert (math.cos(h), math.sin(h)) == pytest.approx((math.cos(turned), math.sin(turned)), abs=1e-9)
 
@@ -86,7 +117,42 @@ def test_bias_acts_when_any_wheel_is_on_and_stop_is_still():
         w.step([LEFT])
     # the stopped left wheel creeps at its bias: heading rate (u + br - bl) / L
     rate = (math.pi / 4 * 0.025 + 0.002 - 0.001) / 0.025
-    assert w.poses()[0, 2] == pytest.approx(rate, abs=1e-9)
+    assert w.poses()[0, 2] == pytest.approx(servo_path(rate, angular_pull(cfg), 320,
+                                                        physics_h(cfg)), abs=1e-12)
+
+
+def test_free_closed_form_equals_physics_steps():
+    """A free robot whose servo targets are within one pull takes free_motion's closed form;
+    one farther takes free_ramp's physics steps. Both are the same servo rule: for robots
+    within a pull the two give the same pose, velocity and impulses to rounding."""
+    cfg = free_space("argos", robots=20)
+    rng = np.random.default_rng(5)
+    n, nsub = 20, cfg.physics_substeps
+    h = cfg.step_s / nsub
+    m, inertia = cfg.robot_mass_kg, cfg.robot_moment_of_inertia_kg_m2
+    fs = np.zeros((W.F_SIZE, W.ROW))
+    ist = np.zeros((W.I_SIZE, W.ROW), np.int64)
+    a = rng.uniform(-np.pi, np.pi, n)
+    fs[W.F_X, :n], fs[W.F_Y, :n] = rng.normal(0, 0.1, (2, n))
+    fs[W.F_C, :n], fs[W.F_S, :n] = np.cos(a), np.sin(a)
+    fs[W.F_VX, :n], fs[W.F_VY, :n] = rng.normal(0, 0.007, (2, n))
+    fs[W.F_W, :n] = rng.normal(0, 0.5, n)
+    pull, turn = cfg.servo_max_force_n / m * h, cfg.servo_max_torque_n_m / inertia * h
+    fs[W.F_TVX, :n] = fs[W.F_VX, :n] + rng.uniform(-0.6, 0.6, n) * pull
+    fs[W.F_TVY, :n] = fs[W.F_VY, :n] + rng.uniform(-0.6, 0.6, n) * pull
+    fs[W.F_TW, :n] = fs[W.F_W, :n] + rng.uniform(-0.9, 0.9, n) * turn
+    closed, stepped = fs.copy(), fs.copy()
+    W.free_motion(closed.reshape(-1), ist.reshape(-1), n, h, nsub, pull, turn, m, inertia,
+                  cfg.body_offset_m)
+    assert (ist[W.I_CLUSTER, :n] == 0).all()  # every one took the closed form
+    ist[W.I_CLUSTER, :n] = 8
+    W.free_ramp(stepped, ist, n, h, nsub, m, inertia, cfg.servo_max_force_n * h,
+                cfg.servo_max_torque_n_m * h, cfg.body_offset_m)
+    for field in (W.F_X, W.F_Y, W.F_C, W.F_S, W.F_BX, W.F_BY, W.F_VX, W.F_VY, W.F_W):
+        assert np.allclose(closed[field, :n], stepped[field, :n], rtol=0, atol=1e-15), field
+    for field in (W.F_JX, W.F_JY):
+        assert np.allclose(closed[field, :n], stepped[field, :n], rtol=0, atol=1e-18), field
+    assert np.allclose(closed[W.F_JW, :n], stepped[W.F_JW, :n], rtol=0, atol=1e-15)
 
 
 def test_bias_distribution_per_robot():
@@ -119,9 +185,11 @@ def test_long_random_runs_stay_inside_without_overlap(profile):
             if cfg.target_is_obstacle:
                 gap = np.linalg.norm(b - w.target, axis=1).min()
                 worst_target = max(worst_target, cfg.body_radius_m + cfg.target_obstacle_radius_m - gap)
-    assert worst_wall <= 1e-12
-    assert worst_overlap < 1e-4  # residual overlap of jammed clusters, well under 1% of a diameter
-    assert worst_target <= 1e-4
+    # overlaps are never pushed out (ARGoS's collision slop): what one physics step makes
+    # persists, well under 0.5 mm (ARGoS: under 1 mm)
+    assert worst_wall <= 5e-4
+    assert worst_overlap < 5e-4
+    assert worst_target <= 5e-4
 
 
 def test_start_positions_are_inside_and_apart():
@@ -220,62 +288,74 @@ def test_argos_target_blocks_robots():
     for _ in range(400):  # 40 s straight at the target
         w.step([STRAIGHT])
     centre = w.body_centres()[0]
-    assert np.linalg.norm(centre) >= cfg.body_radius_m + cfg.target_obstacle_radius_m - 1e-12
+    assert np.linalg.norm(centre) >= cfg.body_radius_m + cfg.target_obstacle_radius_m - 5e-4
     assert w.first_passage_steps[0] > 0
 
 
 # ---- contacts with friction (MODEL.md "Collisions", measured in ARGoS) ---------------------------
-def push_world(profile, offset, **over):
-    """A pusher driving +x into a stopped robot whose body touches it, `offset` to the side."""
+def push_world(profile, offset, gap=0.01, **over):
+    """A pusher driving +x toward a stopped robot `gap` ahead of touching it, `offset` to the
+    side (the contact probes' setup)."""
     cfg = free_space(profile, robots=2, wheel_speed_factor_sd=0.0, **over)
     off, diam = cfg.body_offset_m, 2 * cfg.body_radius_m
     ahead = math.sqrt(diam * diam - offset * offset)
-    return cfg, placed_world(cfg, [[-off, 0.0, 0.0], [ahead - off, offset, 0.0]])
+    return cfg, placed_world(cfg, [[-off - gap, 0.0, 0.0], [ahead - off, offset, 0.0]])
 
 
 @pytest.mark.parametrize("profile", ["paper", "argos"])
 @pytest.mark.parametrize("offset", [0.0, 0.005, 0.01])
 def test_a_push_carries_the_stopped_robot_at_half_speed(profile, offset):
+    """ARGoS: the pair moves together at half speed, 9.97-9.99 cm in 20 s, with no lateral
+    deflection. The servos cancel (each saturated at 1 mN, one forward, one braking), so the
+    pair coasts at the speed the impact gave it: momentum shared, half the pusher's."""
     cfg, w = push_world(profile, offset)
-    start = w.body_centres()
     steps_per_s = round(1 / cfg.step_s)
+    for _ in range(2 * steps_per_s):  # contact after about 1 s
+        w.step([STRAIGHT, STOP])
+    start = w.body_centres()
     for second in range(1, 21):
         for _ in range(steps_per_s):
             w.step([STRAIGHT, STOP])
         moved = w.body_centres() - start
-        # both bodies move together along the pusher's heading at half its speed
-        assert moved[:, 0] == pytest.approx([0.005 * second] * 2, abs=2e-4)
-    assert moved[1, 0] == pytest.approx(0.10, abs=0.01)  # ARGoS: 9.97-9.99 cm in 20 s
+        assert moved[:, 0] == pytest.approx([0.005 * second] * 2, abs=5e-4)
+    assert moved[1, 0] == pytest.approx(0.10, abs=0.01)
     assert abs(moved[1, 1]) < 0.005  # no lateral deflection
-    assert np.array_equal(w.poses()[:, 2], [0.0, 0.0])  # no rotation on contact
+    # no rotation on contact: the angular servo (1 mN m) takes back every contact torque
+    assert np.abs(w.poses()[:, 2]).max() < 1e-15
     d = np.linalg.norm(w.body_centres()[0] - w.body_centres()[1])
-    assert d >= 2 * cfg.body_radius_m - 1e-9
+    assert d >= 2 * cfg.body_radius_m - 5e-4
 
 
 def test_without_robot_friction_an_off_centre_pusher_slides_past():
-    """The mechanism: a frictionless split along the centre line lets the pusher glance off
-    (ARGoS-measured defect of the earlier model: 1.5 cm forward, 1.2 cm sideways)."""
+    """The mechanism: without friction the contact cannot hold the slip, and the pusher glances
+    off (ARGoS-measured defect of a frictionless model: 1.5 cm forward, 1.2 cm sideways)."""
     cfg, w = push_world("argos", 0.01, robot_friction_coefficient=0.0)
     start = w.body_centres()
-    for _ in range(200):
+    for _ in range(220):
         w.step([STRAIGHT, STOP])
     moved = w.body_centres()[1] - start[1]
     assert moved[0] < 0.03 and moved[1] > 0.005
 
 
 def wall_slide(profile, angle_deg, seconds=10.0, **over):
-    """Tangential speed along a (nearly flat) wall, as a fraction of v cos(angle), and the
-    robot's heading change, for a robot without bias driving at `angle_deg` to the wall."""
+    """Tangential speed along the wall, as a fraction of v cos(angle), and the robot's heading
+    change, for a robot without bias driving at `angle_deg` to the wall from 3 mm away (the
+    window starts at contact)."""
     cfg = free_space(profile, wheel_speed_factor_sd=0.0, **over)
     wall = cfg.arena_radius_m - cfg.body_radius_m
     heading = math.pi / 2 - math.radians(angle_deg)  # the wall tangent at (wall, 0) is +y
     off = cfg.body_offset_m
-    w = placed_world(cfg, [[wall - off * math.cos(heading), -off * math.sin(heading), heading]])
+    back = 0.003 / max(math.cos(heading), 1e-9)
+    w = placed_world(cfg, [[wall - back * math.cos(heading) - off * math.cos(heading),
+                            -back * math.sin(heading) - off * math.sin(heading), heading]])
+    while np.linalg.norm(w.body_centres()[0]) < wall - 1e-9:
+        w.step([STRAIGHT])
+    b0 = w.body_centres()[0]
     for _ in range(round(seconds / cfg.step_s)):
         w.step([STRAIGHT])
     b = w.body_centres()[0]
-    along = math.atan2(b[1], b[0]) * wall
-    assert np.linalg.norm(b) <= wall + 1e-12
+    along = (math.atan2(b[1], b[0]) - math.atan2(b0[1], b0[0])) * wall
+    assert np.linalg.norm(b) <= wall + 5e-4
     expected = cfg.straight_speed_m_per_s * math.cos(math.radians(angle_deg)) * seconds
     return along / expected if angle_deg < 90 else along, w.poses()[0, 2] - heading
 
@@ -286,15 +366,13 @@ def test_wall_sliding_follows_the_argos_table(profile, angle, argos_fraction):
     fraction, turned = wall_slide(profile, angle)
     assert fraction == pytest.approx(argos_fraction, abs=0.03)
     assert turned == pytest.approx(0.0, abs=1e-12)  # no rotation on contact with the wall
-    # Coulomb friction: 1 - mu tan(angle) of the tangential motion is kept
-    assert fraction == pytest.approx(1 - 0.25 * math.tan(math.radians(angle)), abs=0.012)
 
 
 def test_head_on_to_the_wall_the_robot_stays_pressed():
     along, turned = wall_slide("argos", 90)
-    assert abs(along) < 1e-12 and turned == pytest.approx(0.0, abs=1e-12)
-    # beyond tan(angle) = 1 / mu the robot sticks: it creeps to a halt at about 76 degrees
-    assert wall_slide("argos", 80)[0] == pytest.approx(0.0, abs=1e-9)
+    assert abs(along) < 1e-9 and turned == pytest.approx(0.0, abs=1e-12)
+    # beyond tan(angle) = 1 / mu the robot sticks: friction holds all the servo can give
+    assert abs(wall_slide("argos", 80)[0]) < 0.02
 
 
 def test_frictionless_wall_keeps_the_whole_tangential_motion():
@@ -377,28 +455,6 @@ def test_normal_pairs_equal_a_value_by_value_reading(n):
         assert int(st[0]) == (z0 + words * int(GOLDEN)) & mask
 
 
-def test_jittered_motion_constants_equal_motion_constants_robot_by_robot():
-    """The vectorised per-step constants are motion_constants' own values for every robot,
-    the series branch and (speeds large enough for |half| >= 0.25) the trigonometric one."""
-    rng = np.random.default_rng(3)
-    n = 37
-    wv = rng.normal(0.0, 0.02, (2, W.ROW))
-    wv[:, :5] *= 200.0  # |half| well past 0.25
-    jz = rng.normal(size=(2, n))
-    mc = np.full((W.F_SIZE, W.ROW), 7.0)
-    dt, base, jitter = 0.1, 0.025, 1e-4
-    W.jittered_motion_constants(wv.reshape(-1), jz.reshape(-1), jitter, dt, base,
-                                mc.reshape(-1), n)
-    assert (mc[:, n:] == 7.0).all()  # robots from n on untouched
-    big = 0
-    for i in range(n):
-        vl = wv[0, i] * (1.0 + jitter * jz[0, i])
-        vr = wv[1, i] * (1.0 + jitter * jz[1, i])
-        assert tuple(mc[W.F_RCOS:W.F_CHORD + 1, i]) == W.motion_constants(vl, vr, dt, base)
-        big += abs(0.5 * (vr - vl) / base * dt) >= 0.25
-    assert 0 < big < n
-
-
 def test_a_world_of_max_robots_fills_its_rows_and_a_wrong_row_length_is_refused():
     """Per-robot state lives in rows of ROW = MAX_ROBOTS entries: a world of that many robots
     uses every entry (motion, contacts and detection see them all), and advance refuses
@@ -417,7 +473,7 @@ def test_a_world_of_max_robots_fills_its_rows_and_a_wrong_row_length_is_refused(
     c = w.body_centres()
     d = np.hypot(*(c[:, None, :] - c[None, :, :]).transpose(2, 0, 1))
     # residual overlap of jammed clusters, as in the long random runs
-    assert d[np.triu_indices(MAX_ROBOTS, 1)].min() >= 2 * cfg.body_radius_m - 1e-4
+    assert d[np.triu_indices(MAX_ROBOTS, 1)].min() >= 2 * cfg.body_radius_m - 5e-4
     with pytest.raises(ValueError, match="ROW"):
         W.advance(w.wp, w.wi, w.rng, w.target, w.fs[:, :MAX_ROBOTS - 1].copy(), w.ist,
-                  w.pairs, w.tc, 1, True, *w._no_controller)
+                  w.pairs, w.arb, w.tc, 1, True, *w._no_controller)
