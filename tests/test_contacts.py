@@ -94,3 +94,55 @@ def test_probe_metrics_recompute_argos_summary():
                     assert math.isnan(value), (s["name"], robot, key)
                 else:
                     assert abs(value - ref[key]) < 0.0015 + 1e-9, (s["name"], robot, key)
+
+
+# ---- whole swarms: contact statistics of 20-robot runs ------------------------------------------
+def _argos_row(filename, **match):
+    import csv
+
+    with open(P.PROBES / filename) as f:
+        for row in csv.DictReader(f):
+            if all(row[k] == v for k, v in match.items()):
+                return {k: (float(v) if k not in ("source", "prefix", "case") else v)
+                        for k, v in row.items()}
+    raise LookupError(match)
+
+
+@pytest.mark.slow
+def test_lmcrw_swarm_touches_as_in_argos():
+    """ARGoS (10 trials of the authors' CRWLEVY(0.75, 1.8), 3000 s): robot contact 0.216 of
+    robot-time, wall 0.128, mean pair episode 9.1 s; touching robots keep moving, 0.77 cm/s
+    (0.55 touching a robot and the wall). Here: 10 trials of seed 1."""
+    from kilobot_controllers.specs import LMCRWSpec
+    from kilobot_sim.config import load_profile
+    from tests.contact_stats import contact_summary
+
+    argos = _argos_row("argos_lmcrw_contact_summary.csv", prefix="argos_lmcrw")
+    mobility = _argos_row("argos_mobility_in_contact.csv", case="ARGoS LMCRW (3 tr)")
+    ours = contact_summary(load_profile("argos"), LMCRWSpec(0.75, 1.8), 1, 10)
+    assert ours["frac_robot_contact"] == pytest.approx(argos["frac_robot_contact"], abs=0.02)
+    assert ours["frac_wall"] == pytest.approx(argos["frac_wall"], abs=0.02)
+    assert ours["pair_episode_mean_s"] == pytest.approx(argos["pair_episode_mean_s"], abs=1.5)
+    assert ours["speed_robot_contact_cm_s"] == pytest.approx(
+        mobility["speed_robot_contact_cm_s"], abs=0.05)
+    assert ours["speed_robot_and_wall_cm_s"] == pytest.approx(
+        mobility["speed_robot_and_wall_cm_s"], abs=0.07)
+
+
+@pytest.mark.slow
+def test_authors_n30_network_swarm_touches_as_in_argos():
+    """ARGoS (3 trials of the authors' N = 30 network 0): robot contact 0.44 of robot-time, and
+    touching robots still move at 0.82 cm/s (the force budget). Here: 3 trials of seed 1."""
+    from kilobot_controllers.boolean_network import BooleanNetwork
+    from kilobot_controllers.specs import BNSpec
+    from kilobot_sim.config import load_profile
+    from tests.contact_stats import contact_summary
+
+    path = P.PROBES.parent / "argos-authors-rbn30" / "parameters_rbn_net0.txt"
+    net = BooleanNetwork.from_authors_text(path.read_text(), source=path.name, min_robots=20)
+    mobility = _argos_row("argos_mobility_in_contact.csv", case="ARGoS N30 net0 (3)")
+    ours = contact_summary(load_profile("argos"), BNSpec(net), 1, 3,
+                           initial_states=net.initial_states)
+    assert ours["frac_robot_contact"] == pytest.approx(0.44, abs=0.05)
+    assert ours["speed_robot_contact_cm_s"] == pytest.approx(
+        mobility["speed_robot_contact_cm_s"], abs=0.07)
