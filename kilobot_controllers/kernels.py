@@ -15,11 +15,14 @@ again. Array layouts (robot axis first):
   crng[r] uint64          the robot's controller stream
   bn_state[r, :N] uint8   the robot's Boolean-network state (unused by LMCRW)
 """
+from collections import namedtuple
+
 import numpy as np
 
 from kilobot_sim import kernel
 from kilobot_sim.rng import (
     STREAM_BN_INIT,
+    STREAM_CONTROLLER,
     exponential,
     next_u64,
     stream_seed,
@@ -208,6 +211,37 @@ def bn_init_state(row, seed, evaluation, trial, robot):
         if i % 64 == 0:
             word = next_u64(st, 0)
         row[i] = np.uint8((word >> np.uint64(i % 64)) & np.uint64(1))
+
+
+#: one trial's controllers, as advance() takes them: kind and parameters (cf), the profile's
+#: timing (ct), per robot its segment state (cs) and random stream (crng), the networks' states
+#: (bn_state) and work rows (bn_next, scratch), and the network arrays (inputs, neg, k, gates,
+#: left_fold; placeholders without a network)
+Controllers = namedtuple("Controllers", ["kind", "cf", "ct", "cs", "crng", "bn_state", "bn_next",
+                                         "inputs", "neg", "k", "gates", "left_fold", "scratch"])
+
+
+@kernel()
+def new_controllers(kind, cf, ct, inputs, neg, k, gates, left_fold, n_nodes, init_states,
+                    use_init, seed, evaluation, trial, first_robot, n):
+    """Controllers of robots first_robot .. first_robot + n - 1 of a trial: each robot's stream
+    keyed by (seed, evaluation, trial, robot); its network state init_states[r] where use_init
+    (a network file's fixed states, row r of the trial's robots), else drawn from its own
+    BN-init stream. The one builder of the batch engine, `trajectories` and RobotController."""
+    cs = np.zeros((n, CS_SIZE), np.int64)
+    crng = np.empty(n, np.uint64)
+    nn = max(n_nodes, 1)
+    bn_state = np.zeros((n, nn), np.uint8)
+    for r in range(n):
+        robot = first_robot + r
+        crng[r] = stream_seed(seed, evaluation, trial, robot, STREAM_CONTROLLER)
+        if n_nodes > 0:
+            if use_init:
+                bn_state[r, :] = init_states[robot, :n_nodes]
+            else:
+                bn_init_state(bn_state[r], seed, evaluation, trial, robot)
+    return Controllers(kind, cf, ct, cs, crng, bn_state, np.zeros(nn, np.uint8), inputs, neg, k,
+                       gates, left_fold, np.zeros(2 * nn, np.uint8))
 
 
 @kernel()

@@ -9,7 +9,7 @@ import numpy as np
 from kilobot_controllers import kernels as K
 from kilobot_controllers.boolean_network import BooleanNetwork
 from kilobot_sim.config import ConfigError, WorldConfig
-from kilobot_sim.rng import STREAM_CONTROLLER, stream_seed
+
 
 
 def timing_vector(cfg: WorldConfig) -> np.ndarray:
@@ -141,6 +141,30 @@ def initial_bn_state(n_nodes: int, seed: int, evaluation: int, trial: int, robot
     return out
 
 
+def controllers(spec, cfg: WorldConfig, seed: int, evaluation: int, trial: int,
+                initial_states: np.ndarray | None = None, first_robot: int = 0,
+                n: int | None = None) -> K.Controllers:
+    """The Controllers bundle of robots first_robot .. first_robot + n - 1 (all of the
+    profile's robots by default) in one trial, as the batch engine builds it: a robot's network
+    starts in initial_states[robot] if given, else in the network file's fixed state
+    (spec.initial_states) if it has one, else in the state its own stream draws."""
+    n = cfg.robots - first_robot if n is None else n
+    states = initial_states if initial_states is not None else spec.initial_states
+    inputs, neg, k, gates, left_fold = spec.network_arrays()
+    use = states is not None and spec.n_nodes > 0
+    if use:
+        states = np.asarray(states, np.uint8)
+        if states.ndim != 2 or states.shape[0] < first_robot + n or states.shape[1] < spec.n_nodes:
+            raise ConfigError("initial_states", f"shape {states.shape}",
+                              f"one row of {spec.n_nodes} states per robot "
+                              f"({first_robot + n} rows)")
+    else:
+        states = np.zeros((1, 1), np.uint8)
+    return K.new_controllers(spec.kind, spec.params(), timing_vector(cfg), inputs, neg, k, gates,
+                             bool(left_fold), spec.n_nodes, states, use, seed, evaluation, trial,
+                             first_robot, n)
+
+
 class RobotController:
     """One robot's controller on the shared kernels: `mode_at(step)` gives its motor mode.
 
@@ -150,22 +174,11 @@ class RobotController:
     def __init__(self, spec, cfg: WorldConfig, seed: int, evaluation: int, trial: int, robot: int,
                  initial_state: np.ndarray | None = None):
         self.spec, self.cfg, self.robot = spec, cfg, robot
-        self.ct = timing_vector(cfg)
-        self.cf = spec.params()
-        self.inputs, self.neg, self.k, self.gates, self.left_fold = spec.network_arrays()
-        n = max(spec.n_nodes, 1)
-        self.cs = np.zeros((1, K.CS_SIZE), np.int64)
-        self.crng = np.array([stream_seed(seed, evaluation, trial, robot, STREAM_CONTROLLER)],
-                             np.uint64)
-        self.bn_state = np.zeros((1, n), np.uint8)
-        if spec.n_nodes:
-            if initial_state is None and spec.initial_states is not None:
-                initial_state = spec.initial_states[robot]  # the network file's fixed states
-            if initial_state is None:
-                initial_state = initial_bn_state(spec.n_nodes, seed, evaluation, trial, robot)
-            self.bn_state[0] = initial_state
-        self.bn_next = np.zeros(n, np.uint8)
-        self.scratch = np.zeros(2 * n, np.uint8)
+        states = None
+        if initial_state is not None:
+            states = np.zeros((robot + 1, len(initial_state)), np.uint8)
+            states[robot] = initial_state
+        self.ctl = controllers(spec, cfg, seed, evaluation, trial, states, robot, 1)
         self.next_step = 0
         self.mode = K.STOP
 
@@ -174,11 +187,8 @@ class RobotController:
             raise ValueError(f"expected step {self.next_step}, got {step}")
         self.next_step += 1
         kt = self.cfg.kilo_ticks_at(step)
-        if kt < self.cs[0, K.CS_DUE]:
+        if kt < self.ctl.cs[0, K.CS_DUE]:
             return self.mode  # mid-segment: the kernel would return the same mode
-        self.mode = int(K.controller_tick(0, kt, self.spec.kind, self.cf, self.ct, self.cs,
-                                          self.crng, self.bn_state, self.bn_next, self.inputs,
-                                          self.neg, self.k, self.gates, self.left_fold,
-                                          self.scratch))
+        self.mode = int(K.controller_tick(0, kt, *self.ctl))
         return self.mode
 

@@ -18,7 +18,7 @@ from kilobot_controllers import kernels as K
 from kilobot_sim import kernel
 from kilobot_sim import world as W
 from kilobot_sim.config import ConfigError, WorldConfig
-from kilobot_sim.rng import STREAM_CONTROLLER, STREAM_WORLD, WORLD, stream_seed
+from kilobot_sim.rng import STREAM_WORLD, WORLD, stream_seed
 
 MAX_TRIALS = 1_000_000
 
@@ -46,26 +46,13 @@ def run_trial(wp, wi, seed, evaluation, trial, kind, cf, ct, inputs, neg, k, gat
     tc = np.zeros(W.T_SIZE, np.int64)
     W.init_trial(wp, wi, rng, tgt, fs, ist, arb, tc)
 
-    cs = np.zeros((n, K.CS_SIZE), np.int64)
-    crng = np.empty(n, np.uint64)
-    nn = max(n_nodes, 1)
-    bn_state = np.zeros((n, nn), np.uint8)
-    for r in range(n):
-        crng[r] = stream_seed(seed, evaluation, trial, r, STREAM_CONTROLLER)
-        if n_nodes > 0:
-            if use_init:
-                bn_state[r, :] = init_states[r, :n_nodes]
-            else:
-                K.bn_init_state(bn_state[r], seed, evaluation, trial, r)
-    bn_next = np.zeros(nn, np.uint8)
-    scratch = np.zeros(2 * nn, np.uint8)
-
-    W.advance(wp, wi, rng, tgt, fs, ist, pairs, arb, tc, wi[W.WI_STEPS], False, kind, cf, ct, cs, crng,
-              bn_state, bn_next, inputs, neg, k, gates, left_fold, scratch)
+    ctl = K.new_controllers(kind, cf, ct, inputs, neg, k, gates, left_fold != 0, n_nodes,
+                            init_states, use_init, seed, evaluation, trial, 0, n)
+    W.advance(wp, wi, rng, tgt, fs, ist, pairs, arb, tc, wi[W.WI_STEPS], False, ctl)
     target[:] = tgt
     found[:] = ist[W.I_FOUND, :n]
     W.write_poses(fs, pose)
-    K.segment_tallies(cs, ct, W.kilo_ticks(tc[W.T_STEP], wi[W.WI_KT_NUM], wi[W.WI_KT_DEN]),
+    K.segment_tallies(ctl.cs, ct, W.kilo_ticks(tc[W.T_STEP], wi[W.WI_KT_NUM], wi[W.WI_KT_DEN]),
                       segments)
 
 

@@ -42,9 +42,8 @@ class Trajectory:
 def record(cfg: WorldConfig, spec, seed: int, trial: int, evaluation: int = 0, every: int = 10,
            initial_states: np.ndarray | None = None) -> Trajectory:
     """Run one trial with the engine's kernel, keeping the poses every `every` steps."""
-    from kilobot_controllers import kernels as K
-    from kilobot_controllers.specs import timing_vector
-    from kilobot_sim.rng import STREAM_CONTROLLER, STREAM_WORLD, WORLD, stream_seed
+    from kilobot_controllers.specs import controllers
+    from kilobot_sim.rng import STREAM_WORLD, WORLD, stream_seed
 
     if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
         raise ConfigError("every", every, "an integer number of steps >= 1")
@@ -53,27 +52,12 @@ def record(cfg: WorldConfig, spec, seed: int, trial: int, evaluation: int = 0, e
     rng, tgt, fs, ist, pairs, arb, tc = W.new_trial_arrays(n)
     rng[0] = stream_seed(seed, evaluation, trial, WORLD, STREAM_WORLD)
     W.init_trial(wp, wi, rng, tgt, fs, ist, arb, tc)
-    # the controller arrays, as engine.run_trial builds them
-    cs = np.zeros((n, K.CS_SIZE), np.int64)
-    crng = np.empty(n, np.uint64)
-    n_nodes = spec.n_nodes
-    nn = max(n_nodes, 1)
-    bn_state = np.zeros((n, nn), np.uint8)
-    for r in range(n):
-        crng[r] = stream_seed(seed, evaluation, trial, r, STREAM_CONTROLLER)
-        if n_nodes > 0:
-            if initial_states is not None:
-                bn_state[r, :] = np.asarray(initial_states, np.uint8)[r, :]
-            else:
-                K.bn_init_state(bn_state[r], seed, evaluation, trial, r)
-    bn_next = np.zeros(nn, np.uint8)
-    scratch = np.zeros(2 * nn, np.uint8)
-    inputs, neg, k, gates, left_fold = spec.network_arrays()
-    cf, ct = spec.params(), timing_vector(cfg)
+    # the controllers, as the batch engine builds them (a network file's fixed initial states
+    # included)
+    ctl = controllers(spec, cfg, seed, evaluation, trial, initial_states)
     frames, steps = [W.poses_of(fs, n)], [0]
     while tc[W.T_STEP] < cfg.n_steps:
-        W.advance(wp, wi, rng, tgt, fs, ist, pairs, arb, tc, every, False, spec.kind, cf, ct, cs, crng,
-                  bn_state, bn_next, inputs, neg, k, gates, left_fold, scratch)
+        W.advance(wp, wi, rng, tgt, fs, ist, pairs, arb, tc, every, False, ctl)
         frames.append(W.poses_of(fs, n))
         steps.append(int(tc[W.T_STEP]))
     return Trajectory(np.array(steps), np.array(frames), tgt.copy(), ist[W.I_FOUND, :n].copy(),

@@ -661,15 +661,16 @@ def physics_step(wp, wi, target, fs, ist, pairs, arb, tc, f, g, cand, members, c
 
 # ---- the step -----------------------------------------------------------------------------------
 @kernel()
-def decide_modes(r_count, kt, next_due, ist, kind, cf, ct, cs, crng, bn_state, bn_next, inputs,
-                 neg, k, gates, left_fold, scratch):
+def decide_modes(n, kt, ist, ctl):
     """(1) Each robot whose segment has ended takes its controller's next motor mode; returns
     the kilo-tick at which the next one is due (none is before it)."""
     due = np.int64(1) << 62
-    for r in range(r_count):
+    cs = ctl.cs
+    for r in range(n):
         if kt >= cs[r, CS_DUE]:
-            ist[I_MODE, r] = controller_tick(r, kt, kind, cf, ct, cs, crng, bn_state, bn_next,
-                                             inputs, neg, k, gates, left_fold, scratch)
+            ist[I_MODE, r] = controller_tick(r, kt, ctl.kind, ctl.cf, ctl.ct, cs, ctl.crng,
+                                             ctl.bn_state, ctl.bn_next, ctl.inputs, ctl.neg,
+                                             ctl.k, ctl.gates, ctl.left_fold, ctl.scratch)
         due = min(due, cs[r, CS_DUE])
     return due
 
@@ -711,15 +712,15 @@ def detect(wp, wi, rng, target, fs, ist, tc, done, hear2):
 
 
 @kernel()
-def advance(wp, wi, rng, target, fs, ist, pairs, arb, tc, n_steps, external, kind, cf, ct, cs,
-            crng, bn_state, bn_next, inputs, neg, k, gates, left_fold, scratch):
+def advance(wp, wi, rng, target, fs, ist, pairs, arb, tc, n_steps, external, ctl):
     """Advance the trial by up to n_steps control steps (never past its end; with
     wi[WI_EARLY_END], the end comes as soon as every robot has found the target, as the
     authors' loop function ends an experiment: nothing after it can change a first passage
     record).
 
-    Each step: (1) decide modes: controllers give a motor mode per robot, unless `external`,
-    where the caller has put the modes in ist[I_MODE] (the ROS lockstep); (2) servo targets
+    Each step: (1) decide modes: the controllers (a kernels.Controllers bundle) give a motor
+    mode per robot, unless `external`, where the caller has put the modes in ist[I_MODE] (the
+    ROS lockstep); (2) servo targets
     from the wheel speeds; (3) physics: mark who may touch what, move the free robots in closed
     form, and solve the contact clusters by sequential impulses over wi[WI_SUBSTEPS] physics
     steps; (4) detection of the target.
@@ -754,8 +755,7 @@ def advance(wp, wi, rng, target, fs, ist, pairs, arb, tc, n_steps, external, kin
         kt = kilo_ticks(step, kt_num, kt_den)
         # (1) modes: a robot mid-segment keeps its mode; none is due before next_due
         if not external and kt >= next_due:
-            next_due = decide_modes(n, kt, next_due, ist, kind, cf, ct, cs, crng, bn_state,
-                                    bn_next, inputs, neg, k, gates, left_fold, scratch)
+            next_due = decide_modes(n, kt, ist, ctl)
         # (2) servo targets from the wheel speeds (set on a mode change; jittered every step)
         for i in range(n):
             mode = ist[I_MODE, i]
@@ -800,15 +800,10 @@ class TrialWorld:
          self.tc) = new_trial_arrays(cfg.robots)
         self.rng[0] = stream_seed(seed, evaluation, trial, WORLD, STREAM_WORLD)
         init_trial(self.wp, self.wi, self.rng, self.target, self.fs, self.ist, self.arb, self.tc)
-        # advance() with external modes never calls a controller: placeholder arrays
-        from kilobot_controllers import kernels as K
-        from kilobot_controllers.specs import NO_NETWORK
+        # advance() with external modes never calls a controller: a placeholder bundle
+        from kilobot_controllers.specs import LMCRWSpec, controllers
 
-        inputs, neg, k, gates, left_fold = NO_NETWORK
-        self._no_controller = (K.KIND_LMCRW, np.zeros(2), np.zeros(K.CT_SIZE),
-                               np.zeros((1, K.CS_SIZE), np.int64), np.zeros(1, np.uint64),
-                               np.zeros((1, 1), np.uint8), np.zeros(1, np.uint8), inputs, neg, k,
-                               gates, left_fold, np.zeros(2, np.uint8))
+        self._no_controller = controllers(LMCRWSpec(0.5, 1.0), cfg, 0, 0, 0, n=1)
 
     def step(self, modes) -> None:
         modes = np.asarray(modes, dtype=np.int64)
@@ -818,7 +813,7 @@ class TrialWorld:
             raise RuntimeError("the trial has ended")
         self.ist[I_MODE, :self.cfg.robots] = modes
         advance(self.wp, self.wi, self.rng, self.target, self.fs, self.ist, self.pairs, self.arb,
-                self.tc, 1, True, *self._no_controller)
+                self.tc, 1, True, self._no_controller)
 
     @property
     def step_index(self) -> int:

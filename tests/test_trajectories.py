@@ -25,6 +25,25 @@ def test_recorded_trial_is_the_engines_trial(profile, spec):
     assert np.abs(traj.poses[-1, :, :2] - traj.poses[0, :, :2]).max() > 0.01
 
 
+@pytest.mark.parametrize("profile", ["paper", "argos"])
+def test_a_network_with_fixed_initial_states_records_the_engines_trial(profile):
+    """A network file's fixed initial states (the authors' networks carry them) hold in
+    `trajectories` as in `evaluate`: the same trial, not one drawn from the robots' own
+    BN-init streams. Before one builder served both, trajectories ignored them."""
+    from kilobot_controllers.specs import BNSpec
+
+    cfg = load_profile(profile, trial_length_s=120.0)
+    net = rbn_spec(20, 3).network
+    fixed = np.random.default_rng(9).integers(0, 2, (cfg.robots, net.n_nodes))
+    spec = BNSpec(net.replace(initial_states=fixed), source="fixed states")
+    rec = simulate(cfg, spec, 5, [2])
+    traj = record(cfg, spec, 5, 2, every=11)
+    assert np.array_equal(traj.poses[-1], rec.final_poses[0])
+    assert np.array_equal(traj.first_passage_steps, rec.first_passage_steps[0])
+    drawn = simulate(cfg, rbn_spec(20, 3), 5, [2])  # the same network, states drawn
+    assert not np.array_equal(drawn.final_poses[0], rec.final_poses[0])
+
+
 def test_bad_every():
     with pytest.raises(ConfigError):
         record(load_profile("paper", trial_length_s=1.0), LMCRWSpec(0.75, 1.8), 1, 0, every=0)
