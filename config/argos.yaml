@@ -6,6 +6,7 @@ kilo_ticks_per_s: 31
 step_s: 0.1                     # 10 Hz; kilo-ticks advance 3.1 per step, fraction carried
 segment_end: after              # a segment ends at the first step with kilo_ticks > start + D
 arena_radius_m: 0.47
+wall_segments: 50               # the authors' 50 wall boxes: a 50-gon, faces at arena_radius_m
 body_radius_m: 0.0165
 body_offset_m: 0.0092
 wheel_base_m: 0.025

@@ -9,6 +9,7 @@ kilo_ticks_per_s: 32
 step_s: 0.03125                 # one kilo-tick per control/physics step
 segment_end: exact              # a D-tick motion segment lasts exactly D steps (0 allowed)
 arena_radius_m: 0.45
+wall_segments: 0                # 0: a circle
 body_radius_m: 0.0165
 body_offset_m: 0.0092           # body centre ahead of the axle midpoint (the reference point)
 wheel_base_m: 0.025

@@ -88,6 +88,7 @@ SCHEMA: dict[str, tuple[Callable[[Any], Any], str]] = {
     "step_s": _number(0, 10, lo_open=True),
     "segment_end": _choice("exact", "after"),
     "arena_radius_m": _number(0.05, 100),
+    "wall_segments": _number(0, 10000, integer=True),
     "body_radius_m": _number(0.001, 1),
     "body_offset_m": _number(0, 1),
     "wheel_base_m": _number(0.001, 1),
@@ -155,6 +156,7 @@ class WorldConfig:
     step_s: float
     segment_end: str
     arena_radius_m: float
+    wall_segments: int
     body_radius_m: float
     body_offset_m: float
     wheel_base_m: float
@@ -261,6 +263,9 @@ def validate_config(raw: Mapping[str, Any], source: str = "config") -> WorldConf
 
 
 def _check_consistency(cfg: WorldConfig) -> None:
+    if 0 < cfg.wall_segments < 3:
+        raise ConfigError("wall_segments", cfg.wall_segments,
+                          "0 (a circular wall) or a polygon of at least 3 faces")
     if cfg.body_radius_m * 4 >= cfg.arena_radius_m:
         raise ConfigError("arena_radius_m", cfg.arena_radius_m,
                           f"more than 4 body radii ({4 * cfg.body_radius_m:g} m)")

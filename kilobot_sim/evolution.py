@@ -130,7 +130,7 @@ class Evolution:
         best = self.algorithm.opt[0]
         record = {"generation": self.generation, "t_f": t_f.ravel().tolist(),
                   "found": found.ravel().tolist(), "best_t_f": float(best.F[0]),
-                  "best_feasible": bool(best.CV[0] <= 0),
+                  "best_feasible": bool(best.CV[0] <= 0), "best_violation": float(best.CV[0]),
                   "best_genome": best.X.astype(int).tolist()}
         self.history.append(record)
         self.generation += 1

@@ -26,7 +26,7 @@ from kilobot_sim.rng import NORMAL_MAX, normal, normal_pairs, skip_normal, unifo
 (WP_DT, WP_ARENA_R, WP_BODY_R, WP_BODY_OFF, WP_WHEEL_BASE, WP_V, WP_TURN_V, WP_BIAS_MEAN,
  WP_BIAS_SD, WP_FACTOR_SD, WP_OBST_R, WP_TARGET_MARGIN, WP_DET_RANGE, WP_DET_NOISE,
  WP_SPACING_MIN, WP_SPACING_MAX, WP_WALL_MU, WP_ROBOT_MU, WP_RING_MU, WP_MASS, WP_MOMENT,
- WP_FMAX, WP_TMAX, WP_SIZE) = range(24)
+ WP_FMAX, WP_TMAX, WP_WALL_SEGMENTS, WP_SIZE) = range(25)
 (WI_ROBOTS, WI_STEPS, WI_KT_NUM, WI_KT_DEN, WI_TARGET_OBST, WI_TARGET_PLACE, WI_DETECT,
  WI_BEACON_PERIOD, WI_START_PLACE, WI_COLL_ITERS, WI_SUBSTEPS, WI_EARLY_END, WI_SIZE) = range(13)
 
@@ -59,6 +59,7 @@ def pack_world(cfg: WorldConfig):
     wp[WP_MOMENT] = cfg.robot_moment_of_inertia_kg_m2
     wp[WP_FMAX] = cfg.servo_max_force_n
     wp[WP_TMAX] = cfg.servo_max_torque_n_m
+    wp[WP_WALL_SEGMENTS] = cfg.wall_segments
     wi = np.zeros(WI_SIZE, np.int64)
     wi[WI_ROBOTS] = cfg.robots
     wi[WI_STEPS] = cfg.n_steps
@@ -180,15 +181,17 @@ def wheel_speeds(mode, bl, br, v, turn_v):
 #               vector), body centre, velocity, the servos' accumulated impulses and targets,
 #               wheel bias, Verlet anchor, the wall's and the target ring's contact impulses
 #   ist[I_*, r] int64 per robot: motor mode, last mode, first passage step, contact-cluster
-#               marks of the current step, last physics step in contact with wall and ring
+#               marks of the current step, last physics step in contact with the wall (two
+#               slots: a robot in a corner touches two faces) and which face, and with the ring
 #   arb[A_*, q] float64 per candidate pair q (aligned with `pairs`): accumulated normal and
 #               tangent impulse of its contact, last physics step in contact
 #   tc[T_*]     int64 per trial: steps done, candidate-pair count, last beacon kilo-tick, robots
 #               found, physics steps done
 (F_X, F_Y, F_C, F_S, F_BX, F_BY, F_VX, F_VY, F_W, F_JX, F_JY, F_JW, F_TVX, F_TVY, F_TW,
- F_BIAS_L, F_BIAS_R, F_ANCHOR_X, F_ANCHOR_Y, F_WALL_JN, F_WALL_JT, F_RING_JN, F_RING_JT,
- F_SIZE) = range(24)
-I_MODE, I_LAST_MODE, I_FOUND, I_CLUSTER, I_WALL_STAMP, I_RING_STAMP, I_SIZE = range(7)
+ F_BIAS_L, F_BIAS_R, F_ANCHOR_X, F_ANCHOR_Y, F_WALL_JN, F_WALL_JT, F_WALL2_JN, F_WALL2_JT,
+ F_RING_JN, F_RING_JT, F_SIZE) = range(26)
+(I_MODE, I_LAST_MODE, I_FOUND, I_CLUSTER, I_WALL_STAMP, I_WALL2_STAMP, I_WALL_FACE,
+ I_WALL2_FACE, I_RING_STAMP, I_SIZE) = range(10)
 A_JN, A_JT, A_STAMP, A_SIZE = range(4)
 #: the length of a per-robot row of fs, ist and advance's own per-robot arrays
 ROW = MAX_ROBOTS
@@ -232,6 +235,9 @@ def init_trial(wp, wi, rng, target, fs, ist, arb, tc):
         ist[I_FOUND, i] = -1
         ist[I_CLUSTER, i] = 0
         ist[I_WALL_STAMP, i] = NEVER
+        ist[I_WALL2_STAMP, i] = NEVER
+        ist[I_WALL_FACE, i] = -1
+        ist[I_WALL2_FACE, i] = -1
         ist[I_RING_STAMP, i] = NEVER
     arb[:, :] = 0.0
     arb[A_STAMP, :] = NEVER
@@ -487,10 +493,42 @@ def _apply(fs, a, b, cr, c, jx, jy, inv_m, inv_i):
 
 
 @kernel()
-def solve_clusters(wp, wi, target, fs, ist, pairs, arb, tc, cand, n_cand, members, cr, ci):
+def _wall_contact(fs, ist, cr, ci, nc, i, k, nx, ny, dist, stamp, rb, mu, inv_m, inv_i):
+    """Contact nc of robot i with wall face k (-1: the circle), normal (nx, ny) toward the
+    wall, separation dist < 0, in one of the robot's two wall slots: the one that last touched
+    face k, else the one idle longest (its impulses start afresh). Returns nc + 1."""
+    bx, by = fs[F_BX, i], fs[F_BY, i]
+    px, py = bx + nx * (rb + 0.5 * dist), by + ny * (rb + 0.5 * dist)
+    _contact_masses(cr, nc, px - fs[F_X, i], py - fs[F_Y, i], 0.0, 0.0, nx, ny, inv_m, inv_i,
+                    False)
+    if ist[I_WALL_FACE, i] == k:
+        second = False
+    elif ist[I_WALL2_FACE, i] == k:
+        second = True
+    else:
+        second = ist[I_WALL2_STAMP, i] < ist[I_WALL_STAMP, i]
+        if second:
+            ist[I_WALL2_FACE, i], ist[I_WALL2_STAMP, i] = k, NEVER
+        else:
+            ist[I_WALL_FACE, i], ist[I_WALL_STAMP, i] = k, NEVER
+    st = I_WALL2_STAMP if second else I_WALL_STAMP
+    gap = stamp - ist[st, i]
+    keep = gap <= PERSISTENCE
+    cr[C_JN, nc] = fs[F_WALL2_JN if second else F_WALL_JN, i] if keep else 0.0
+    cr[C_JT, nc] = fs[F_WALL2_JT if second else F_WALL_JT, i] if keep else 0.0
+    cr[C_MU, nc] = mu
+    ist[st, i] = stamp
+    ci[0, nc], ci[1, nc], ci[2, nc], ci[3, nc] = i, WALL, 2 * i + second, gap == 1
+    return nc + 1
+
+
+@kernel()
+def solve_clusters(wp, wi, target, fs, ist, pairs, arb, tc, cand, n_cand, members, cr, ci,
+                   faces):
     """A control step of the robots in contact clusters, as Chipmunk steps them: per physics step
     (1) move every body with its velocity, (2) find the contacts (overlapping discs; the wall,
-    a circle; the target ring), (3) warm-start the contacts that were in contact the step before
+    a circle or the faces of a regular polygon, faces[:, k] their normals; the target ring),
+    (3) warm-start the contacts that were in contact the step before
     and every servo with last step's accumulated impulses, (4) iterate sequential impulses over
     the contacts, then the servos. A contact acts on the velocities of the material contact
     points (v + w x r), restitution 0: the normal impulse stops the approach, never pushes out;
@@ -507,6 +545,9 @@ def solve_clusters(wp, wi, target, fs, ist, pairs, arb, tc, cand, n_cand, member
     f_max, t_max = wp[WP_FMAX] * h, wp[WP_TMAX] * h
     mu_robot, mu_wall, mu_ring = wp[WP_ROBOT_MU], wp[WP_WALL_MU], wp[WP_RING_MU]
     face = wp[WP_ARENA_R]
+    n_faces = np.int64(wp[WP_WALL_SEGMENTS])
+    face_angle = 2.0 * np.pi / max(n_faces, 1)
+    half_face = face * np.tan(np.pi / max(n_faces, 3))
     ring_r = wp[WP_OBST_R]
     tx, ty = target[0], target[1]
     m = 0
@@ -557,21 +598,26 @@ def solve_clusters(wp, wi, target, fs, ist, pairs, arb, tc, cand, n_cand, member
             flags = ist[I_CLUSTER, i]
             bx, by = fs[F_BX, i], fs[F_BY, i]
             if flags & NEAR_WALL:
-                rho = np.sqrt(bx * bx + by * by)
-                dist = face - rho - rb
-                if dist < 0.0:
-                    nx, ny = bx / rho, by / rho
-                    px, py = bx + nx * (rb + 0.5 * dist), by + ny * (rb + 0.5 * dist)
-                    _contact_masses(cr, nc, px - fs[F_X, i], py - fs[F_Y, i], 0.0, 0.0, nx, ny,
-                                    inv_m, inv_i, False)
-                    gap = stamp - ist[I_WALL_STAMP, i]
-                    keep = gap <= PERSISTENCE
-                    cr[C_JN, nc] = fs[F_WALL_JN, i] if keep else 0.0
-                    cr[C_JT, nc] = fs[F_WALL_JT, i] if keep else 0.0
-                    cr[C_MU, nc] = mu_wall
-                    ist[I_WALL_STAMP, i] = stamp
-                    ci[0, nc], ci[1, nc], ci[2, nc], ci[3, nc] = i, WALL, i, gap == 1
-                    nc += 1
+                if n_faces == 0:  # a circle
+                    rho = np.sqrt(bx * bx + by * by)
+                    dist = face - rho - rb
+                    if dist < 0.0:
+                        nc = _wall_contact(fs, ist, cr, ci, nc, i, -1, bx / rho, by / rho, dist,
+                                           stamp, rb, mu_wall, inv_m, inv_i)
+                else:  # the faces of a regular polygon: the one the body is in front of and
+                    # its two neighbours (a body near a corner touches two, or a corner)
+                    k0 = int(np.floor(np.arctan2(by, bx) / face_angle + 0.5))
+                    for dk in range(-1, 2):
+                        kk = (k0 + dk) % n_faces
+                        ux, uy = faces[0, kk], faces[1, kk]
+                        along = min(max(-bx * uy + by * ux, -half_face), half_face)
+                        qx, qy = face * ux - along * uy, face * uy + along * ux
+                        dx, dy = qx - bx, qy - by
+                        d2 = dx * dx + dy * dy
+                        if d2 < rb * rb:
+                            d = np.sqrt(d2)
+                            nc = _wall_contact(fs, ist, cr, ci, nc, i, kk, dx / d, dy / d,
+                                               d - rb, stamp, rb, mu_wall, inv_m, inv_i)
             if flags & NEAR_RING:
                 dx, dy = tx - bx, ty - by
                 d2 = dx * dx + dy * dy
@@ -630,20 +676,28 @@ def solve_clusters(wp, wi, target, fs, ist, pairs, arb, tc, cand, n_cand, member
             if b >= 0:
                 arb[A_JN, slot], arb[A_JT, slot] = cr[C_JN, c], cr[C_JT, c]
             elif b == WALL:
-                fs[F_WALL_JN, slot], fs[F_WALL_JT, slot] = cr[C_JN, c], cr[C_JT, c]
+                i, second = slot // 2, slot % 2
+                fs[F_WALL2_JN if second else F_WALL_JN, i] = cr[C_JN, c]
+                fs[F_WALL2_JT if second else F_WALL_JT, i] = cr[C_JT, c]
             else:
                 fs[F_RING_JN, slot], fs[F_RING_JT, slot] = cr[C_JN, c], cr[C_JT, c]
 
 
 @kernel()
-def physics_scratch(n, cap):
-    """physics_step's work arrays for n robots and a pair list of cap entries."""
-    return (np.empty(cap, np.int64), np.empty(n, np.int64), np.empty((C_SIZE, cap + 2 * n)),
-            np.empty((4, cap + 2 * n), np.int64))
+def physics_scratch(wp, n, cap):
+    """physics_step's work arrays for n robots and a pair list of cap entries, and the wall
+    faces' unit normals (face k at angle 2 pi k / segments)."""
+    segments = np.int64(wp[WP_WALL_SEGMENTS])
+    faces = np.empty((2, max(segments, 1)))
+    for k in range(segments):
+        faces[0, k] = np.cos(2.0 * np.pi * k / segments)
+        faces[1, k] = np.sin(2.0 * np.pi * k / segments)
+    return (np.empty(cap, np.int64), np.empty(n, np.int64), np.empty((C_SIZE, cap + 4 * n)),
+            np.empty((4, cap + 4 * n), np.int64), faces)
 
 
 @kernel()
-def physics_step(wp, wi, target, fs, ist, pairs, arb, tc, f, g, cand, members, cr, ci):
+def physics_step(wp, wi, target, fs, ist, pairs, arb, tc, f, g, cand, members, cr, ci, faces):
     """(3) One control step of physics toward the servo targets in fs: mark who may touch what,
     move the free robots in closed form, solve the contact clusters by sequential impulses over
     wi[WI_SUBSTEPS] physics steps. f, g are flat views of fs, ist."""
@@ -656,7 +710,8 @@ def physics_step(wp, wi, target, fs, ist, pairs, arb, tc, f, g, cand, members, c
                 moment, wp[WP_BODY_OFF])
     free_ramp(fs, ist, n, h, nsub, mass, moment, wp[WP_FMAX] * h, wp[WP_TMAX] * h,
               wp[WP_BODY_OFF])
-    solve_clusters(wp, wi, target, fs, ist, pairs, arb, tc, cand, n_cand, members, cr, ci)
+    solve_clusters(wp, wi, target, fs, ist, pairs, arb, tc, cand, n_cand, members, cr, ci,
+                   faces)
 
 
 # ---- the step -----------------------------------------------------------------------------------
@@ -747,7 +802,7 @@ def advance(wp, wi, rng, target, fs, ist, pairs, arb, tc, n_steps, external, ctl
     # flat views for the vectorised per-robot loops, made once per call (a reshape is a call
     # into numba's library, too dear to make in each of them every step)
     f, g, w = fs.reshape(-1), ist.reshape(-1), wv.reshape(-1)
-    cand, members, cr, ci = physics_scratch(n, pairs.shape[0])
+    cand, members, cr, ci, faces = physics_scratch(wp, n, pairs.shape[0])
     for _ in range(n_steps):
         step = tc[T_STEP]
         if step >= wi[WI_STEPS]:
@@ -767,7 +822,8 @@ def advance(wp, wi, rng, target, fs, ist, pairs, arb, tc, n_steps, external, ctl
             normal_pairs(rng, 0, jz)
         servo_targets(f, w, jz, jitter, base, n)
         # (3) physics
-        physics_step(wp, wi, target, fs, ist, pairs, arb, tc, f, g, cand, members, cr, ci)
+        physics_step(wp, wi, target, fs, ist, pairs, arb, tc, f, g, cand, members, cr, ci,
+                     faces)
         # (4) detection
         done = step + 1
         tc[T_STEP] = done
@@ -857,6 +913,17 @@ def turn_radius_from_bias(cfg: WorldConfig, bias_left: float, bias_right: float)
     if vr == vl:
         return math.inf
     return abs(0.5 * (vl + vr) * cfg.wheel_base_m / (vr - vl))
+
+
+def wall_overreach(cfg: WorldConfig, centres: np.ndarray) -> np.ndarray:
+    """How far each (..., 2) body centre lies beyond where its body touches the wall (negative:
+    clear of it): the circle, or the nearest face of the polygon of wall_segments faces."""
+    reach = cfg.arena_radius_m - cfg.body_radius_m
+    if cfg.wall_segments == 0:
+        return np.linalg.norm(centres, axis=-1) - reach
+    angles = 2 * np.pi * np.arange(cfg.wall_segments) / cfg.wall_segments
+    normals = np.stack([np.cos(angles), np.sin(angles)])
+    return (centres @ normals).max(axis=-1) - reach
 
 
 def body_centres(cfg: WorldConfig, poses: np.ndarray) -> np.ndarray:

@@ -149,9 +149,9 @@ def start_poses(s: dict, offset: float = 0.0092) -> np.ndarray:
 
 # ---- the oracle: pymunk with ARGoS's constants --------------------------------------------------
 def pymunk_run(s: dict, wall: str = "boxes") -> dict[str, np.ndarray]:
-    """The scenario in pymunk. wall="boxes": the authors' 50 wall boxes, as ARGoS has them;
-    wall="circle": the circle through their inner faces that the project's solver uses, as 720
-    static segments (within 0.01 mm of it)."""
+    """The scenario in pymunk. wall="boxes": the authors' 50 wall boxes, 1 cm thick, inner faces
+    0.47 m from the centre, as ARGoS has them (the argos profile's wall); wall="circle": the
+    circle of that radius as 720 static segments (within 0.01 mm of it)."""
     import pymunk
 
     space = pymunk.Space()
@@ -179,7 +179,7 @@ def pymunk_run(s: dict, wall: str = "boxes") -> dict[str, np.ndarray]:
             segment.friction, segment.elasticity = 0.1, 0.0
             space.add(segment)
     elif s.get("arena"):
-        length = 2 * math.pi * 0.475 / 50
+        length = 2 * WALL_FACE_M * math.tan(math.pi / 50)  # they tile the 50-gon
         for i in range(50):
             phi = 2 * math.pi * i / 50
             wall = pymunk.Body(body_type=pymunk.Body.STATIC)
@@ -232,7 +232,7 @@ def solver_run(s: dict, drive=None, **overrides) -> dict[str, np.ndarray]:
     arb[W.A_STAMP, :] = W.NEVER
     tc[:] = 0
     tc[W.T_NPAIRS] = -1
-    scratch = W.physics_scratch(n, pairs.shape[0])
+    scratch = W.physics_scratch(wp, n, pairs.shape[0])
     drive = drive or drives(s)
     ids = [r[0] for r in s["robots"]]
     traj = {k: [W.poses_of(fs, n)[i]] for i, k in enumerate(ids)}

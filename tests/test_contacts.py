@@ -59,17 +59,13 @@ def test_contact_never_turns_a_robot(solver_runs, name):
 
 @pytest.mark.parametrize("name", NAMES)
 def test_solver_tracks_pymunk(solver_runs, name):
-    """Step by step within 0.5 mm of pymunk with ARGoS's constants, on the same circular wall.
-    The scenarios with a wall compare with pymunk's wall as 720 segments: its contact starts
-    afresh (no warm start) at every 4 mm segment joint that a sliding robot crosses, which the
-    solver's one circle does not, and a robot pressed into the wall while its bias turns it
-    drifts up to a few millimetres from it over a minute; those are held to 5 mm."""
+    """Tick by tick within 0.5 mm of pymunk with ARGoS's constants and the authors' 50 wall
+    boxes (the argos profile's wall is their 50-gon)."""
     s = SCENARIOS[NAMES.index(name)]
-    oracle = P.pymunk_run(s, wall="circle")
-    bound = 0.005 if s.get("arena") else 0.0005
+    oracle = P.pymunk_run(s)
     for robot, poses in solver_runs[name].items():
         gap = np.max(np.hypot(*(poses[:, :2] - oracle[robot][:, :2]).T))
-        assert gap < bound, f"{robot}: {gap * 1000:.3f} mm from pymunk"
+        assert gap < 0.0005, f"{robot}: {gap * 1000:.3f} mm from pymunk"
 
 
 def test_pymunk_itself_meets_the_probes():

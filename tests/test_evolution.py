@@ -34,9 +34,14 @@ def test_genomes_valid_and_trials_shared_within_a_generation():
 
 
 def test_elitism_keeps_the_best_found_so_far():
-    ev, _ = run(4)
-    best = [h["best_t_f"] for h in ev.history]
-    assert all(b2 <= b1 for b1, b2 in zip(best, best[1:]))
+    """pymoo ranks feasibility first (the found-fraction constraint), then t_f: the best so far
+    never gets worse in that order. (Among infeasible networks a higher t_f with a smaller
+    violation is better, so t_f alone may rise until one is feasible.)"""
+    ev, _ = run(6)
+    rank = [(h["best_violation"], h["best_t_f"] if h["best_feasible"] else 0.0)
+            for h in ev.history]
+    assert all(b2 <= b1 for b1, b2 in zip(rank, rank[1:]))
+    assert ev.history[-1]["best_feasible"]
 
 
 def test_same_seed_same_run():

@@ -180,8 +180,7 @@ def test_long_random_runs_stay_inside_without_overlap(profile):
             prev = b
             d = np.linalg.norm(b[:, None] - b[None], axis=-1) + 10 * np.eye(cfg.robots)
             worst_overlap = max(worst_overlap, 2 * cfg.body_radius_m - d.min())
-            worst_wall = max(worst_wall, np.linalg.norm(b, axis=1).max()
-                             - (cfg.arena_radius_m - cfg.body_radius_m))
+            worst_wall = max(worst_wall, W.wall_overreach(cfg, b).max())
             if cfg.target_is_obstacle:
                 gap = np.linalg.norm(b - w.target, axis=1).min()
                 worst_target = max(worst_target, cfg.body_radius_m + cfg.target_obstacle_radius_m - gap)
@@ -476,4 +475,4 @@ def test_a_world_of_max_robots_fills_its_rows_and_a_wrong_row_length_is_refused(
     assert d[np.triu_indices(MAX_ROBOTS, 1)].min() >= 2 * cfg.body_radius_m - 5e-4
     with pytest.raises(ValueError, match="ROW"):
         W.advance(w.wp, w.wi, w.rng, w.target, w.fs[:, :MAX_ROBOTS - 1].copy(), w.ist,
-                  w.pairs, w.arb, w.tc, 1, True, *w._no_controller)
+                  w.pairs, w.arb, w.tc, 1, True, w._no_controller)
