@@ -195,7 +195,7 @@ def wheel_speeds(mode, bl, br, v, turn_v):
 A_JN, A_JT, A_STAMP, A_SIZE = range(4)
 #: the length of a per-robot row of fs, ist and advance's own per-robot arrays
 ROW = MAX_ROBOTS
-T_STEP, T_NPAIRS, T_BEACON_KT, T_NFOUND, T_SUBSTEP, T_SIZE = range(6)
+T_STEP, T_NPAIRS, T_BEACON_KT, T_NFOUND, T_SUBSTEP, T_SOLVES, T_ITERS, T_SIZE = range(8)
 #: I_CLUSTER bits: near another robot, near the wall, near the target ring this step
 NEAR_ROBOT, NEAR_WALL, NEAR_RING = 1, 2, 4
 #: a contact absent for more physics steps than this starts afresh (Chipmunk's collision
@@ -214,6 +214,10 @@ SKIN_M = 0.03
 #: farther than the bound cannot come into contact during the step (contacts only slow bodies
 #: down: restitution 0, no position correction)
 REACH_SAFETY = 1.5
+#: the sequential impulses stop once an iteration changes no accumulated impulse by more than
+#: this fraction of its cap (a servo's, for the contacts too): further iterations would change
+#: velocities by under 1e-12 m/s
+CONVERGED = 1e-3
 
 
 @kernel()
@@ -289,14 +293,18 @@ def servo_targets(f, w, jz, jitter, base, n):
 
 
 # ---- (3a) who may touch what this step ----------------------------------------------------------
-@kernel()
-def _rebuild_pairs(fs, n, reach, pairs, arb, m_old):
+@kernel(borrows=True)
+def _rebuild_pairs(fs, n, reach, pairs, arb, m_old, old, old_arb):
     """The Verlet list of pairs closer than `reach`, in (i, j) order, carrying over the contact
-    state of pairs that stay on it (both lists are sorted, so one merge pass finds them)."""
+    state of pairs that stay on it (both lists are sorted, so one merge pass finds them); old,
+    old_arb: room for the last list."""
     for i in range(n):
         fs[F_ANCHOR_X, i], fs[F_ANCHOR_Y, i] = fs[F_BX, i], fs[F_BY, i]
-    old = pairs[:max(m_old, 0)].copy()
-    old_arb = arb[:, :max(m_old, 0)].copy()
+    m_old = max(m_old, 0)
+    for q in range(m_old):
+        old[q, 0], old[q, 1] = pairs[q, 0], pairs[q, 1]
+        old_arb[A_JN, q], old_arb[A_JT, q] = arb[A_JN, q], arb[A_JT, q]
+        old_arb[A_STAMP, q] = arb[A_STAMP, q]
     count = 0
     o = 0
     for i in range(n - 1):
@@ -304,9 +312,9 @@ def _rebuild_pairs(fs, n, reach, pairs, arb, m_old):
             dx, dy = fs[F_BX, j] - fs[F_BX, i], fs[F_BY, j] - fs[F_BY, i]
             if dx * dx + dy * dy < reach * reach:
                 pairs[count, 0], pairs[count, 1] = i, j
-                while o < old.shape[0] and (old[o, 0] < i or (old[o, 0] == i and old[o, 1] < j)):
+                while o < m_old and (old[o, 0] < i or (old[o, 0] == i and old[o, 1] < j)):
                     o += 1
-                if o < old.shape[0] and old[o, 0] == i and old[o, 1] == j:
+                if o < m_old and old[o, 0] == i and old[o, 1] == j:
                     arb[A_JN, count], arb[A_JT, count] = old_arb[A_JN, o], old_arb[A_JT, o]
                     arb[A_STAMP, count] = old_arb[A_STAMP, o]
                 else:
@@ -315,8 +323,8 @@ def _rebuild_pairs(fs, n, reach, pairs, arb, m_old):
     return count
 
 
-@kernel()
-def mark_clusters(wp, wi, target, fs, ist, pairs, arb, tc, cand):
+@kernel(borrows=True)
+def mark_clusters(wp, wi, target, fs, ist, pairs, arb, tc, cand, old, old_arb):
     """Mark each robot that may touch another robot, the wall or the target ring during this
     control step (ist[I_CLUSTER] bits), and list the candidate pairs in `cand`; returns their
     count. A body moves at most REACH_SAFETY * step * the fastest speed any body has or is
@@ -342,7 +350,8 @@ def mark_clusters(wp, wi, target, fs, ist, pairs, arb, tc, cand):
             dy = fs[F_BY, i] - fs[F_ANCHOR_Y, i]
             stale |= dx * dx + dy * dy > half_skin2
     if stale:
-        tc[T_NPAIRS] = _rebuild_pairs(fs, n, diam + SKIN_M, pairs, arb, tc[T_NPAIRS])
+        tc[T_NPAIRS] = _rebuild_pairs(fs, n, diam + SKIN_M, pairs, arb, tc[T_NPAIRS], old,
+                                      old_arb)
     wall = wp[WP_ARENA_R] - rb - reach
     wall2 = wall * wall
     obstacle = wi[WI_TARGET_OBST] != 0
@@ -417,33 +426,13 @@ def free_motion(f, g, n, h, nsub, dv_max, dw_max, mass, moment, off):
         g[I_CLUSTER * ROW + i] = 8 if free & (not quick) else g[I_CLUSTER * ROW + i]
 
 
-@kernel()
-def servo_pull(fs, i, mass, moment, f_max, t_max):
-    """One sequential-impulse pass of robot i's two servos (Chipmunk's pivot joint to a
-    kinematic control body with no position correction, and its gear joint): each adds the
-    impulse that would bring the velocity to its target, its accumulated impulse over the
-    physics step clamped to f_max (as a vector) and t_max."""
-    jx = fs[F_JX, i] + mass * (fs[F_TVX, i] - fs[F_VX, i])
-    jy = fs[F_JY, i] + mass * (fs[F_TVY, i] - fs[F_VY, i])
-    l2 = jx * jx + jy * jy
-    if l2 > f_max * f_max:
-        scale = f_max / np.sqrt(l2)
-        jx, jy = jx * scale, jy * scale
-    fs[F_VX, i] += (jx - fs[F_JX, i]) / mass
-    fs[F_VY, i] += (jy - fs[F_JY, i]) / mass
-    fs[F_JX, i], fs[F_JY, i] = jx, jy
-    jw = fs[F_JW, i] + moment * (fs[F_TW, i] - fs[F_W, i])
-    jw = min(max(jw, -t_max), t_max)
-    fs[F_W, i] += (jw - fs[F_JW, i]) / moment
-    fs[F_JW, i] = jw
-
-
-@kernel()
+@kernel(borrows=True)
 def free_ramp(fs, ist, n, h, nsub, mass, moment, f_max, t_max, off):
     """The free robots free_motion left (marked 8), physics step by physics step: the same
-    servo rule, with the pull clamped. Warm starting cancels in a body with no contact (it
-    applies the last accumulated impulse, which the first pass takes back), so each physics
-    step's impulse is the clamped pull from the velocity it starts with."""
+    servo rule, with the pull clamped to f_max (a vector) and t_max. Warm starting cancels in
+    a body with no contact (it applies the last accumulated impulse, which the first pass takes
+    back), so each physics step's impulse is the clamped pull from the velocity it starts
+    with."""
     for i in range(n):
         if ist[I_CLUSTER, i] != 8:
             continue
@@ -452,55 +441,99 @@ def free_ramp(fs, ist, n, h, nsub, mass, moment, f_max, t_max, off):
             fs[F_X, i] += h * fs[F_VX, i]
             fs[F_Y, i] += h * fs[F_VY, i]
             fs[F_C, i], fs[F_S, i] = rotate(fs[F_C, i], fs[F_S, i], h * fs[F_W, i])
-            fs[F_JX, i], fs[F_JY, i], fs[F_JW, i] = 0.0, 0.0, 0.0
-            servo_pull(fs, i, mass, moment, f_max, t_max)
+            jx = mass * (fs[F_TVX, i] - fs[F_VX, i])
+            jy = mass * (fs[F_TVY, i] - fs[F_VY, i])
+            l2 = jx * jx + jy * jy
+            if l2 > f_max * f_max:
+                scale = f_max / np.sqrt(l2)
+                jx, jy = jx * scale, jy * scale
+            fs[F_VX, i] += jx / mass
+            fs[F_VY, i] += jy / mass
+            jw = min(max(moment * (fs[F_TW, i] - fs[F_W, i]), -t_max), t_max)
+            fs[F_W, i] += jw / moment
+            fs[F_JX, i], fs[F_JY, i], fs[F_JW, i] = jx, jy, jw
         fs[F_BX, i] = fs[F_X, i] + off * fs[F_C, i]
         fs[F_BY, i] = fs[F_Y, i] + off * fs[F_S, i]
 
 
 # ---- (3c) contact clusters: sequential impulses -------------------------------------------------
-# a contact of the current physics step: its bodies (b = -1: the wall, -2: the target ring),
-# where its impulses live, normal, offsets of the contact point from each centre of gravity,
-# effective masses along the normal and the tangent, friction, accumulated impulses
-(C_NX, C_NY, C_R1X, C_R1Y, C_R2X, C_R2Y, C_NMASS, C_TMASS, C_MU, C_JN, C_JT, C_SIZE) = range(12)
+# The cluster's robots are solved on local copies of their state, field-major in `loc`
+# (L_*, u) for the u-th member: pose, velocity, the servos' impulses and targets.
+(L_X, L_Y, L_C, L_S, L_VX, L_VY, L_W, L_JX, L_JY, L_JW, L_TVX, L_TVY, L_TW, L_SIZE) = range(14)
+_GATHER = (F_X, F_Y, F_C, F_S, F_VX, F_VY, F_W, F_JX, F_JY, F_JW, F_TVX, F_TVY, F_TW)
+# a contact of the current physics step: its bodies (local member indices; b = -1: the wall,
+# -2: the target ring), where its impulses live, whether it is warm started; its normal, the
+# cross products of the contact point's offsets from each centre of gravity with the normal
+# and the tangent, effective masses along both, friction, accumulated impulses
+(C_NX, C_NY, C_CN1, C_CT1, C_CN2, C_CT2, C_NMASS, C_TMASS, C_MU, C_JN, C_JT, C_SIZE) = range(12)
 WALL, RING = -1, -2
 
 
-@kernel()
-def _contact_masses(cr, c, r1x, r1y, r2x, r2y, nx, ny, inv_m, inv_i, two_bodies):
-    cr[C_NX, c], cr[C_NY, c] = nx, ny
-    cr[C_R1X, c], cr[C_R1Y, c], cr[C_R2X, c], cr[C_R2Y, c] = r1x, r1y, r2x, r2y
-    rn1, rt1 = r1x * ny - r1y * nx, r1x * nx + r1y * ny
-    kn = inv_m + inv_i * rn1 * rn1
-    kt = inv_m + inv_i * rt1 * rt1
-    if two_bodies:
-        rn2, rt2 = r2x * ny - r2y * nx, r2x * nx + r2y * ny
-        kn += inv_m + inv_i * rn2 * rn2
-        kt += inv_m + inv_i * rt2 * rt2
-    cr[C_NMASS, c], cr[C_TMASS, c] = 1.0 / kn, 1.0 / kt
-
-
-@kernel()
-def _apply(fs, a, b, cr, c, jx, jy, inv_m, inv_i):
-    """Impulse (jx, jy) on body b at its contact point, and its opposite on body a."""
-    fs[F_VX, a] -= jx * inv_m
-    fs[F_VY, a] -= jy * inv_m
-    fs[F_W, a] -= inv_i * (cr[C_R1X, c] * jy - cr[C_R1Y, c] * jx)
+@kernel(borrows=True)
+def _contact(cr, c, loc, a, b, px, py, nx, ny, mu, jn, jt, inv_m, inv_i):
+    """Contact c between members a and b (b < 0: a static body) at point (px, py), normal
+    (nx, ny) from a to b, with its accumulated impulses."""
+    r1x, r1y = px - loc[L_X, a], py - loc[L_Y, a]
+    cn1, ct1 = r1x * ny - r1y * nx, r1x * nx + r1y * ny
+    kn = inv_m + inv_i * cn1 * cn1
+    kt = inv_m + inv_i * ct1 * ct1
+    cn2, ct2 = 0.0, 0.0
     if b >= 0:
-        fs[F_VX, b] += jx * inv_m
-        fs[F_VY, b] += jy * inv_m
-        fs[F_W, b] += inv_i * (cr[C_R2X, c] * jy - cr[C_R2Y, c] * jx)
+        r2x, r2y = px - loc[L_X, b], py - loc[L_Y, b]
+        cn2, ct2 = r2x * ny - r2y * nx, r2x * nx + r2y * ny
+        kn += inv_m + inv_i * cn2 * cn2
+        kt += inv_m + inv_i * ct2 * ct2
+    cr[C_NX, c], cr[C_NY, c] = nx, ny
+    cr[C_CN1, c], cr[C_CT1, c], cr[C_CN2, c], cr[C_CT2, c] = cn1, ct1, cn2, ct2
+    cr[C_NMASS, c], cr[C_TMASS, c] = 1.0 / kn, 1.0 / kt
+    cr[C_MU, c], cr[C_JN, c], cr[C_JT, c] = mu, jn, jt
 
 
-@kernel()
-def _wall_contact(fs, ist, cr, ci, nc, i, k, nx, ny, dist, stamp, rb, mu, inv_m, inv_i):
-    """Contact nc of robot i with wall face k (-1: the circle), normal (nx, ny) toward the
-    wall, separation dist < 0, in one of the robot's two wall slots: the one that last touched
-    face k, else the one idle longest (its impulses start afresh). Returns nc + 1."""
-    bx, by = fs[F_BX, i], fs[F_BY, i]
-    px, py = bx + nx * (rb + 0.5 * dist), by + ny * (rb + 0.5 * dist)
-    _contact_masses(cr, nc, px - fs[F_X, i], py - fs[F_Y, i], 0.0, 0.0, nx, ny, inv_m, inv_i,
-                    False)
+@kernel(borrows=True)
+def _impulse(loc, a, b, cr, c, jn, jt, inv_m, inv_i):
+    """Impulse jn along the normal and jt along the tangent on b at the contact point, and its
+    opposite on a."""
+    nx, ny = cr[C_NX, c], cr[C_NY, c]
+    px, py = nx * jn - ny * jt, ny * jn + nx * jt
+    loc[L_VX, a] -= px * inv_m
+    loc[L_VY, a] -= py * inv_m
+    loc[L_W, a] -= inv_i * (jn * cr[C_CN1, c] + jt * cr[C_CT1, c])
+    if b >= 0:
+        loc[L_VX, b] += px * inv_m
+        loc[L_VY, b] += py * inv_m
+        loc[L_W, b] += inv_i * (jn * cr[C_CN2, c] + jt * cr[C_CT2, c])
+
+
+@kernel(borrows=True)
+def servo_pull(loc, u, inv_m, inv_i, mass, moment, f_max, t_max):
+    """One sequential-impulse pass of member u's two servos (Chipmunk's pivot joint to a
+    kinematic control body with no position correction, and its gear joint): each adds the
+    impulse that would bring the velocity to its target, its accumulated impulse over the
+    physics step clamped to f_max (as a vector) and t_max. Returns the pass's change of the
+    accumulated impulses as a fraction of the caps."""
+    jx = loc[L_JX, u] + mass * (loc[L_TVX, u] - loc[L_VX, u])
+    jy = loc[L_JY, u] + mass * (loc[L_TVY, u] - loc[L_VY, u])
+    l2 = jx * jx + jy * jy
+    if l2 > f_max * f_max:
+        scale = f_max / np.sqrt(l2)
+        jx, jy = jx * scale, jy * scale
+    dx, dy = jx - loc[L_JX, u], jy - loc[L_JY, u]
+    loc[L_VX, u] += dx * inv_m
+    loc[L_VY, u] += dy * inv_m
+    loc[L_JX, u], loc[L_JY, u] = jx, jy
+    jw = loc[L_JW, u] + moment * (loc[L_TW, u] - loc[L_W, u])
+    jw = min(max(jw, -t_max), t_max)
+    dw = jw - loc[L_JW, u]
+    loc[L_W, u] += dw * inv_i
+    loc[L_JW, u] = jw
+    return max(abs(dx), abs(dy)) / f_max + abs(dw) / t_max
+
+
+@kernel(borrows=True)
+def _wall_slot(ist, i, k, stamp):
+    """Which of robot i's two wall slots holds its contact with face k (-1: the circle): the
+    one that last touched that face, else the one idle longest (its impulses start afresh).
+    Returns (second slot?, physics steps since that slot was last in contact)."""
     if ist[I_WALL_FACE, i] == k:
         second = False
     elif ist[I_WALL2_FACE, i] == k:
@@ -513,30 +546,55 @@ def _wall_contact(fs, ist, cr, ci, nc, i, k, nx, ny, dist, stamp, rb, mu, inv_m,
             ist[I_WALL_FACE, i], ist[I_WALL_STAMP, i] = k, NEVER
     st = I_WALL2_STAMP if second else I_WALL_STAMP
     gap = stamp - ist[st, i]
-    keep = gap <= PERSISTENCE
-    cr[C_JN, nc] = fs[F_WALL2_JN if second else F_WALL_JN, i] if keep else 0.0
-    cr[C_JT, nc] = fs[F_WALL2_JT if second else F_WALL_JT, i] if keep else 0.0
-    cr[C_MU, nc] = mu
     ist[st, i] = stamp
-    ci[0, nc], ci[1, nc], ci[2, nc], ci[3, nc] = i, WALL, 2 * i + second, gap == 1
+    return second, gap
+
+
+@kernel(borrows=True)
+def _wall_contact(fs, ist, loc, cr, ci, nc, u, i, k, nx, ny, dist, stamp, rb, off, mu, inv_m,
+                  inv_i):
+    """Contact nc of member u (robot i) with wall face k (-1: the circle), normal (nx, ny)
+    toward the wall, separation dist < 0. Returns nc + 1."""
+    bx = loc[L_X, u] + off * loc[L_C, u]
+    by = loc[L_Y, u] + off * loc[L_S, u]
+    second, gap = _wall_slot(ist, i, k, stamp)
+    keep = gap <= PERSISTENCE
+    jn = fs[F_WALL2_JN if second else F_WALL_JN, i] if keep else 0.0
+    jt = fs[F_WALL2_JT if second else F_WALL_JT, i] if keep else 0.0
+    _contact(cr, nc, loc, u, WALL, bx + nx * (rb + 0.5 * dist), by + ny * (rb + 0.5 * dist),
+             nx, ny, mu, jn, jt, inv_m, inv_i)
+    ci[0, nc], ci[1, nc], ci[2, nc], ci[3, nc] = u, WALL, 2 * i + second, gap == 1
     return nc + 1
 
 
-@kernel()
+@kernel(borrows=True)
 def solve_clusters(wp, wi, target, fs, ist, pairs, arb, tc, cand, n_cand, members, cr, ci,
-                   faces):
+                   faces, active, touched, loc, local):
     """A control step of the robots in contact clusters, as Chipmunk steps them: per physics step
     (1) move every body with its velocity, (2) find the contacts (overlapping discs; the wall,
     a circle or the faces of a regular polygon, faces[:, k] their normals; the target ring),
-    (3) warm-start the contacts that were in contact the step before
-    and every servo with last step's accumulated impulses, (4) iterate sequential impulses over
-    the contacts, then the servos. A contact acts on the velocities of the material contact
-    points (v + w x r), restitution 0: the normal impulse stops the approach, never pushes out;
-    friction holds the tangential slip within mu times the normal impulse. Overlaps are never
-    corrected (ARGoS's collision slop of 0.1 m is far above any overlap), so they persist at
-    the size one physics step makes (a tenth of a millimetre)."""
+    (3) warm-start the contacts that were in contact the step before and every servo with last
+    step's accumulated impulses, (4) iterate sequential impulses over the contacts, then the
+    servos. A contact acts on the velocities of the material contact points (v + w x r),
+    restitution 0: the normal impulse stops the approach, never pushes out; friction holds the
+    tangential slip within mu times the normal impulse. Overlaps are never corrected (ARGoS's
+    collision slop of 0.1 m is far above any overlap), so they persist at the size one physics
+    step makes (a tenth of a millimetre). A robot of the cluster with no contact in a physics
+    step takes its servos' one clamped pull, what warm start and iterations come to for a body
+    alone. The members' state is copied into `loc` for the step (local[i]: robot i's member
+    index) and back."""
     n = wi[WI_ROBOTS]
-    nsub, iters = wi[WI_SUBSTEPS], wi[WI_COLL_ITERS]
+    nsub = wi[WI_SUBSTEPS]
+    m = 0
+    for i in range(n):
+        if ist[I_CLUSTER, i] != 0:
+            members[m] = i
+            local[i] = m
+            m += 1
+    if m == 0:
+        tc[T_SUBSTEP] += nsub  # the physics steps' clock runs on (contact gaps are timed by it)
+        return
+    iters = wi[WI_COLL_ITERS]
     h = wp[WP_DT] / nsub
     rb, off = wp[WP_BODY_R], wp[WP_BODY_OFF]
     diam = 2.0 * rb
@@ -548,62 +606,52 @@ def solve_clusters(wp, wi, target, fs, ist, pairs, arb, tc, cand, n_cand, member
     n_faces = np.int64(wp[WP_WALL_SEGMENTS])
     face_angle = 2.0 * np.pi / max(n_faces, 1)
     half_face = face * np.tan(np.pi / max(n_faces, 3))
-    ring_r = wp[WP_OBST_R]
+    reach = rb + wp[WP_OBST_R]
     tx, ty = target[0], target[1]
-    m = 0
-    for i in range(n):
-        if ist[I_CLUSTER, i] != 0:
-            members[m] = i
-            m += 1
-    if m == 0:
-        tc[T_SUBSTEP] += nsub  # the physics steps' clock runs on (contact gaps are timed by it)
-        return
+    for f in range(L_SIZE):
+        for u in range(m):
+            loc[f, u] = fs[_GATHER[f], members[u]]
     for _ in range(nsub):
         stamp = tc[T_SUBSTEP] + 1
         tc[T_SUBSTEP] = stamp
         # (1) positions
         for u in range(m):
-            i = members[u]
-            fs[F_X, i] += h * fs[F_VX, i]
-            fs[F_Y, i] += h * fs[F_VY, i]
-            fs[F_C, i], fs[F_S, i] = rotate(fs[F_C, i], fs[F_S, i], h * fs[F_W, i])
-            fs[F_BX, i] = fs[F_X, i] + off * fs[F_C, i]
-            fs[F_BY, i] = fs[F_Y, i] + off * fs[F_S, i]
+            loc[L_X, u] += h * loc[L_VX, u]
+            loc[L_Y, u] += h * loc[L_VY, u]
+            loc[L_C, u], loc[L_S, u] = rotate(loc[L_C, u], loc[L_S, u], h * loc[L_W, u])
         # (2) contacts, each with its accumulated impulses: kept from the step before (warm
         # started, ci[3] = 1), kept but not warm started after a gap of up to PERSISTENCE steps,
         # or new
         nc = 0
         for v in range(n_cand):
             q = cand[v]
-            i, j = pairs[q, 0], pairs[q, 1]
-            dx, dy = fs[F_BX, j] - fs[F_BX, i], fs[F_BY, j] - fs[F_BY, i]
+            a, b = local[pairs[q, 0]], local[pairs[q, 1]]
+            bxa, bya = loc[L_X, a] + off * loc[L_C, a], loc[L_Y, a] + off * loc[L_S, a]
+            dx = loc[L_X, b] + off * loc[L_C, b] - bxa
+            dy = loc[L_Y, b] + off * loc[L_S, b] - bya
             d2 = dx * dx + dy * dy
             if d2 >= diam * diam:
                 continue
             d = np.sqrt(d2)
             nx, ny = (dx / d, dy / d) if d > 0.0 else (1.0, 0.0)
-            px, py = fs[F_BX, i] + 0.5 * dx, fs[F_BY, i] + 0.5 * dy
-            _contact_masses(cr, nc, px - fs[F_X, i], py - fs[F_Y, i], px - fs[F_X, j],
-                            py - fs[F_Y, j], nx, ny, inv_m, inv_i, True)
             gap = stamp - arb[A_STAMP, q]
             keep = gap <= PERSISTENCE
-            cr[C_JN, nc] = arb[A_JN, q] if keep else 0.0
-            cr[C_JT, nc] = arb[A_JT, q] if keep else 0.0
-            cr[C_MU, nc] = mu_robot
+            _contact(cr, nc, loc, a, b, bxa + 0.5 * dx, bya + 0.5 * dy, nx, ny, mu_robot,
+                     arb[A_JN, q] if keep else 0.0, arb[A_JT, q] if keep else 0.0, inv_m, inv_i)
             arb[A_STAMP, q] = stamp
-            ci[0, nc], ci[1, nc], ci[2, nc], ci[3, nc] = i, j, q, gap == 1
+            ci[0, nc], ci[1, nc], ci[2, nc], ci[3, nc] = a, b, q, gap == 1
             nc += 1
         for u in range(m):
             i = members[u]
             flags = ist[I_CLUSTER, i]
-            bx, by = fs[F_BX, i], fs[F_BY, i]
+            bx, by = loc[L_X, u] + off * loc[L_C, u], loc[L_Y, u] + off * loc[L_S, u]
             if flags & NEAR_WALL:
                 if n_faces == 0:  # a circle
                     rho = np.sqrt(bx * bx + by * by)
                     dist = face - rho - rb
                     if dist < 0.0:
-                        nc = _wall_contact(fs, ist, cr, ci, nc, i, -1, bx / rho, by / rho, dist,
-                                           stamp, rb, mu_wall, inv_m, inv_i)
+                        nc = _wall_contact(fs, ist, loc, cr, ci, nc, u, i, -1, bx / rho,
+                                           by / rho, dist, stamp, rb, off, mu_wall, inv_m, inv_i)
                 else:  # the faces of a regular polygon: the one the body is in front of and
                     # its two neighbours (a body near a corner touches two, or a corner)
                     k0 = int(np.floor(np.arctan2(by, bx) / face_angle + 0.5))
@@ -611,56 +659,71 @@ def solve_clusters(wp, wi, target, fs, ist, pairs, arb, tc, cand, n_cand, member
                         kk = (k0 + dk) % n_faces
                         ux, uy = faces[0, kk], faces[1, kk]
                         along = min(max(-bx * uy + by * ux, -half_face), half_face)
-                        qx, qy = face * ux - along * uy, face * uy + along * ux
-                        dx, dy = qx - bx, qy - by
+                        dx = face * ux - along * uy - bx
+                        dy = face * uy + along * ux - by
                         d2 = dx * dx + dy * dy
                         if d2 < rb * rb:
                             d = np.sqrt(d2)
-                            nc = _wall_contact(fs, ist, cr, ci, nc, i, kk, dx / d, dy / d,
-                                               d - rb, stamp, rb, mu_wall, inv_m, inv_i)
+                            nc = _wall_contact(fs, ist, loc, cr, ci, nc, u, i, kk, dx / d,
+                                               dy / d, d - rb, stamp, rb, off, mu_wall, inv_m,
+                                               inv_i)
             if flags & NEAR_RING:
                 dx, dy = tx - bx, ty - by
                 d2 = dx * dx + dy * dy
-                reach = rb + ring_r
                 if d2 < reach * reach:
                     d = np.sqrt(d2)
                     nx, ny = (dx / d, dy / d) if d > 0.0 else (1.0, 0.0)
                     t = 0.5 + (rb - 0.5 * reach) / d if d > 0.0 else 0.5
-                    px, py = bx + dx * t, by + dy * t
-                    _contact_masses(cr, nc, px - fs[F_X, i], py - fs[F_Y, i], 0.0, 0.0, nx, ny,
-                                    inv_m, inv_i, False)
                     gap = stamp - ist[I_RING_STAMP, i]
                     keep = gap <= PERSISTENCE
-                    cr[C_JN, nc] = fs[F_RING_JN, i] if keep else 0.0
-                    cr[C_JT, nc] = fs[F_RING_JT, i] if keep else 0.0
-                    cr[C_MU, nc] = mu_ring
+                    _contact(cr, nc, loc, u, RING, bx + dx * t, by + dy * t, nx, ny, mu_ring,
+                             fs[F_RING_JN, i] if keep else 0.0,
+                             fs[F_RING_JT, i] if keep else 0.0, inv_m, inv_i)
                     ist[I_RING_STAMP, i] = stamp
-                    ci[0, nc], ci[1, nc], ci[2, nc], ci[3, nc] = i, RING, i, gap == 1
+                    ci[0, nc], ci[1, nc], ci[2, nc], ci[3, nc] = u, RING, i, gap == 1
                     nc += 1
+        # members with no contact in this physics step: their servos' one clamped pull; the
+        # others iterate together
+        for u in range(m):
+            touched[u] = False
+        for c in range(nc):
+            touched[ci[0, c]] = True
+            if ci[1, c] >= 0:
+                touched[ci[1, c]] = True
+        na = 0
+        for u in range(m):
+            if touched[u]:
+                active[na] = u
+                na += 1
+            else:
+                loc[L_JX, u], loc[L_JY, u], loc[L_JW, u] = 0.0, 0.0, 0.0
+                servo_pull(loc, u, inv_m, inv_i, mass, moment, f_max, t_max)
+        if na == 0:
+            continue
         # (3) warm start: the contacts first, then the servos
         for c in range(nc):
             if ci[3, c]:
-                nx, ny, jn, jt = cr[C_NX, c], cr[C_NY, c], cr[C_JN, c], cr[C_JT, c]
-                _apply(fs, ci[0, c], ci[1, c], cr, c, nx * jn - ny * jt, ny * jn + nx * jt,
-                       inv_m, inv_i)
-        for u in range(m):
-            i = members[u]
-            fs[F_VX, i] += fs[F_JX, i] * inv_m
-            fs[F_VY, i] += fs[F_JY, i] * inv_m
-            fs[F_W, i] += fs[F_JW, i] * inv_i
-        # (4) sequential impulses
+                _impulse(loc, ci[0, c], ci[1, c], cr, c, cr[C_JN, c], cr[C_JT, c], inv_m, inv_i)
+        for v in range(na):
+            u = active[v]
+            loc[L_VX, u] += loc[L_JX, u] * inv_m
+            loc[L_VY, u] += loc[L_JY, u] * inv_m
+            loc[L_W, u] += loc[L_JW, u] * inv_i
+        # (4) sequential impulses, until an iteration changes no impulse by more than
+        # CONVERGED of its cap
+        tc[T_SOLVES] += 1
         for _ in range(iters):
+            tc[T_ITERS] += 1
+            change = 0.0
             for c in range(nc):
                 a, b = ci[0, c], ci[1, c]
                 nx, ny = cr[C_NX, c], cr[C_NY, c]
-                # relative velocity of the contact points (b's minus a's)
-                vrx = -(fs[F_VX, a] - cr[C_R1Y, c] * fs[F_W, a])
-                vry = -(fs[F_VY, a] + cr[C_R1X, c] * fs[F_W, a])
+                # the contact points' relative velocity (b's minus a's), along n and t
+                vrn = -(loc[L_VX, a] * nx + loc[L_VY, a] * ny + loc[L_W, a] * cr[C_CN1, c])
+                vrt = -(-loc[L_VX, a] * ny + loc[L_VY, a] * nx + loc[L_W, a] * cr[C_CT1, c])
                 if b >= 0:
-                    vrx += fs[F_VX, b] - cr[C_R2Y, c] * fs[F_W, b]
-                    vry += fs[F_VY, b] + cr[C_R2X, c] * fs[F_W, b]
-                vrn = vrx * nx + vry * ny
-                vrt = -vrx * ny + vry * nx
+                    vrn += loc[L_VX, b] * nx + loc[L_VY, b] * ny + loc[L_W, b] * cr[C_CN2, c]
+                    vrt += -loc[L_VX, b] * ny + loc[L_VY, b] * nx + loc[L_W, b] * cr[C_CT2, c]
                 jn_old = cr[C_JN, c]
                 jn_acc = max(jn_old - vrn * cr[C_NMASS, c], 0.0)
                 jt_max = cr[C_MU, c] * jn_acc
@@ -668,9 +731,13 @@ def solve_clusters(wp, wi, target, fs, ist, pairs, arb, tc, cand, n_cand, member
                 jt_acc = min(max(jt_old - vrt * cr[C_TMASS, c], -jt_max), jt_max)
                 cr[C_JN, c], cr[C_JT, c] = jn_acc, jt_acc
                 jn, jt = jn_acc - jn_old, jt_acc - jt_old
-                _apply(fs, a, b, cr, c, nx * jn - ny * jt, ny * jn + nx * jt, inv_m, inv_i)
-            for u in range(m):
-                servo_pull(fs, members[u], mass, moment, f_max, t_max)
+                _impulse(loc, a, b, cr, c, jn, jt, inv_m, inv_i)
+                change = max(change, (abs(jn) + abs(jt)) / f_max)
+            for v in range(na):
+                change = max(change, servo_pull(loc, active[v], inv_m, inv_i, mass, moment,
+                                                f_max, t_max))
+            if change <= CONVERGED:
+                break
         for c in range(nc):
             b, slot = ci[1, c], ci[2, c]
             if b >= 0:
@@ -681,6 +748,13 @@ def solve_clusters(wp, wi, target, fs, ist, pairs, arb, tc, cand, n_cand, member
                 fs[F_WALL2_JT if second else F_WALL_JT, i] = cr[C_JT, c]
             else:
                 fs[F_RING_JN, slot], fs[F_RING_JT, slot] = cr[C_JN, c], cr[C_JT, c]
+    for f in range(L_SIZE):
+        for u in range(m):
+            fs[_GATHER[f], members[u]] = loc[f, u]
+    for u in range(m):
+        i = members[u]
+        fs[F_BX, i] = fs[F_X, i] + off * fs[F_C, i]
+        fs[F_BY, i] = fs[F_Y, i] + off * fs[F_S, i]
 
 
 @kernel()
@@ -693,11 +767,14 @@ def physics_scratch(wp, n, cap):
         faces[0, k] = np.cos(2.0 * np.pi * k / segments)
         faces[1, k] = np.sin(2.0 * np.pi * k / segments)
     return (np.empty(cap, np.int64), np.empty(n, np.int64), np.empty((C_SIZE, cap + 4 * n)),
-            np.empty((4, cap + 4 * n), np.int64), faces)
+            np.empty((4, cap + 4 * n), np.int64), faces, np.empty(n, np.int64),
+            np.zeros(n, np.bool_), np.empty((cap, 2), np.int64), np.empty((A_SIZE, cap)),
+            np.empty((L_SIZE, n)), np.zeros(n, np.int64))
 
 
-@kernel()
-def physics_step(wp, wi, target, fs, ist, pairs, arb, tc, f, g, cand, members, cr, ci, faces):
+@kernel(borrows=True)
+def physics_step(wp, wi, target, fs, ist, pairs, arb, tc, f, g, cand, members, cr, ci, faces,
+                 active, touched, old, old_arb, loc, local):
     """(3) One control step of physics toward the servo targets in fs: mark who may touch what,
     move the free robots in closed form, solve the contact clusters by sequential impulses over
     wi[WI_SUBSTEPS] physics steps. f, g are flat views of fs, ist."""
@@ -705,17 +782,17 @@ def physics_step(wp, wi, target, fs, ist, pairs, arb, tc, f, g, cand, members, c
     nsub = wi[WI_SUBSTEPS]
     h = wp[WP_DT] / nsub
     mass, moment = wp[WP_MASS], wp[WP_MOMENT]
-    n_cand = mark_clusters(wp, wi, target, fs, ist, pairs, arb, tc, cand)
+    n_cand = mark_clusters(wp, wi, target, fs, ist, pairs, arb, tc, cand, old, old_arb)
     free_motion(f, g, n, h, nsub, wp[WP_FMAX] * h / mass, wp[WP_TMAX] * h / moment, mass,
                 moment, wp[WP_BODY_OFF])
     free_ramp(fs, ist, n, h, nsub, mass, moment, wp[WP_FMAX] * h, wp[WP_TMAX] * h,
               wp[WP_BODY_OFF])
     solve_clusters(wp, wi, target, fs, ist, pairs, arb, tc, cand, n_cand, members, cr, ci,
-                   faces)
+                   faces, active, touched, loc, local)
 
 
 # ---- the step -----------------------------------------------------------------------------------
-@kernel()
+@kernel(borrows=True)
 def decide_modes(n, kt, ist, ctl):
     """(1) Each robot whose segment has ended takes its controller's next motor mode; returns
     the kilo-tick at which the next one is due (none is before it)."""
@@ -730,7 +807,7 @@ def decide_modes(n, kt, ist, ctl):
     return due
 
 
-@kernel()
+@kernel(borrows=True)
 def detect(wp, wi, rng, target, fs, ist, tc, done, hear2):
     """(4) Target detection after the step: the reference point within range (proximity), or
     the beacon heard when the target transmits (its noisy distance in range)."""
@@ -802,7 +879,7 @@ def advance(wp, wi, rng, target, fs, ist, pairs, arb, tc, n_steps, external, ctl
     # flat views for the vectorised per-robot loops, made once per call (a reshape is a call
     # into numba's library, too dear to make in each of them every step)
     f, g, w = fs.reshape(-1), ist.reshape(-1), wv.reshape(-1)
-    cand, members, cr, ci, faces = physics_scratch(wp, n, pairs.shape[0])
+    scratch = physics_scratch(wp, n, pairs.shape[0])
     for _ in range(n_steps):
         step = tc[T_STEP]
         if step >= wi[WI_STEPS]:
@@ -822,8 +899,7 @@ def advance(wp, wi, rng, target, fs, ist, pairs, arb, tc, n_steps, external, ctl
             normal_pairs(rng, 0, jz)
         servo_targets(f, w, jz, jitter, base, n)
         # (3) physics
-        physics_step(wp, wi, target, fs, ist, pairs, arb, tc, f, g, cand, members, cr, ci,
-                     faces)
+        physics_step(wp, wi, target, fs, ist, pairs, arb, tc, f, g, *scratch)
         # (4) detection
         done = step + 1
         tc[T_STEP] = done

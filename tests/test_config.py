@@ -55,6 +55,7 @@ CHANGES = [
     ("paper", "step_s", 0.0625, {}),
     ("argos", "segment_end", "exact", {}),
     ("paper", "arena_radius_m", 0.3, {}),
+    ("paper", "wall_segments", 6, {}),
     ("paper", "body_radius_m", 0.02, {}),
     ("paper", "body_offset_m", 0.0, {}),
     ("paper", "wheel_base_m", 0.03, {}),
