@@ -206,17 +206,18 @@ PERSISTENCE = 3
 NEVER = -(1 << 40)
 
 #: Verlet skin: the candidate pair list holds every pair closer than a diameter plus this margin,
-#: and is rebuilt as soon as any body has moved half of it since the last build. The skin sets
-#: only the speed, never the result: contacts are always within a diameter, and the list keeps
-#: them in the same (i, j) order with their contact state.
+#: and is rebuilt as soon as any body may have moved half of it since the last build (by the
+#: step's end). The skin sets only the speed, never the result: every pair that can touch
+#: during a step is on the list, in the same (i, j) order, with its contact state.
 SKIN_M = 0.03
 #: margin on the bound of how far any body can travel in one control step; a pair or wall
 #: farther than the bound cannot come into contact during the step (contacts only slow bodies
 #: down: restitution 0, no position correction)
 REACH_SAFETY = 1.5
 #: the sequential impulses stop once an iteration changes no accumulated impulse by more than
-#: this fraction of its cap (a servo's, for the contacts too): further iterations would change
-#: velocities by under 1e-12 m/s
+#: this fraction of its cap (a servo's, for the contacts too): the last iteration changed no
+#: velocity by more than 1e-6 m/s (1e-4 of the drive speed). Chipmunk always runs all of them;
+#: the probes track pymunk within 0.38 mm with it (0.35 mm without)
 CONVERGED = 1e-3
 
 
@@ -340,9 +341,12 @@ def mark_clusters(wp, wi, target, fs, ist, pairs, arb, tc, cand, old, old_arb):
         v2 = max(fs[F_VX, i] ** 2 + fs[F_VY, i] ** 2, fs[F_TVX, i] ** 2 + fs[F_TVY, i] ** 2)
         vmax = max(vmax, np.sqrt(v2) + off * max(abs(fs[F_W, i]), abs(fs[F_TW, i])))
     reach = REACH_SAFETY * wp[WP_DT] * vmax + 1e-9
-    # the Verlet list: rebuilt when any body has moved half the skin since it was built (an or
-    # of comparisons: it vectorises)
-    half_skin2 = 0.25 * SKIN_M * SKIN_M
+    # the Verlet list: rebuilt when any body has moved half the skin, less what it may move in
+    # this step, since it was built (an or of comparisons: it vectorises). A pair off the list
+    # was then farther apart than a diameter plus the skin, so it is still farther than a
+    # diameter at the step's end
+    half_skin = max(0.5 * SKIN_M - reach, 0.0)
+    half_skin2 = half_skin * half_skin
     stale = tc[T_NPAIRS] < 0
     if not stale:
         for i in range(n):

@@ -476,3 +476,21 @@ def test_a_world_of_max_robots_fills_its_rows_and_a_wrong_row_length_is_refused(
     with pytest.raises(ValueError, match="ROW"):
         W.advance(w.wp, w.wi, w.rng, w.target, w.fs[:, :MAX_ROBOTS - 1].copy(), w.ist,
                   w.pairs, w.arb, w.tc, 1, True, w._no_controller)
+
+
+@pytest.mark.parametrize("extra_mm", [29.0, 30.0, 30.3, 30.6, 31.0, 32.0])
+def test_robots_closing_from_beyond_the_verlet_skin_never_pass_into_each_other(extra_mm):
+    """Two robots driving at each other from just beyond a diameter plus the Verlet skin: the
+    pair list must take them in before they can touch. (Rebuilt only once a body had moved
+    half the skin, it let them overlap by up to 1.1 mm, which is never pushed out.)"""
+    cfg = free_space("argos", robots=2, wheel_speed_factor_sd=0.0)
+    diam, off = 2 * cfg.body_radius_m, cfg.body_offset_m
+    d = diam + extra_mm / 1000
+    w = placed_world(cfg, [[-d / 2 - off, 0.0, 0.0], [d / 2 + off, 0.0, math.pi]])
+    closest = np.inf
+    for _ in range(40):
+        w.step([STRAIGHT, STRAIGHT])
+        b = w.body_centres()
+        closest = min(closest, np.linalg.norm(b[1] - b[0]))
+    assert closest < diam + 1e-3  # they met
+    assert closest > diam - 2.5e-4  # the overlap of one physics step, no more
