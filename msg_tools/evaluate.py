@@ -23,7 +23,10 @@ Reply (schema kilobot-evaluate-reply/1), one of these statuses for an id:
   refused    {"reason"}     the goal is invalid or over the cost bound (one line, names the field)
   progress   {"trials_done", "trials"}  after each chunk of trials
   done       {"trials": [...], "first_passage_steps": [[...]], "step_s", "n_steps",
-              "fit": {"t_f", "lambda", "k", ...}, "engine_s"}
+              "segments": [[decisions, straight kilo-ticks decided, turns], ...] (per trial),
+              "fit": {"t_f", "lambda", "k", ...}, "engine_s", "engine_cpu_s", "threads"}
+              (everything a unit run in the client's own process stores, so a unit reads
+              the same whoever ran it)
   cancelled  {"trials_done"}
   failed     {"reason"}     the run raised (the worker carries on)
 A goal re-sent with an id the worker already holds is not run twice: the worker answers with
@@ -217,11 +220,25 @@ def reply_text(id: str, status: str, sha256: str = "", **fields) -> str:
                        "request_sha256": sha256, **fields})
 
 
-def done_text(job: EvaluateJob, records, fit, engine_s: float) -> str:
+#: the fields of a `done` reply that make a unit's result (the rest is the envelope)
+RESULT_FIELDS = ("first_passage_steps", "step_s", "n_steps", "segments", "fit", "engine_s",
+                 "engine_cpu_s", "threads")
+
+
+def done_text(job: EvaluateJob, records, fit, engine_s: float, engine_cpu_s: float | None = None,
+              threads: int = 1) -> str:
+    segments = None if records.segments is None else records.segments.tolist()
     return reply_text(job.id, "done", job.sha256, trials=records.trials.tolist(),
                       first_passage_steps=records.first_passage_steps.tolist(),
-                      step_s=records.step_s, n_steps=records.n_steps,
-                      fit=fit.summary(json_safe=True), engine_s=engine_s)
+                      step_s=records.step_s, n_steps=records.n_steps, segments=segments,
+                      fit=fit.summary(json_safe=True), engine_s=engine_s,
+                      engine_cpu_s=engine_s * threads if engine_cpu_s is None else engine_cpu_s,
+                      threads=threads)
+
+
+def result_of(reply: dict) -> dict:
+    """A `done` reply as the unit result a local run stores: the result fields only."""
+    return {"ok": True, **{k: reply[k] for k in RESULT_FIELDS if k in reply}}
 
 
 def parse_reply(text: str) -> dict | None:

@@ -230,20 +230,34 @@ def test_export_is_one_tidy_row_per_unit(tmp_path, capsys, fmt):
         assert row.t_f_s == pytest.approx(unit["t_f"], rel=1e-3)
 
 
-def test_headline_study_through_ros_workers(tmp_path, capsys):
-    assert main(["study", "headline", "--scale", "tiny", "--workers", "2", "--world",
-                 "trial_length_s=120", "--no-progress", "--results", str(tmp_path)]) == 0
+def test_headline_study_through_ros_workers_exports_what_a_local_run_exports(tmp_path, capsys):
+    """Before, a worker's `done` reply carried no segment tallies: the behaviour study re-ran
+    only each network's first unit, so D-bar, "decisions" and the export differed from a local
+    run of the same study."""
+    common = ["study", "headline", "--scale", "tiny", "--world", "trial_length_s=120",
+              "--no-progress"]
+    assert main([*common, "--workers", "2", "--results", str(tmp_path / "ros")]) == 0
     out = capsys.readouterr().out
     assert "report:" in out
     counts = json.loads(out.split("units: ")[1].splitlines()[0])
     assert counts["baseline"] == 3 and counts["rbn"] == 6 and counts["evolve"] == 3
-    # the same units on the batch engine in this process
-    local = runner(tmp_path / "local")
-    local.baseline_units()
-    local.rbn()
-    con = sqlite3.connect(tmp_path / "results.sqlite")
-    ros = dict(con.execute("SELECT key, t_f FROM units WHERE study='rbn'").fetchall())
-    assert ros == {u["key"]: u["t_f"] for u in local.store.units("rbn")}
+    # the same study on the batch engine in this process
+    assert main([*common, "--results", str(tmp_path / "local")]) == 0
+    for where in ("ros", "local"):
+        assert main(["study", "export", "--scale", "tiny", "--world", "trial_length_s=120",
+                     "--results", str(tmp_path / where)]) == 0
+    ros = (tmp_path / "ros" / "units.csv").read_bytes()
+    assert ros == (tmp_path / "local" / "units.csv").read_bytes()
+    # every stored field but the timings, as a local unit stores it (no reply envelope)
+    timing = {"engine_s", "engine_cpu_s", "threads"}
+    stored = {}
+    for where in ("ros", "local"):
+        con = sqlite3.connect(tmp_path / where / "results.sqlite")
+        stored[where] = {k: {f: v for f, v in json.loads(r).items() if f not in timing}
+                         for k, r in con.execute("SELECT key, result FROM units")}
+        con.close()
+    assert stored["ros"] == stored["local"]
+    assert all(r.get("segments") for k, r in stored["ros"].items() if "behaviour" not in k)
 
 
 def test_a_rejected_study_command_writes_nothing_and_the_corrected_one_runs(tmp_path, capsys):

@@ -378,7 +378,7 @@ class EvaluateWorker:
 
         per_trial = max(1, job.cfg.n_steps * job.cfg.robots)
         chunk = max(numba.get_num_threads(), self.chunk_robot_ticks // per_trial, 1)
-        parts, t0, n = [], time.perf_counter(), job.trials.size
+        parts, t0, c0, n = [], time.perf_counter(), time.process_time(), job.trials.size
         for start in range(0, n, chunk):
             if self.cancel_running or self.stopping:
                 self.log.info(f"goal {job.id!r} cancelled after {start} of {n} trials")
@@ -389,9 +389,9 @@ class EvaluateWorker:
             if done < n:
                 self._send(E.reply_text(job.id, "progress", job.sha256, trials_done=done, trials=n))
         records = TrialRecords.concatenate(parts)
-        engine_s = time.perf_counter() - t0
+        engine_s, engine_cpu_s = time.perf_counter() - t0, time.process_time() - c0
         fit = fit_records(records, mle=False, at_risk_one_short=job.cfg.compat == "original-code")
-        return E.done_text(job, records, fit, engine_s)
+        return E.done_text(job, records, fit, engine_s, engine_cpu_s, numba.get_num_threads())
 
     def stop(self) -> None:
         with self.cond:

@@ -322,13 +322,14 @@ class OverRos:
         return max(1, self.pool.alive)
 
     def run(self, jobs: list[dict], on_result, group=None, fits: bool = True) -> None:
-        from msg_tools.evaluate import request_text
+        from msg_tools.evaluate import request_text, result_of
 
         texts = [request_text(f"unit-{i}", j["controller"], seed=j["seed"],
                               trial_indices=j["trial_indices"], evaluation=j["evaluation"],
                               profile=j["profile"], overrides=j.get("overrides"),
                               initial_states=j.get("initial_states")) for i, j in enumerate(jobs)]
-        self.pool.run(texts, on_result=on_result)
+        # stored as a local unit is (its segment tallies included), without the reply's envelope
+        self.pool.run(texts, on_result=lambda i, reply: on_result(i, result_of(reply)))
 
 
 # ---- the runner ---------------------------------------------------------------------------------
@@ -524,8 +525,9 @@ class StudyRunner:
         """Delta (chaos runs) and D-bar (exploration trials) of every RBN and EBN evaluated.
 
         D-bar is the mean straight duration the robots' networks decided during the network's
-        stored exploration trials (the engine's segment tallies). Units from workers that do not
-        report the tallies are re-run here for evaluation 0 (the same seed gives the same trials)."""
+        stored exploration trials (the engine's segment tallies, which workers' replies carry as a
+        local run stores them). Units of an older store that lack the tallies are re-run here
+        for evaluation 0 (the same seed gives the same trials)."""
         from kilobot_controllers.boolean_network import chaos_measure
 
         s = self.scale
