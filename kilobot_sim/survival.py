@@ -226,3 +226,85 @@ def fit_records(records, unit: str = "s", mle: bool = True,
         return FirstPassageFit(mle, 32.0, at_risk_one_short).fit(
             records.first_passage_kilo_ticks() / 32.0, records.found, horizon)
     raise ValueError(f"expected unit 's' or 'paper_s', got {unit!r}")
+
+
+class PooledFirstPassage:
+    """First passage times pooled over trials that arrive one at a time (the evaluator node's
+    log): the Kaplan-Meier estimate is kept as counts per distinct find time, so adding a trial
+    costs its robots and a summary costs the distinct times (at most a trial's steps), never
+    the number of trials logged.
+
+    `summary()` gives what FirstPassageFit(mle=True).fit(...).summary(json_safe=True) gives over
+    every trial added (the least squares on the same Kaplan-Meier CDF, and the censored MLE as
+    a weighted fit over the distinct times, the same likelihood). As FirstPassageFit, robots
+    that did not find the target are censored at the longest horizon."""
+
+    def __init__(self):
+        self.deaths: dict[float, int] = {}
+        self.n = self.n_found = 0
+        self.horizon = 0.0
+
+    def add(self, times, found, horizon: float) -> None:
+        """One trial's robots: their times (a found robot's first passage) and found flags."""
+        if not isinstance(times, list) or not isinstance(found, list):
+            times = np.asarray(times, float).ravel().tolist()
+            found = np.asarray(found, bool).ravel().tolist()
+        if len(times) != len(found):
+            raise ValueError(f"expected times and found of one length, got {len(times)} and "
+                             f"{len(found)}")
+        deaths = self.deaths
+        n_found = 0
+        for t, f in zip(times, found):
+            if f:
+                t = float(t)
+                deaths[t] = deaths.get(t, 0) + 1
+                n_found += 1
+        self.n += len(times)
+        self.n_found += n_found
+        self.horizon = max(self.horizon, float(horizon))
+
+    def kaplan_meier(self) -> tuple[np.ndarray, np.ndarray]:
+        """(event times, CDF there), as kaplan_meier_cdf over the pooled durations."""
+        times = np.array(sorted(self.deaths), float)
+        deaths = np.array([self.deaths[t] for t in times.tolist()], np.int64)
+        # at risk at t: every robot whose duration is not below t (the censored ones sit at
+        # the horizon, beyond every find)
+        at_risk = self.n - np.concatenate(([0], np.cumsum(deaths)[:-1]))
+        return times, 1.0 - np.cumprod(1.0 - deaths / at_risk)
+
+    def summary(self, mle: bool = True) -> dict:
+        if self.n == 0:
+            raise ValueError("expected at least one first passage time, got none")
+        km_times, km_cdf = self.kaplan_meier()
+        lam, k, t_f = least_squares_weibull(km_times, km_cdf, self.n_found)
+        fraction = self.n_found / self.n
+        out = {"t_f": t_f, "lambda": lam, "k": k, "mle_t_f": math.nan, "mle_lambda": math.nan,
+               "mle_k": math.nan, "capped_t_f": math.nan, "capped_lambda": math.nan,
+               "capped_k": math.nan, "fraction_found": fraction, "n": self.n,
+               "n_found": self.n_found, "horizon": self.horizon,
+               "extrapolated": bool(fraction < 0.5 or not math.isfinite(t_f)
+                                    or lam > self.horizon)}
+        if mle and self.n_found == 0:
+            out["mle_t_f"] = math.inf
+        elif mle:
+            out.update(self._mle(km_times))
+        return {k: v if not isinstance(v, float) or math.isfinite(v) else None
+                for k, v in out.items()}
+
+    def _mle(self, km_times) -> dict:
+        from lifelines import WeibullFitter
+
+        censored = self.n - self.n_found
+        durations = np.concatenate((km_times, [self.horizon] if censored else []))
+        events = np.concatenate((np.ones(km_times.size, bool), np.zeros(int(censored > 0), bool)))
+        weights = np.concatenate(([self.deaths[t] for t in km_times.tolist()],
+                                  [censored] if censored else [])).astype(float)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            try:
+                wf = WeibullFitter().fit(np.maximum(durations, 1e-9), event_observed=events,
+                                         weights=weights)
+            except Exception:  # lifelines raises its own convergence errors
+                return {}
+        lam, k = float(wf.lambda_), float(wf.rho_)
+        return {"mle_lambda": lam, "mle_k": k, "mle_t_f": weibull_mean(lam, k)}

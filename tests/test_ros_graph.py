@@ -1,6 +1,7 @@
 """The node graph over DDS: lockstep equals the batch engine, failures are named, bad requests
 are refused, the evaluator's log survives a restart. Each test has its own ROS domain and
 localhost-only discovery, and ends every process it starts."""
+import contextlib
 import json
 import os
 import signal
@@ -377,7 +378,29 @@ def _launch_logs(out: str):
     return []
 
 
+@contextlib.contextmanager
+def cpu_hog(processes: int = 2):
+    """Busy loops on every core, ended (and reaped) on leaving."""
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(processes)]
+    try:
+        yield hogs
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait(10)
+
+
+def _end_event(t, robots=2):
+    from msg_tools import contract as C
+
+    return C.json_msg(C.trial_event("end", trial=t, seed=1, evaluation=0, status="completed",
+                                    robots=robots, n_steps=100, step_s=1.0,
+                                    first_passage_steps=[1 + t % 90] + [-1] * (robots - 1)))
+
+
 def test_the_evaluator_logs_a_2000_event_burst_and_every_event_sent_while_it_was_stalled(tmp_path):
+    """Beside a CPU hog on both cores. Before, every event refitted Kaplan-Meier and the Weibull
+    over the whole log: 218 of 2000 events were logged within 180 s on a loaded machine."""
     from msg_tools import contract as C
 
     log = tmp_path / "log.jsonl"
@@ -394,9 +417,11 @@ def test_the_evaluator_logs_a_2000_event_burst_and_every_event_sent_while_it_was
                                  lambda m: summaries.append(json.loads(m.data)), C.latched_qos())
         ev = nodes.start("evaluator", N.EVALUATOR, *ros_args(log_path=str(log)))
         assert spin_until(ex, lambda: pub.get_subscription_count() > 0 and summaries, 60, [ev])
-        for t in range(2000):
-            pub.publish(end(t))
-        assert spin_until(ex, lambda: summaries[-1]["trials"] == 2000, 180, [ev]), summaries[-1]
+        with cpu_hog():
+            for t in range(2000):
+                pub.publish(end(t))
+            assert spin_until(ex, lambda: summaries[-1]["trials"] == 2000, 180, [ev]), \
+                summaries[-1]
         # a stalled evaluator: 30 events while it is stopped for 15 s
         os.kill(ev.pid, signal.SIGSTOP)
         try:
@@ -411,6 +436,35 @@ def test_the_evaluator_logs_a_2000_event_burst_and_every_event_sent_while_it_was
         assert spin_until(ex, lambda: summaries[-1]["trials"] == 2030, 120, [ev]), summaries[-1]
     trials = [json.loads(line) for line in log.read_text().splitlines()]
     assert sorted(r["trial"] for r in trials if r["type"] == "trial") == list(range(2030))
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_events_the_evaluators_reader_holds_are_logged_when_it_stops(tmp_path, sig):
+    """Every event its reader has acknowledged is in the log once the evaluator has stopped
+    (before, those the executor had not handed over yet were lost)."""
+    from rclpy.duration import Duration
+
+    from msg_tools import contract as C
+
+    log = tmp_path / "log.jsonl"
+    with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
+        pub = node.create_publisher(C.EventMsg, C.TOPIC_TRIAL_EVENTS, C.events_qos())
+        summaries = []
+        node.create_subscription(C.SummaryMsg, C.TOPIC_SUMMARY,
+                                 lambda m: summaries.append(json.loads(m.data)), C.latched_qos())
+        ev = nodes.start("evaluator", N.EVALUATOR, *ros_args(log_path=str(log)))
+        assert spin_until(ex, lambda: pub.get_subscription_count() > 0 and summaries, 60, [ev])
+        os.kill(ev.pid, signal.SIGSTOP)  # its executor takes nothing while the burst arrives
+        try:
+            for t in range(3000):
+                pub.publish(_end_event(t, robots=20))
+        finally:
+            os.kill(ev.pid, signal.SIGCONT)
+        assert pub.wait_for_all_acked(Duration(seconds=120))  # all in the evaluator's reader
+        os.kill(ev.pid, sig)
+        assert ev.wait(60) == 0, ev.log_path.read_text()[-2000:]
+    trials = [json.loads(line) for line in log.read_text().splitlines()]
+    assert sorted(r["trial"] for r in trials if r["type"] == "trial") == list(range(3000))
 
 
 def _children(pid: int) -> list[int]:

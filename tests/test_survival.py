@@ -120,3 +120,43 @@ def test_quick_fitness_agrees_with_the_lifelines_fit():
     assert quick_fitness([5.0, 5.0], [False, False], 5.0) == (math.inf, 0.0)
     t_f, frac = quick_fitness([3.0, 5.0], [True, False], 5.0)
     assert math.isnan(t_f) and math.isnan(FirstPassageFit(mle=False).fit([3.0, 5.0], [True, False], 5.0).t_f_)
+
+
+def test_pooled_first_passage_added_trial_by_trial_equals_one_fit_over_all_trials():
+    """The evaluator's incremental Kaplan-Meier: the same KM, least squares and MLE as a fit
+    over every trial at once, with a state that holds the distinct find times only."""
+    from kilobot_sim.survival import PooledFirstPassage
+
+    rng = np.random.default_rng(4)
+    pooled, times, found = PooledFirstPassage(), [], []
+    for t in range(60):
+        horizon = 3000.0 if t % 3 else 2000.0  # trials of two lengths
+        steps = rng.integers(-40_000, int(horizon * 32), 20)
+        f = steps >= 0
+        x = np.where(f, steps, horizon * 32) / 32
+        pooled.add(x.tolist(), f.tolist(), horizon)
+        times.append(x)
+        found.append(f)
+    want = FirstPassageFit().fit(np.concatenate(times), np.concatenate(found), 3000.0)
+    km_t, km_f = pooled.kaplan_meier()
+    assert np.array_equal(km_t, want.km_times_) and np.allclose(km_f, want.km_cdf_, atol=1e-15)
+    got, want = pooled.summary(), want.summary(json_safe=True)
+    for key in ("t_f", "lambda", "k", "fraction_found", "n", "n_found", "horizon",
+                "extrapolated", "capped_t_f"):
+        assert got[key] == want[key], key
+    for key in ("mle_t_f", "mle_lambda", "mle_k"):
+        assert got[key] == pytest.approx(want[key], rel=1e-5), key
+    # the state is the distinct times: the same trials again add counts, not entries
+    size = len(pooled.deaths)
+    for x, f in zip(times, found):
+        pooled.add(x, f, 3000.0)
+    assert len(pooled.deaths) == size and pooled.n == 2 * 60 * 20
+
+
+def test_pooled_first_passage_without_finds_is_an_infinite_t_f():
+    from kilobot_sim.survival import PooledFirstPassage
+
+    pooled = PooledFirstPassage()
+    pooled.add([100.0, 100.0], [False, False], 100.0)
+    s = pooled.summary()
+    assert s["t_f"] is None and s["mle_t_f"] is None and s["n_found"] == 0 and s["extrapolated"]

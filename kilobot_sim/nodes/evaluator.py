@@ -1,26 +1,38 @@
 """Evaluator node: logs first passage times durably and serves the survival analysis.
 
-Every hit is appended to a JSON-lines log as it arrives, and each finished trial adds a record
-line; the file is flushed and fsynced at each trial's end, so a crash loses at most the current
-trial. On start the node reads its log back, so a restarted evaluator carries on. After each
-trial it fits Kaplan-Meier and the Weibull over all completed trials and publishes the summary
-(also served by the summary service). Failed trials are logged but not counted.
+Every hit and every finished trial is appended to a JSON-lines log as it arrives and handed to
+the operating system at once (a crash of the node loses nothing it has taken); the file is
+fsynced at most SYNC_S after a trial's record, and when the node stops. On start the node reads
+its log back, so a restarted evaluator carries on. Trials are pooled as they arrive (an
+incremental Kaplan-Meier, survival.PooledFirstPassage), and the summary (Kaplan-Meier and the
+Weibull fits over all completed trials) is refitted on a timer, at most every SUMMARY_S and
+never taking more than a fifth of the node's time, so the node keeps up with any rate of trial
+events; it is published and served by the summary service. Failed trials are logged but not
+counted. Events still queued in the reader when the node stops are logged before it ends.
 """
 from __future__ import annotations
 
 import json
 import os
 import sys
+import time
 from pathlib import Path
 
-import numpy as np
 import rclpy
 from rclpy.node import Node
 
-from kilobot_sim.survival import FirstPassageFit
+from kilobot_sim.survival import PooledFirstPassage
 from msg_tools import contract as C
 
 RECORD_SCHEMA = "kilobot-evaluator-record/1"
+#: the longest a logged trial waits for its fsync (seconds)
+SYNC_S = 0.2
+#: the shortest time between two summaries (seconds)
+SUMMARY_S = 0.2
+#: a refit may take at most this share of the node's time (the rest logs events)
+FIT_SHARE = 0.2
+#: events taken from the reader in one callback, without a round of the executor each
+DRAIN_BATCH = 500
 
 
 class EvaluationLog:
@@ -28,43 +40,58 @@ class EvaluationLog:
 
     def __init__(self, path: Path):
         self.path = Path(path)
-        self.trials: dict[tuple, dict] = {}
+        self.trials: dict[tuple, str] = {}  # (seed, evaluation, trial) -> status
+        self.pooled = PooledFirstPassage()  # the completed trials' first passage times
         self.path.parent.mkdir(parents=True, exist_ok=True)
         if self.path.is_file():
-            for line in self.path.read_text().splitlines():
-                try:
-                    rec = json.loads(line)
-                except json.JSONDecodeError:
-                    continue  # a line cut by a crash
-                if rec.get("schema") == RECORD_SCHEMA and rec.get("type") == "trial":
-                    self.trials[(rec["seed"], rec["evaluation"], rec["trial"])] = rec
+            with open(self.path, "rb") as f:
+                for line in f:
+                    try:
+                        rec = json.loads(line)
+                    except (json.JSONDecodeError, UnicodeDecodeError):
+                        continue  # a line cut by a crash
+                    if (isinstance(rec, dict) and rec.get("schema") == RECORD_SCHEMA
+                            and rec.get("type") == "trial"):
+                        self._keep(rec)
         self.file = open(self.path, "a")
+        self.unsynced = False
 
-    def append(self, record: dict, sync: bool = False) -> None:
+    def _keep(self, record: dict) -> None:
+        key = (record["seed"], record["evaluation"], record["trial"])
+        if key in self.trials:
+            return
+        self.trials[key] = record["status"]
+        if record["status"] == "completed":
+            self.pooled.add(record["first_passage_s"], record["found"], record["horizon_s"])
+
+    def append(self, record: dict) -> None:
         self.file.write(json.dumps({"schema": RECORD_SCHEMA, **record}) + "\n")
-        if sync:
-            self.file.flush()
-            os.fsync(self.file.fileno())
 
     def add_trial(self, record: dict) -> None:
-        self.append({"type": "trial", **record}, sync=True)
-        self.trials[(record["seed"], record["evaluation"], record["trial"])] = record
+        self.append({"type": "trial", **record})
+        self.file.flush()  # the operating system has it: a crash of the node loses nothing
+        self.unsynced = True
+        self._keep(record)
 
-    def completed(self) -> list[dict]:
-        return [r for r in self.trials.values() if r["status"] == "completed"]
+    def sync(self) -> None:
+        if self.unsynced:
+            self.file.flush()
+            os.fsync(self.file.fileno())
+            self.unsynced = False
+
+    def completed(self) -> int:
+        return sum(status == "completed" for status in self.trials.values())
 
     def close(self) -> None:
-        self.file.close()
+        if not self.file.closed:
+            self.sync()
+            self.file.close()
 
 
-def summarize(records: list[dict]) -> dict:
-    summary = {"schema": C.SCHEMA_SUMMARY, "trials": len(records)}
-    if not records:
-        return summary
-    times = np.concatenate([r["first_passage_s"] for r in records])
-    found = np.concatenate([r["found"] for r in records])
-    horizon = max(r["horizon_s"] for r in records)
-    summary.update(FirstPassageFit().fit(times, found, horizon).summary(json_safe=True))
+def summarize(log: EvaluationLog) -> dict:
+    summary = {"schema": C.SCHEMA_SUMMARY, "trials": log.completed()}
+    if log.pooled.n:
+        summary.update(log.pooled.summary())
     return summary
 
 
@@ -73,21 +100,25 @@ class EvaluatorNode(Node):
         super().__init__(C.EVALUATOR_NODE, **kwargs)
         log_path = C.declare_read_only(self, "log_path", "runs/evaluator/log.jsonl",
                                        "the evaluator's JSON-lines log (resumed on start)")
+        # lifelines takes seconds to import: now, not under the first burst of events
+        import lifelines  # noqa: F401
+
         self.log = EvaluationLog(Path(log_path))
         self.hits: dict[tuple, dict] = {}
-        self.summary = summarize(self.log.completed())
+        self.summary = summarize(self.log)
         qos = C.reliable_qos()
         self.summary_pub = self.create_publisher(C.SummaryMsg, C.TOPIC_SUMMARY, C.latched_qos())
         self.create_subscription(C.HitMsg, C.TOPIC_HITS, self.on_hit, qos)
         # deep and reliable on both sides: a burst or a stalled evaluator loses no trial event
-        self.create_subscription(C.EventMsg, C.TOPIC_TRIAL_EVENTS, self.on_event, C.events_qos())
+        self.events_sub = self.create_subscription(C.EventMsg, C.TOPIC_TRIAL_EVENTS,
+                                                   self.on_event, C.events_qos())
         self.create_service(C.SummarySrv, C.SERVICE_SUMMARY, self.on_summary)
-        self.get_logger().info(f"log {log_path}: {len(self.log.completed())} completed trials so far")
+        self.get_logger().info(f"log {log_path}: {self.log.completed()} completed trials so far")
         self.summary_pub.publish(C.json_msg(self.summary))
-        # the fit runs at most every 0.2 s, not once per event: a burst of trial events is
-        # logged as fast as it arrives and summarised once
+        # events are logged as they arrive; the fit runs on this timer, not once per event
         self.dirty = False
-        self.create_timer(0.2, self._publish_summary)
+        self.next_fit = 0.0
+        self.create_timer(min(SYNC_S, SUMMARY_S), self._tick)
 
     def on_hit(self, msg):
         hit = C.hit_fields(msg)
@@ -95,6 +126,26 @@ class EvaluatorNode(Node):
         self.log.append({"type": "hit", **hit})
 
     def on_event(self, msg):
+        self._take_event(msg)
+        # a burst: take what else waits in the reader here, without an executor round each
+        self.drain(DRAIN_BATCH)
+
+    def drain(self, limit: int | None = None) -> int:
+        """Log up to `limit` events waiting in the reader (all of them for None)."""
+        taken = 0
+        while limit is None or taken < limit:
+            try:
+                with self.events_sub.handle:
+                    got = self.events_sub.handle.take_message(C.EventMsg, False)
+            except Exception:  # noqa: BLE001 - the context is going down
+                break
+            if got is None:
+                break
+            self._take_event(got[0])
+            taken += 1
+        return taken
+
+    def _take_event(self, msg):
         try:
             event = C.parse_json(msg.data, C.SCHEMA_TRIAL_EVENT)
             self._on_event(event)
@@ -107,27 +158,38 @@ class EvaluatorNode(Node):
         key = (event["seed"], event["evaluation"], event["trial"])
         if key in self.log.trials:
             return  # a latched event seen again after a restart
-        steps = np.array(event["first_passage_steps"])
-        found = steps >= 0
-        times = np.where(found, steps, event["n_steps"]) * event["step_s"]
+        steps, n_steps, step_s = event["first_passage_steps"], event["n_steps"], event["step_s"]
+        if not (isinstance(steps, list) and all(isinstance(s, int) for s in steps)
+                and isinstance(n_steps, int) and isinstance(step_s, (int, float))):
+            raise ValueError("first_passage_steps, n_steps and step_s must be numbers")
+        found = [s >= 0 for s in steps]
+        times = [(s if s >= 0 else n_steps) * step_s for s in steps]
         heard = self.hits.pop(event["trial"], {})
-        if set(heard) != set(np.nonzero(found)[0].tolist()):
+        if heard and set(heard) != {r for r, f in enumerate(found) if f}:
             self.get_logger().warning(f"trial {event['trial']}: hits heard {sorted(heard)} differ "
                                       "from the end event's; using the end event")
         record = {"seed": event["seed"], "evaluation": event["evaluation"],
                   "trial": event["trial"], "status": event["status"],
-                  "first_passage_s": times.tolist(), "found": found.tolist(),
-                  "horizon_s": event["n_steps"] * event["step_s"],
+                  "first_passage_s": times, "found": found, "horizon_s": n_steps * step_s,
                   "failed_robots": event.get("failed_robots", [])}
         self.log.add_trial(record)
         self.dirty = True
-        self.get_logger().info(f"trial {event['trial']} {event['status']} logged")
+        self.get_logger().debug(f"trial {event['trial']} {event['status']} logged")
+
+    def _tick(self):
+        self.log.sync()
+        if self.dirty and time.monotonic() >= self.next_fit:
+            self._publish_summary()
 
     def _publish_summary(self):
         if not self.dirty:
             return
         self.dirty = False
-        self.summary = summarize(self.log.completed())
+        t0 = time.monotonic()
+        self.summary = summarize(self.log)
+        # the next refit waits so that fitting takes at most FIT_SHARE of the time
+        took = time.monotonic() - t0
+        self.next_fit = time.monotonic() + max(SUMMARY_S, took * (1 - FIT_SHARE) / FIT_SHARE)
         self.summary_pub.publish(C.json_msg(self.summary))
         t_f = self.summary.get("t_f")
         self.get_logger().info(f"over {self.summary['trials']} trials t_f = "
@@ -140,6 +202,8 @@ class EvaluatorNode(Node):
         return response
 
     def destroy_node(self):
+        # events the reader holds but the executor never handed over are logged, not lost
+        self.drain()
         self.log.close()
         super().destroy_node()
 
@@ -148,9 +212,22 @@ def main(args=None):
     from kilobot_sim.nodes import run_node
 
     def body(opts, cleanup):
+        import signal
+
+        from rclpy.executors import SingleThreadedExecutor
+
         node = EvaluatorNode()
         cleanup.append(node.destroy_node)
-        rclpy.spin(node)
+        # Ctrl-C, SIGTERM and SIGHUP end the loop between two callbacks, never inside one (an
+        # event taken from the reader and not yet logged would be lost); the context stays up,
+        # so the node then logs what its reader still holds
+        stop: list = []
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+            signal.signal(sig, lambda signum, frame: stop.append(signum))
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while not stop and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
 
     return run_node("evaluator", "kilobot_swarm evaluator node: logs first passage times and "
                     "serves the survival fit", body, args)
