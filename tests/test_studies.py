@@ -600,3 +600,20 @@ def test_the_shipped_reproduction_is_the_reference_scale_run():
     assert "scale `reference`" in md
     for n in s.sizes:
         assert f"\n| {n} | {s.networks} | " in md  # a Table I row per N
+
+
+def test_the_report_is_made_when_no_strategy_has_a_finite_t_f(tmp_path, capsys):
+    """3 s trials: no robot finds the target. Before, Fig. 5's log axis raised after every unit
+    was stored, and the report could never be made."""
+    args = ["--scale", "tiny", "--world", "trial_length_s=3", "--no-progress", "--results",
+            str(tmp_path)]
+    assert main(["study", "headline", *args]) == 0
+    assert "report:" in capsys.readouterr().out
+    assert (tmp_path / "report" / "fig5_regressions.png").is_file()
+    assert all(not np.isfinite(t) for t in frame(runner_of(tmp_path)).t_f_paper_s)
+    assert main(["study", "report", *args]) == 0
+
+
+def runner_of(path):
+    return StudyRunner(path, make_scale("tiny", {}), "tiny", "argos", 1, Local(), progress=False,
+                       overrides={"trial_length_s": 3.0})

@@ -48,6 +48,24 @@ def _paper_pct(t) -> str:
     return " / ".join(f"{v:g}" for v in t) if t else "–"
 
 
+def _log_y(ax, values) -> None:
+    """A log y axis where there is something positive and finite to draw; otherwise a linear
+    axis that says so (matplotlib cannot log-scale an axis without positive data)."""
+    v = np.asarray([x for x in np.ravel(np.asarray(values, dtype=object))
+                    if isinstance(x, (int, float, np.number))], float)
+    if (np.isfinite(v) & (v > 0)).any():
+        ax.set_yscale("log")
+    else:
+        ax.text(0.5, 0.5, "no finite t_f to draw", transform=ax.transAxes, ha="center",
+                va="center", fontsize=8, color="0.4")
+
+
+def _legend(ax, **kwargs) -> None:
+    """A legend where something is labelled (none, and no warning, otherwise)."""
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(**kwargs)
+
+
 def _signed(iv: S.Interval) -> str:
     if not math.isfinite(iv.value):
         return "–"
@@ -300,11 +318,13 @@ class Report:
                 labels.append(f"{label}\nn={v.size}" + (f"\n{bad} no fit" if bad else ""))
             ax.boxplot(data, positions=range(len(groups)), widths=0.6)
             ax.set_xticks(range(len(groups)), labels, fontsize=7)
-            ax.axhline(base_med[fit], ls="--", color="k", lw=1, label=f"{self.base_name} median")
-            ax.set_yscale("log")
+            if np.isfinite(base_med[fit]) and base_med[fit] > 0:
+                ax.axhline(base_med[fit], ls="--", color="k", lw=1,
+                           label=f"{self.base_name} median")
+            _log_y(ax, [x for d in data for x in np.ravel(d)] + [base_med[fit]])
             ax.set_title("the authors' capped fit (as the paper)" if fit == "capped"
                          else "our fit (unbounded)", fontsize=9)
-            ax.legend(fontsize=7, loc="best")
+            _legend(ax, fontsize=7, loc="best")
         axes[0].set_ylabel("t_f per evaluation (paper's s)")
         fig.suptitle(title)
         return self._save(fig, name)
@@ -392,7 +412,7 @@ class Report:
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_xlabel("generation")
         ax.set_ylabel(f"t_f on S_e = {self.runner.scale.ga_trials} trials (paper's s)")
-        ax.set_yscale("log")
+        _log_y(ax, [y for line in ax.get_lines() for y in np.ravel(line.get_ydata())])
         ax.set_title("Evolution: population best and median per generation")
         ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.01, 1))
         return self._save(fig, "evolution_fitness")
@@ -485,7 +505,7 @@ class Report:
             for row, (idx, label) in enumerate(((2, "Δ (sensitivity to a one-bit flip)"),
                                                 (3, "D̄ (kilo-ticks, in the trials)"))):
                 ax = axes[2 * (i // cols) + row, col]
-                texts = []
+                texts, drawn = [], []
                 for kind, marker in (("RBN", "o"), ("EBN", "^")):
                     sel = [p for p in pts if p[1] == n and p[0] == kind]
                     if not sel:
@@ -494,6 +514,7 @@ class Report:
                     t = np.array([p[4] for p in sel])
                     ok = np.isfinite(t)
                     ax.scatter(x[ok], t[ok], marker=marker, s=16, label=f"{kind} ({ok.sum()})")
+                    drawn.extend(t[ok].tolist())
                     if (~ok).any():
                         texts.append(f"{kind}: {(~ok).sum()} without finite t_f, not drawn")
                     c = S.correlate(x, t)
@@ -503,12 +524,12 @@ class Report:
                         texts.append(f"{kind}: r={c.pearson_r:.2f} p={c.pearson_p:.2g}, "
                                      f"ρs={c.spearman_rho:.2f} p={c.spearman_p:.2g}, n={c.n}")
                         table.append(f"| {n} | {kind} | {label.split(' ')[0]} | {c.text()} |")
-                ax.set_yscale("log")
+                _log_y(ax, drawn)
                 ax.set_xlabel(label, fontsize=8)
                 if col == 0:
                     ax.set_ylabel("mean t_f (paper's s, our fit)")
                 ax.set_title("\n".join([f"N = {n}", *texts]), fontsize=7)
-                ax.legend(fontsize=6, loc="upper right")
+                _legend(ax, fontsize=6, loc="upper right")
         fig.suptitle("t_f against chaos Δ (upper panel of each N) and mean straight duration D̄ "
                      "(lower) (Fig. 5)")
         fig.tight_layout()
