@@ -150,16 +150,20 @@ class Checkpoint:
         self.path = Path(path)
         self.settings = settings
         self.world = None if world is None else json.loads(json.dumps(world))  # as stored
+        self.note: str | None = None  # what load() salvaged from a damaged file, in one line
 
     def load(self) -> list[dict]:
+        """The whole generations recorded. A damaged line (cut by a crash mid-write, or garbage)
+        ends what is read: the generations before it are kept and the rest are computed again
+        (`note` says so in one line); only a damaged head line is refused."""
+        self.note = None
         if not self.path.is_file():
             return []
         try:
-            lines = self.path.read_text().splitlines()
-            if not lines:
+            lines = self.path.read_bytes().split(b"\n")
+            if not any(lines):
                 return []
-            head = json.loads(lines[0])
-            body = [json.loads(line) for line in lines[1:]]
+            head = json.loads(lines[0].decode("utf-8"))
         except (OSError, UnicodeDecodeError, json.JSONDecodeError):
             raise ConfigError("checkpoint", str(self.path),
                               "a readable checkpoint (or a new path)") from None
@@ -172,6 +176,22 @@ class Checkpoint:
             raise ConfigError("checkpoint", str(self.path),
                               "a checkpoint of a run under this same world config (it differs in "
                               + (", ".join(differs[:6]) or "its world") + "), or a new path")
+        body = []
+        rest = lines[1:]
+        while rest and not rest[-1]:
+            rest.pop()  # the file's last newline
+        for number, raw in enumerate(rest):
+            try:
+                rec = json.loads(raw.decode("utf-8"))
+            except (UnicodeDecodeError, json.JSONDecodeError, RecursionError):
+                rec = None
+            if not (isinstance(rec, dict) and rec.get("generation") == number
+                    and isinstance(rec.get("digest"), str) and isinstance(rec.get("t_f"), list)
+                    and isinstance(rec.get("found"), list)):
+                self.note = (f"checkpoint {self.path}: line {number + 2} is damaged; resuming "
+                             f"from the {number} whole generation(s) before it")
+                break
+            body.append(rec)
         return body
 
     def save(self, evolution: Evolution, digests: list[str]) -> None:

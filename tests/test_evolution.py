@@ -111,3 +111,47 @@ def test_a_generation_in_one_kernel_call_equals_each_genome_alone():
         fit = fit_records(rec, mle=False)
         assert fr == fit.fraction_found_
         assert tf == pytest.approx(fit.t_f_, rel=1e-12, nan_ok=True)
+
+
+@pytest.mark.parametrize("damage", ["cut last line", "garbage at an offset", "truncated"])
+def test_a_damaged_checkpoint_resumes_from_its_last_whole_generation(tmp_path, damage):
+    """Before, any damaged line refused the whole checkpoint: every intact generation had to
+    be computed again by hand (with a new path)."""
+    whole, _ = run(4)
+    path = tmp_path / "ck.jsonl"
+    ck = Checkpoint(path, SETTINGS)
+    part, batches = run(3)
+    ck.save(part, [b.digest for b in batches])
+    data = path.read_bytes()
+    lines = data.split(b"\n")
+    if damage == "cut last line":  # a crash mid-append: generation 2's line half written
+        path.write_bytes(data[: len(data) - len(lines[-2]) // 2 - 1])
+        kept = 2
+    elif damage == "garbage at an offset":  # bytes of generation 1's line overwritten
+        at = len(lines[0]) + 1 + len(lines[1]) + 10
+        path.write_bytes(data[:at] + b"\xff\x00garbage\x00" + data[at + 11:])
+        kept = 1
+    else:  # the file cut at half its length
+        path.write_bytes(data[: len(data) // 2])
+        kept = sum(len(b"\n".join(lines[: i + 2])) < len(data) // 2 for i in range(3))
+    done = ck.load()
+    assert len(done) == kept and f"from the {kept} whole generation" in ck.note
+    resumed = Evolution(SETTINGS)
+    digests = resume(resumed, done)
+    while resumed.generation < 4:
+        batch = resumed.ask()
+        resumed.tell(*evaluate_locally(CFG, batch))
+        digests.append(batch.digest)
+    ck.save(resumed, digests)
+    assert [h["t_f"] for h in resumed.history] == [h["t_f"] for h in whole.history]
+    assert np.array_equal(resumed.best_genome, whole.best_genome)
+    assert len(Checkpoint(path, SETTINGS).load()) == 4  # and the file is whole again
+
+
+def test_a_checkpoint_with_a_damaged_head_is_still_refused(tmp_path):
+    path = tmp_path / "ck.jsonl"
+    part, batches = run(1)
+    Checkpoint(path, SETTINGS).save(part, [b.digest for b in batches])
+    path.write_bytes(b"\xff" + path.read_bytes()[1:])
+    with pytest.raises(ConfigError, match="checkpoint"):
+        Checkpoint(path, SETTINGS).load()

@@ -73,6 +73,8 @@ class GADriverNode(Node):
     def run(self, executor) -> int:
         evolution = Evolution(self.settings)
         done = self.checkpoint.load()
+        if self.checkpoint.note:
+            self.get_logger().warning(self.checkpoint.note)
         digests = resume(evolution, done)
         for rec in evolution.history:
             print(f"generation {rec['generation']}: best t_f = {rec['best_t_f']:.1f} s "

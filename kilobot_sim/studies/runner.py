@@ -17,6 +17,7 @@ import hashlib
 import json
 import math
 import sqlite3
+import sys
 import time
 from pathlib import Path
 
@@ -485,6 +486,8 @@ class StudyRunner:
                                 world=self.cfg.to_dict())
                 ev = Evolution(settings)
                 digests = resume(ev, ck.load())
+                if ck.note:
+                    print(ck.note, file=sys.stderr, flush=True)
                 while ev.generation < s.generations:
                     digests.append(self.evolve_generation(ev)["digest"])
                     ck.save(ev, digests)
