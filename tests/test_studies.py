@@ -617,3 +617,44 @@ def test_the_report_is_made_when_no_strategy_has_a_finite_t_f(tmp_path, capsys):
 def runner_of(path):
     return StudyRunner(path, make_scale("tiny", {}), "tiny", "argos", 1, Local(), progress=False,
                        overrides={"trial_length_s": 3.0})
+
+
+def _damage(path, how):
+    con = sqlite3.connect(path)
+    con.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+    con.close()
+    data = path.read_bytes()
+    if how == "truncated":
+        path.write_bytes(data[: len(data) // 2])
+    else:  # 4 KB of garbage in the middle of the file
+        at = len(data) // 2
+        path.write_bytes(data[:at] + bytes(range(256)) * 16 + data[at + 4096:])
+
+
+@pytest.mark.parametrize("how", ["truncated", "garbage at an offset"])
+@pytest.mark.parametrize("repair", [False, True])
+def test_a_damaged_store_keeps_its_intact_units_and_the_rerun_equals_a_whole_run(
+        tmp_path, capsys, how, repair):
+    """Before, a damaged results.sqlite was refused and every unit had to be computed again."""
+    args = ["--scale", "tiny", "--set", "networks=3", "--world", "trial_length_s=120",
+            "--no-progress"]
+    for where in ("whole", "damaged"):
+        assert main(["study", "rbn", *args, "--results", str(tmp_path / where)]) == 0
+    _damage(tmp_path / "damaged" / "results.sqlite", how)
+    capsys.readouterr()
+    if repair:
+        assert main(["study", "repair", "--results", str(tmp_path / "damaged")]) == 0
+        line = capsys.readouterr().out
+    else:
+        assert main(["study", "rbn", *args, "--results", str(tmp_path / "damaged")]) == 0
+        line = capsys.readouterr().err
+    kept = int(line.split("kept its ")[1].split()[0])
+    assert 0 < kept < 12 and (tmp_path / "damaged" / "results.sqlite.damaged").is_file()
+    if repair:
+        assert main(["study", "rbn", *args, "--results", str(tmp_path / "damaged")]) == 0
+    for where in ("whole", "damaged"):
+        assert main(["study", "export", *args, "--results", str(tmp_path / where)]) == 0
+    assert ((tmp_path / "damaged" / "units.csv").read_bytes()
+            == (tmp_path / "whole" / "units.csv").read_bytes())
+    assert main(["study", "repair", "--results", str(tmp_path / "damaged")]) == 0
+    assert "is whole" in capsys.readouterr().out

@@ -9,7 +9,7 @@ from pathlib import Path
 from kilobot_sim.config import ConfigError
 
 CHOICES = ("lmcrw-sweep", "rbn", "evolve", "behaviour", "report", "all", "headline", "status",
-           "export", "reproduction", "merge")
+           "export", "reproduction", "merge", "repair")
 
 
 def add_study_parser(sub):
@@ -68,6 +68,8 @@ def run_study(args) -> int:
                           "one of " + ", ".join(CHOICES) + did_you_mean(args.study, CHOICES))
     if args.study == "merge":
         return merge(args)
+    if args.study == "repair":
+        return repair(args)
     if args.sources:
         raise ConfigError("study", " ".join([args.study, *args.sources]),
                           "one study name (only `merge` takes folders)")
@@ -186,6 +188,28 @@ def _run(runner, study):
             export(runner, "csv", runner.results / "report" / "units.csv")
         return path
     return None
+
+
+def repair(args) -> int:
+    """Rebuild a damaged results store from its intact units (the next run computes the rest)."""
+    from kilobot_sim.studies.runner import intact_unit
+    from kilobot_sim.studies.store import repair_store, store_is_sound
+
+    if args.sources:
+        raise ConfigError("study", " ".join([args.study, *args.sources]),
+                          "one study name (only `merge` takes folders; repair takes --results)")
+    if not args.results:
+        raise ConfigError("results", None, "the folder to repair: --results DIR")
+    db = Path(args.results) / "results.sqlite"
+    if not db.is_file():
+        raise ConfigError("results", args.results, "a folder that holds a results.sqlite")
+    if store_is_sound(db):
+        print(f"{db} is whole: nothing to repair")
+        return 0
+    kept, damaged = repair_store(db, intact_unit)
+    print(f"{db} was damaged: kept its {kept} intact units (the damaged file is now "
+          f"{damaged.name}); run the study again to compute the units lost")
+    return 0
 
 
 def merge(args) -> int:

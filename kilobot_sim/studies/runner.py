@@ -25,7 +25,7 @@ import numpy as np
 
 from kilobot_sim.config import ConfigError, did_you_mean, load_profile
 from kilobot_sim.runs import code_version
-from kilobot_sim.studies.store import ResultsStore
+from kilobot_sim.studies.store import ResultsStore, repair_store, store_is_sound
 
 STUDIES = ("lmcrw-sweep", "rbn", "evolve", "behaviour")
 RHO_GRID = (0.0, 0.15, 0.3, 0.45, 0.6, 0.75, 0.9)
@@ -97,6 +97,16 @@ def unit_identity(job: dict, world: dict) -> str:
     job = {k: v for k, v in job.items() if k != "overrides"}
     text = json.dumps({"job": job, "world": world}, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def intact_unit(key: str, config: dict) -> bool:
+    """Whether a stored unit's request is the one its key names (its digest, `/id=...`): a
+    check on a unit read back from a damaged store. Behaviour units carry no digest."""
+    if "/id=" not in key:
+        return key.startswith("behaviour/")
+    world = config.get("world")
+    job = {k: v for k, v in config.items() if k not in ("world", "scale", "scale_values")}
+    return isinstance(world, dict) and key.rsplit("/id=", 1)[1] == unit_identity(job, world)
 
 
 def records_of(result: dict, cfg):
@@ -352,8 +362,18 @@ class StudyRunner:
         from kilobot_sim.runs import check_creatable
 
         check_creatable("results", self.results)
+        db = self.results / "results.sqlite"
+        if db.is_file() and not store_is_sound(db):
+            if readonly:
+                raise ConfigError("results", str(self.results), "a readable results store (it is "
+                                  "damaged: `kilobot-swarm study repair --results "
+                                  f"{self.results}` keeps its intact units)")
+            kept, damaged = repair_store(db, intact_unit)
+            print(f"{db} was damaged: kept its {kept} intact units (the damaged file is now "
+                  f"{damaged.name}); the units lost are computed again", file=sys.stderr,
+                  flush=True)
         try:
-            self.store = ResultsStore(self.results / "results.sqlite")
+            self.store = ResultsStore(db)
         except sqlite3.DatabaseError:
             raise ConfigError("results", str(self.results),
                               "a folder whose results.sqlite is a readable results store") from None

@@ -182,3 +182,95 @@ def merge_stores(sources: list[Path], into: Path) -> dict:
         st.close()
     target.close()
     return added
+
+
+def store_is_sound(path: Path) -> bool:
+    """Whether SQLite reads the whole store (its quick check passes)."""
+    try:
+        con = sqlite3.connect(f"file:{Path(path)}?mode=ro", uri=True, timeout=60.0)
+        try:
+            return con.execute("PRAGMA quick_check").fetchone()[0] == "ok"
+        finally:
+            con.close()
+    except sqlite3.DatabaseError:
+        return False
+
+
+_UNIT_TYPES = (str, str, str, int, int, None, None, None, None, str, str, str, float)
+
+
+def repair_store(path: Path, intact=lambda key, config: True) -> tuple[int, Path]:
+    """Rebuild a damaged store from what can still be read of it: its settings and every unit
+    whose stored result and request read back whole (and, by `intact(key, config)`, whose key
+    names the request stored with it). The damaged file is kept beside it as
+    results.sqlite.damaged (its WAL too). Returns (units kept, where the damaged file is).
+    Raises ConfigError when not even the store's settings can be read."""
+    import os
+
+    from kilobot_sim.config import ConfigError
+    from kilobot_sim.studies.salvage import readable_rows
+
+    path = Path(path)
+    try:
+        rows = readable_rows(path)
+    except (OSError, ValueError):
+        rows = []
+    meta, units = {}, {}
+    for _rowid, values in rows:
+        if len(values) == 2 and all(isinstance(v, str) for v in values):
+            try:
+                meta.setdefault(values[0], json.loads(values[1]))
+            except (ValueError, RecursionError):
+                pass
+        elif len(values) == 13 and all(t is None or isinstance(v, t)
+                                       for v, t in zip(values, _UNIT_TYPES)):
+            key, study, strategy, evaluation, seed = values[:5]
+            try:
+                result, config = json.loads(values[9]), json.loads(values[10])
+            except (ValueError, RecursionError):
+                continue
+            if not (isinstance(result, dict) and isinstance(config, dict)
+                    and key.split("/", 1)[0] == study and intact(key, config)):
+                continue
+            if study != "behaviour" and (config.get("seed") != seed
+                                         or config.get("evaluation") != evaluation):
+                continue
+            old = units.get(key)
+            if old is None or len(result) >= len(old[5]):
+                units[key] = (key, study, strategy, evaluation, seed, result, config,
+                              values[11], values[12])
+    if "settings" not in meta:
+        raise ConfigError("results", str(path.parent), "a results store whose settings can be "
+                          "read (they are damaged: move results.sqlite away to start afresh)")
+    tmp = path.with_name(path.name + ".repair.tmp")
+    for leftover in (tmp, Path(f"{tmp}-wal"), Path(f"{tmp}-shm")):
+        leftover.unlink(missing_ok=True)
+    store = ResultsStore(tmp)
+    with store.transaction():
+        for key, value in meta.items():
+            store.db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)",
+                             (key, json.dumps(value, sort_keys=True)))
+        for key, study, strategy, evaluation, seed, result, config, version, finished in \
+                units.values():
+            fit = result.get("fit") or {}
+            store.db.execute(
+                "INSERT OR REPLACE INTO units VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (key, study, strategy, evaluation, seed, fit.get("t_f"), fit.get("lambda"),
+                 fit.get("k"), fit.get("fraction_found"), json.dumps(result),
+                 json.dumps(config, sort_keys=True), version, finished))
+    store.db.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+    store.close()
+    damaged = path.with_name(path.name + ".damaged")
+    n = 1
+    while damaged.exists():
+        n += 1
+        damaged = path.with_name(f"{path.name}.damaged-{n}")
+    os.replace(path, damaged)
+    for side in ("-wal", "-shm"):
+        extra = Path(f"{path}{side}")
+        if extra.exists():
+            os.replace(extra, Path(f"{damaged}{side}"))
+    for side in ("-wal", "-shm"):
+        Path(f"{tmp}{side}").unlink(missing_ok=True)
+    os.replace(tmp, path)
+    return len(units), damaged
