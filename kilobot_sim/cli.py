@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import re
+import sqlite3
 import sys
 import time
 from pathlib import Path
@@ -211,7 +212,10 @@ def cmd_evaluate(args) -> int:
                 for start in starts}
 
     # ---- run, chunk by chunk, keeping each finished chunk
-    folder.start()
+    from kilobot_sim.runs import removed_if_failed
+
+    with removed_if_failed(out):  # a disk too full for the manifest leaves no folder
+        folder.start()
     t0 = time.perf_counter()
     compile_s = warm_up(cfg, spec)
     parts = []
@@ -327,11 +331,15 @@ def cmd_network(args) -> int:
         raise ConfigError("export-authors", args.export_authors,
                           "a network with fixed initial states (the format ends with them): "
                           "import one, or add --fixed-states ROBOTS")
+    from kilobot_sim.runs import removed_if_failed
+
     if args.out:
-        atomic_write_text(Path(args.out), json.dumps(net.to_dict(), indent=1) + "\n")
+        with removed_if_failed(Path(args.out).parent):
+            atomic_write_text(Path(args.out), json.dumps(net.to_dict(), indent=1) + "\n")
         print(f"wrote {what} to {args.out}")
     if args.export_authors:
-        atomic_write_text(Path(args.export_authors), net.to_authors_text())
+        with removed_if_failed(Path(args.export_authors).parent):
+            atomic_write_text(Path(args.export_authors), net.to_authors_text())
         print(f"wrote {what} in the authors' format to {args.export_authors}")
     return 0
 
@@ -349,9 +357,20 @@ def cmd_study(args) -> int:
 
 
 def cmd_trajectories(args) -> int:
+    from kilobot_sim.runs import check_creatable
     from kilobot_sim.trajectories import run
 
-    return run(args)
+    check_creatable("out", Path(args.out))  # before a trial is run
+    from kilobot_sim.runs import removed_if_failed
+
+    from kilobot_sim.runs import named
+
+    try:
+        with removed_if_failed(Path(args.out)):
+            return run(args)
+    except OSError as exc:
+        raise named(exc, args.out) from None
+
 
 
 COMMANDS = {"evaluate": cmd_evaluate, "chaos": cmd_chaos, "network": cmd_network,
@@ -371,6 +390,21 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         sys.stderr.write(f"{PROG}: interrupted; finished chunks are kept, run again to resume\n")
         return 130
+    except OSError as exc:  # a full disk, a read-only folder, a file where a folder should be
+        sys.stderr.write(f"{PROG}: error: {os_error_line(exc)}\n")
+        return 2
+    except sqlite3.Error as exc:  # the results store (e.g. a disk that filled during a study)
+        sys.stderr.write(f"{PROG}: error: the results store: {str(exc).splitlines()[0]}\n")
+        return 2
+
+
+def os_error_line(exc: OSError) -> str:
+    """'PATH: the reason' of a file-system error, in one line."""
+    where = exc.filename if exc.filename is not None else ""
+    if exc.filename2 is not None:
+        where = f"{where} -> {exc.filename2}"
+    reason = exc.strerror or (str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+    return f"{where}: {reason}" if where else reason
 
 
 if __name__ == "__main__":

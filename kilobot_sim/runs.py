@@ -7,11 +7,13 @@ finished chunks; a folder that holds a different run is refused.
 """
 from __future__ import annotations
 
+import contextlib
 import csv
 import hashlib
 import io
 import json
 import os
+import shutil
 import subprocess
 import tempfile
 from pathlib import Path
@@ -42,25 +44,66 @@ def code_version() -> str:
     return v
 
 
+def named(exc: OSError, path) -> OSError:
+    """The error with the path it happened on (a failed write of a full disk names none)."""
+    if exc.filename is None:
+        return OSError(exc.errno, exc.strerror or str(exc), str(path))
+    return exc
+
+
+@contextlib.contextmanager
+def removed_if_failed(path: Path, errors: tuple = (OSError,)):
+    """A folder a command makes: if the command fails with one of `errors` (a full disk), the
+    folders it made for it go again with what they hold, so a failed command leaves nothing
+    behind. A folder that existed before is left as it is; so is everything on Ctrl-C (an
+    interrupted run resumes from what it kept)."""
+    path = Path(path)
+    if path.exists():
+        yield
+        return
+    top = path
+    while not top.parent.exists() and top.parent != top.parent.parent:
+        top = top.parent
+    try:
+        yield
+    except errors:
+        shutil.rmtree(top, ignore_errors=True)
+        raise
+
+
 def atomic_write_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    except OSError as exc:
+        raise named(exc, path) from None
     try:
         with os.fdopen(fd, "w") as fh:
             fh.write(text)
         os.replace(tmp, path)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        raise named(exc, path) from None
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
 
 
 def atomic_save_npz(path: Path, **arrays) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    except OSError as exc:
+        raise named(exc, path) from None
     try:
         with os.fdopen(fd, "wb") as fh:
             np.savez(fh, **arrays)
         os.replace(tmp, path)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        raise named(exc, path) from None
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
@@ -76,6 +119,8 @@ def check_creatable(key: str, path: Path, folder: bool = True) -> None:
             raise ConfigError(key, str(path), "a folder path (this is a file)")
         if not folder and path.is_dir():
             raise ConfigError(key, str(path), "a file path, not a folder")
+        if not folder and not path.is_file():
+            raise ConfigError(key, str(path), "a regular file path (this is a special file)")
         if not os.access(path if folder else path.parent, os.W_OK):
             raise ConfigError(key, str(path), "a path this user may write")
         return
@@ -85,6 +130,27 @@ def check_creatable(key: str, path: Path, folder: bool = True) -> None:
     if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
         raise ConfigError(key, str(path), f"a path that can be created ({parent} is not a "
                           "writable folder)")
+
+
+def check_room(key: str, path: Path) -> None:
+    """Refuse (ConfigError) a path on a disk that cannot take a byte more: a probe file written,
+    synced and removed in its nearest existing folder. For what nodes will write, checked
+    before any node starts."""
+    parent = Path(path).parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    try:
+        fd, probe = tempfile.mkstemp(dir=parent, prefix=".kilobot-probe-")
+    except OSError as exc:
+        raise ConfigError(key, str(path), f"a path with room to write ({exc.strerror})") from None
+    try:
+        os.write(fd, b"\0")
+        os.fsync(fd)
+    except OSError as exc:
+        raise ConfigError(key, str(path), f"a path with room to write ({exc.strerror})") from None
+    finally:
+        os.close(fd)
+        os.unlink(probe)
 
 
 def run_key(manifest: dict) -> str:

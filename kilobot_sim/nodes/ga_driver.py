@@ -110,7 +110,7 @@ def main(args=None):
 
     return run_node("ga_driver", "kilobot_swarm ga_driver node: evolves Boolean networks on the "
                     "simulator workers it discovers", body, args, stopped=130,
-                    one_line_errors=(RuntimeError,))
+                    one_line_errors=(RuntimeError, OSError))
 
 if __name__ == "__main__":
     sys.exit(main())

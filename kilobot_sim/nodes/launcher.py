@@ -175,6 +175,10 @@ def swarm_nodes(o: dict) -> list[NodePlan]:
         overrides["trial_length_s"] = o["trial_length_s"]
     load_profile(o["profile"], **overrides)  # validates before anything starts
     _check_controller(o)
+    from kilobot_sim.runs import check_creatable, check_room
+
+    check_creatable("log", Path(o["log"]), folder=False)  # before any node starts
+    check_room("log", Path(o["log"]))
     ctrl = dict(controller=o["controller"], profile=o["profile"], rho=o["rho"],
                 alpha=o["alpha"], nodes=o["nodes"], network_seed=o["network_seed"])
     if o["network"]:
@@ -216,8 +220,10 @@ def evolve_nodes(o: dict) -> list[NodePlan]:
     overrides = {"trial_length_s": o["trial_length_s"]} if o["trial_length_s"] > 0 else {}
     cfg = load_profile(o["profile"], **overrides)
     checkpoint = Path(o["checkpoint"])
-    if checkpoint.is_dir():
-        raise ConfigError("checkpoint", str(checkpoint), "a file path, not a folder")
+    from kilobot_sim.runs import check_creatable, check_room
+
+    check_creatable("checkpoint", checkpoint, folder=False)
+    check_room("checkpoint", checkpoint)
     # refuse a checkpoint of other settings or another world before anything starts
     Checkpoint(checkpoint, dataclasses.replace(
         settings, new_trials_each_generation=not o["fixed_trials"]), world=cfg.to_dict()).load()

@@ -100,15 +100,25 @@ def frame(runner):
 
 
 def export(runner, fmt: str = "csv", path: Path | None = None) -> Path:
-    path = Path(path) if path else runner.results / f"units.{fmt}"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    df = frame(runner)
-    tmp = path.with_name(path.name + ".tmp")
-    if fmt == "csv":
-        df.to_csv(tmp, index=False)
-    elif fmt == "parquet":
-        df.to_parquet(tmp, index=False)
-    else:
+    from kilobot_sim.runs import check_creatable
+
+    if fmt not in ("csv", "parquet"):
         raise ValueError(f"expected format csv or parquet, got {fmt!r}")
-    tmp.replace(path)
+    path = Path(path) if path else runner.results / f"units.{fmt}"
+    check_creatable("out", path, folder=False)  # before the table is made
+    df = frame(runner)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        if fmt == "csv":
+            df.to_csv(tmp, index=False)
+        else:
+            df.to_parquet(tmp, index=False)
+        tmp.replace(path)
+    except OSError as exc:
+        from kilobot_sim.runs import named
+
+        raise named(exc, path) from None
+    finally:
+        tmp.unlink(missing_ok=True)  # a full disk or a failed write leaves nothing behind
     return path

@@ -372,8 +372,13 @@ class StudyRunner:
             print(f"{db} was damaged: kept its {kept} intact units (the damaged file is now "
                   f"{damaged.name}); the units lost are computed again", file=sys.stderr,
                   flush=True)
+        from kilobot_sim.runs import removed_if_failed
+
         try:
-            self.store = ResultsStore(db)
+            with removed_if_failed(self.results, (OSError, sqlite3.Error)):
+                self.store = ResultsStore(db)
+        except sqlite3.OperationalError as exc:
+            raise OSError(None, str(exc), str(db)) from None
         except sqlite3.DatabaseError:
             raise ConfigError("results", str(self.results),
                               "a folder whose results.sqlite is a readable results store") from None

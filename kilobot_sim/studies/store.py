@@ -116,15 +116,27 @@ class ResultsStore:
 
 
 def merge_stores(sources: list[Path], into: Path) -> dict:
+    """See _merge_stores; a folder made for the merge goes again if it fails (a full disk)."""
+    from kilobot_sim.runs import removed_if_failed
+
+    try:
+        with removed_if_failed(Path(into), (OSError, sqlite3.Error)):
+            return _merge_stores(sources, into)
+    except sqlite3.OperationalError as exc:
+        raise OSError(None, str(exc), str(Path(into) / "results.sqlite")) from None
+
+
+def _merge_stores(sources: list[Path], into: Path) -> dict:
     """Copy every unit of the source folders' stores (and their GA checkpoints) into `into`,
     after checking that every store was made with the same settings (a shard's or a whole
     run's). A unit already there is kept (its key names everything that makes its numbers).
     Returns the number of units added per study. Raises ConfigError naming what differs."""
-    import shutil
-
     from kilobot_sim.config import ConfigError
 
+    from kilobot_sim.runs import atomic_write_text, check_creatable
+
     into = Path(into)
+    check_creatable("into", into)
     stores, settings = [], None
     for src in sources:
         path = Path(src) / "results.sqlite"
@@ -173,11 +185,7 @@ def merge_stores(sources: list[Path], into: Path) -> dict:
                 if cur.rowcount:
                     added[row[1]] = added.get(row[1], 0) + 1
     for name, text in checkpoints.items():
-        dest = into / "evolve" / name
-        dest.parent.mkdir(parents=True, exist_ok=True)
-        tmp = dest.with_suffix(".tmp")
-        tmp.write_text(text)
-        shutil.move(tmp, dest)
+        atomic_write_text(into / "evolve" / name, text)
     for st in stores:
         st.close()
     target.close()
