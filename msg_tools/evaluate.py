@@ -30,10 +30,15 @@ Reply (schema kilobot-evaluate-reply/1), one of these statuses for an id:
   cancelled  {"trials_done"}
   failed     {"reason"}     the run raised (the worker carries on)
 A goal re-sent with an id the worker already holds is not run twice: the worker answers with
-its current status (or the stored final reply). Every reply has "request_sha256".
+its current status (or the stored final reply). Every reply carries the message's "id" and its
+"request_sha256" whenever they can be read (a refusal of an unreadable or old-schema message
+too). Keys a goal does not know (a misspelt "overides") are refused by name.
 
 Cost bound: trials x steps x robots (robot-ticks) of a goal must not exceed the worker's
 `max_request_robot_ticks` (default MAX_REQUEST_ROBOT_TICKS, ten paper-scale evaluations).
+Size bound: a goal whose `done` reply could be longer than MAX_REPLY_CHARS (trials x robots
+first passage steps, and the tallies) is refused before it runs; split it. A worker keeps its
+final replies (to answer a re-sent goal) up to MAX_KEPT_REPLY_CHARS in all, oldest dropped first.
 """
 from __future__ import annotations
 
@@ -56,6 +61,15 @@ MAX_REQUEST_CHARS = 1_000_000
 MAX_ID_CHARS = 200
 #: the largest trial index (far beyond any real run, well inside int64)
 MAX_TRIAL_INDEX = 2**62
+#: the longest `done` reply a goal may need (characters); a longer one is refused: split it
+MAX_REPLY_CHARS = 4_000_000
+#: the final replies a worker keeps, in characters over all of them (and at most KEEP_REPLIES)
+MAX_KEPT_REPLY_CHARS = 32_000_000
+KEEP_REPLIES = 256
+#: the keys of a goal and of a cancel; any other is refused by name
+GOAL_KEYS = ("schema", "op", "id", "controller", "profile", "overrides", "seed", "evaluation",
+             "trials", "trial_indices", "initial_states")
+CANCEL_KEYS = ("schema", "op", "id")
 
 STATUSES = ("accepted", "busy", "refused", "progress", "done", "cancelled", "failed")
 FINAL = ("busy", "refused", "done", "cancelled", "failed")
@@ -109,15 +123,28 @@ def read_envelope(text) -> tuple[str, str, dict]:
         raise RequestError("the request is nested too deeply") from None
     except (ValueError, TypeError) as exc:
         raise RequestError(f"the request is not valid JSON ({str(exc)[:80]})") from None
-    if not isinstance(data, dict) or data.get("schema") != SCHEMA_EVALUATE_REQUEST:
+    if not isinstance(data, dict):
         raise RequestError(f"expected a JSON object with schema {SCHEMA_EVALUATE_REQUEST!r}")
+    # the id first: a refusal of an old schema still reaches the client that waits on it
     id = data.get("id")
-    if not isinstance(id, str) or not id or len(id) > MAX_ID_CHARS:
+    readable = isinstance(id, str) and 0 < len(id) <= MAX_ID_CHARS
+    if data.get("schema") != SCHEMA_EVALUATE_REQUEST:
+        shown = str(data.get("schema"))[:60]
+        raise RequestError(f"schema = {shown!r} is not allowed: {SCHEMA_EVALUATE_REQUEST!r}",
+                           id if readable else "")
+    if not readable:
         raise RequestError(f"id is not allowed: a non-empty string of at most {MAX_ID_CHARS} "
                            "characters")
     op = data.get("op", "evaluate")
     if op not in ("evaluate", "cancel"):
         raise RequestError(f"op = {str(op)[:40]!r} is not allowed: evaluate or cancel", id)
+    known = GOAL_KEYS if op == "evaluate" else CANCEL_KEYS
+    unknown = sorted(str(k)[:40] for k in data if k not in known)
+    if unknown:
+        from kilobot_sim.config import did_you_mean
+
+        raise RequestError(f"{unknown[0]} is not allowed: a key of a {op} message"
+                           + did_you_mean(unknown[0], known) + " (" + ", ".join(known) + ")", id)
     return op, id, data
 
 
@@ -185,7 +212,22 @@ def _parse_job(data, id, sha256, max_robot_ticks) -> EvaluateJob:
         raise RequestError(f"cost = {job.robot_ticks:.3g} robot-ticks ({trials.size} trials x "
                            f"{cfg.n_steps} steps x {cfg.robots} robots) is not allowed: at most "
                            f"{max_robot_ticks:.3g} per request; split it", id)
+    size = reply_chars_bound(job)
+    if size > MAX_REPLY_CHARS:
+        raise RequestError(f"reply size = {size:.3g} characters ({trials.size} trials x "
+                           f"{cfg.robots} robots) is not allowed: at most {MAX_REPLY_CHARS:.3g} "
+                           "per request; split it", id)
     return job
+
+
+def reply_chars_bound(job: EvaluateJob) -> int:
+    """An upper bound on the length of a goal's `done` reply: per trial its index, every robot's
+    first passage step (at most n_steps, or -1) and the three segment tallies, with separators,
+    plus the envelope and the fit."""
+    step = len(str(max(int(job.cfg.n_steps), 1))) + 2  # "123456, "
+    tally = 3 * (len(str(int(job.cfg.n_steps) * 1000)) + 2) + 4
+    index = len(str(int(job.trials.max()))) + 2 if job.trials.size else 0
+    return int(job.trials.size) * (int(job.cfg.robots) * step + 4 + tally + index) + 2000
 
 
 def parse_request(text: str, max_robot_ticks: int = MAX_REQUEST_ROBOT_TICKS) -> EvaluateJob:

@@ -238,7 +238,8 @@ class EvaluateWorker:
     """The evaluate protocol's server side (msg_tools.evaluate): goals queue, one runs at a time
     on this object's thread, every reply carries its goal's id, and no input ends the worker."""
 
-    KEEP_FINISHED = 256  # final replies kept to answer a re-sent goal or cancel
+    KEEP_FINISHED = E.KEEP_REPLIES  # final replies kept to answer a re-sent goal or cancel
+    KEEP_FINISHED_CHARS = E.MAX_KEPT_REPLY_CHARS  # and their characters in all
 
     def __init__(self, node, max_queued: int, max_robot_ticks: int, chunk_robot_ticks: int):
         self.node, self.log = node, node.get_logger()
@@ -253,6 +254,7 @@ class EvaluateWorker:
         self.running = None
         self.cancel_running = False
         self.finished: OrderedDict = OrderedDict()
+        self.finished_chars = 0
         self.stopping = False
         self.trials_done = 0
         self.thread = threading.Thread(target=self._serve, name="evaluate", daemon=True)
@@ -275,9 +277,14 @@ class EvaluateWorker:
 
     def _finish(self, id: str, sha: str, text: str) -> None:
         with self.cond:
+            old = self.finished.pop(id, None)
+            if old is not None:
+                self.finished_chars -= len(old[1])
             self.finished[id] = (sha, text)
-            while len(self.finished) > self.KEEP_FINISHED:
-                self.finished.popitem(last=False)
+            self.finished_chars += len(text)
+            while len(self.finished) > 1 and (len(self.finished) > self.KEEP_FINISHED
+                                               or self.finished_chars > self.KEEP_FINISHED_CHARS):
+                self.finished_chars -= len(self.finished.popitem(last=False)[1][1])
         self._send(text)
 
     def on_request(self, msg) -> None:
@@ -287,15 +294,16 @@ class EvaluateWorker:
             self.log.error(f"request handling failed: {type(exc).__name__}: {exc}")
 
     def _on_request(self, text) -> None:
+        # the sha256 of whatever text came, so that even a refusal of it can be checked
+        sha = E.text_sha256(text) if isinstance(text, str) else ""
         try:
             op, id, data = E.read_envelope(text)
         except E.RequestError as exc:
             self.log.warning(f"refused a request: {exc}")
-            self._send(E.reply_text(exc.id, "refused", reason=str(exc)))
+            self._send(E.reply_text(exc.id, "refused", sha, reason=str(exc)))
             return
-        sha = E.text_sha256(text)
         if op == "cancel":
-            self._cancel(id)
+            self._cancel(id, sha)
             return
         with self.cond:
             known = self.finished.get(id)
@@ -334,7 +342,7 @@ class EvaluateWorker:
             self._send(E.reply_text(id, "busy", sha, reason=f"{ahead} goals are queued or running "
                                     f"(at most {self.max_queued} wait): send it again later"))
 
-    def _cancel(self, id: str) -> None:
+    def _cancel(self, id: str, sha: str = "") -> None:
         with self.cond:
             job = next((j for j in self.queue if j.id == id), None)
             if job is not None:
@@ -348,7 +356,8 @@ class EvaluateWorker:
         elif known is not None:
             self._send(known[1])
         else:
-            self._send(E.reply_text(id, "refused", reason=f"id = {id!r}: no such goal to cancel"))
+            self._send(E.reply_text(id, "refused", sha,
+                                    reason=f"id = {id!r}: no such goal to cancel"))
 
     def _serve(self) -> None:
         while True:
