@@ -345,9 +345,9 @@ def cmd_network(args) -> int:
 
 
 def cmd_launch(args) -> int:
-    from kilobot_sim.nodes.launcher import run_evolve, run_swarm
+    from kilobot_sim.nodes.launcher import run_evolve, run_swarm, run_workers
 
-    return {"swarm": run_swarm, "evolve": run_evolve}[args.group](args)
+    return {"swarm": run_swarm, "evolve": run_evolve, "workers": run_workers}[args.group](args)
 
 
 def cmd_study(args) -> int:

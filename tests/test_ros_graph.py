@@ -327,7 +327,43 @@ def _children_cmdlines(pid: int) -> list[str]:
     return out
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_launch_workers_serves_goals_until_sighup_and_keeps_logs_only_on_request(tmp_path):
+    """`launch workers` beside workers.launch.py (before, only ros2 launch had it); SIGHUP (a
+    closed terminal) stops it as SIGTERM does."""
+    from msg_tools.evaluate import request_text
+    from tests.ros_graph import EvaluateClient, fresh_domain, ros_env
+
+    domain = fresh_domain()
+    launch = subprocess.Popen([sys.executable, "-m", "kilobot_sim.cli", "launch", "workers",
+                               "--workers", "1", "--first-worker", "3", "--keep-logs"],
+                              env=ros_env(domain), stdout=subprocess.PIPE,
+                              stderr=subprocess.STDOUT, text=True)
+    try:
+        with listener(domain) as (node, ex):
+            client = EvaluateClient(node, ex, "/worker_3")
+            client.wait_ready(120, [launch])
+            client.send(request_text("w", LMCRW, seed=2, trials=2,
+                                     overrides={"trial_length_s": 30.0}))
+            done = client.final("w", 300, [launch])
+        children = _children(launch.pid)
+        launch.send_signal(signal.SIGHUP)
+        out, _ = launch.communicate(timeout=60)
+    finally:
+        if launch.poll() is None:
+            launch.kill()
+            launch.wait(10)
+    assert launch.returncode == 0 and "Traceback" not in out, out
+    assert children and not any(_alive(p) for p in children)
+    batch = simulate(load_profile("paper", trial_length_s=30.0), LMCRWSpec(0.75, 1.8), 2, 2)
+    assert done["first_passage_steps"] == batch.first_passage_steps.tolist()
+    logs = _launch_logs(out)
+    assert logs and all(log.is_file() for log in logs)  # --keep-logs
+    for log in logs:
+        log.unlink()
+    logs[0].parent.rmdir()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
 def test_interrupted_launch_leaves_no_process_and_no_shared_memory(tmp_path, sig):
     from msg_tools.contract import fastdds_shm_files
     from tests.ros_graph import fresh_domain, ros_env

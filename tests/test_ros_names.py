@@ -3,6 +3,7 @@ a whole swarm (two on one domain give the batch engine's trials), the markers ma
 cmd_vel is in the robot's frame, and a controller of one's own that follows only the contract
 drives a lockstep trial. Each test has its own ROS domain and ends every process it starts."""
 import json
+import os
 import math
 import subprocess
 import sys
@@ -188,6 +189,9 @@ def test_launch_swarm_prints_a_sentence_and_json_on_request(tmp_path):
     out = subprocess.run(cmd, env=ros_env(fresh_domain()), capture_output=True, text=True,
                          timeout=300, cwd=ROOT)
     assert out.returncode == 0, out.stderr[-3000:]
+    # a clean run removes its node logs (before, kilobot-launch-* folders piled up)
+    logs = out.stderr.split(", logs in ", 1)[1].split()[0]
+    assert not os.path.exists(logs)
     lines = out.stdout.strip().splitlines()
     assert lines[0].startswith("trial 0 completed: ") and lines[0].endswith(
         "of 20 robots found the target within 20 s (profile paper)")

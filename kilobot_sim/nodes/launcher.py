@@ -158,10 +158,10 @@ def swarm_nodes(o: dict) -> list[NodePlan]:
     robots = o["robots"]
     if o["processes"] < 1 or o["processes"] > robots:
         raise ConfigError("processes", o["processes"], f"an integer from 1 to robots ({robots})")
-    if robots < 1:
-        raise ConfigError("robots", robots, "an integer >= 1")
-    if o["trials"] < 1:
-        raise ConfigError("trials", o["trials"], "an integer >= 1")
+    if not 1 <= robots <= 1000:  # the simulator's own range
+        raise ConfigError("robots", robots, "an integer from 1 to 1000")
+    if not 1 <= o["trials"] <= 10**6:
+        raise ConfigError("trials", o["trials"], "an integer from 1 to 10^6")
     if o["controller"] == "bn" and not (o["network"] and Path(o["network"]).is_file()):
         raise ConfigError("network", o["network"] or None,
                           "an existing network JSON file for controller bn")
@@ -254,7 +254,7 @@ def add_launch_parser(sub, parser_class, **parser_kwargs):
                         "(ros2 launch kilobot_swarm swarm.launch.py robots:=20 ...).",
                         **parser_kwargs)
     groups = la.add_subparsers(dest="group", required=True, parser_class=parser_class,
-                               metavar="{swarm,evolve}", help="the group of nodes to start")
+                               metavar="{swarm,evolve,workers}", help="the group of nodes to start")
     sw = groups.add_parser("swarm", help="lockstep trials: simulator, controller nodes, evaluator",
                            **parser_kwargs)
     add_args(sw, SWARM_ARGS)
@@ -264,6 +264,13 @@ def add_launch_parser(sub, parser_class, **parser_kwargs):
     ev = groups.add_parser("evolve", help="evolve Boolean networks on simulator workers",
                            **parser_kwargs)
     add_args(ev, EVOLVE_ARGS)
+    wk = groups.add_parser("workers", help="batch simulator workers only (as workers.launch.py), "
+                           "until Ctrl-C", **parser_kwargs)
+    add_args(wk, WORKERS_ARGS)
+    for p in (sw, ev, wk):
+        p.add_argument("--keep-logs", action="store_true",
+                       help="keep the nodes' log folder after a clean run (it is always kept "
+                            "after a failure or Ctrl-C)")
     return la
 
 
@@ -327,6 +334,7 @@ class ProcessGroup:
             if p.poll() is None:
                 try:
                     os.killpg(p.pid, signal.SIGTERM)
+                    os.killpg(p.pid, signal.SIGCONT)  # a stopped (Ctrl-Z) child acts on it too
                 except ProcessLookupError:
                     pass
         deadline = time.monotonic() + grace_s
@@ -342,11 +350,13 @@ class ProcessGroup:
 
 
 def _interrupt_on_sigterm() -> None:
-    """SIGTERM ends a launch like Ctrl-C does: every child is stopped on the way out."""
+    """SIGTERM and SIGHUP (a closed terminal) end a launch like Ctrl-C does: every child is
+    stopped on the way out and the shared memory they leave is removed."""
     def raise_interrupt(signum, frame):
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGTERM, raise_interrupt)
+    signal.signal(signal.SIGHUP, raise_interrupt)
 
 
 def new_group(prefix: str):
@@ -508,11 +518,55 @@ def run_swarm(args) -> int:
             if rclpy.ok():
                 rclpy.shutdown()
             C.clean_fastdds_shm(shm_before)
+    _logs_done(group, rc, args.keep_logs)
     return rc
 
 
 class _Failed(Exception):
     """A node died; the reason has been printed."""
+
+
+def _logs_done(group, rc: int, keep: bool) -> None:
+    """The log folder of a clean run goes (unless kept); a failed or interrupted run's stays."""
+    import shutil
+
+    if rc == 0 and not keep:
+        shutil.rmtree(group.log_dir, ignore_errors=True)
+    elif rc != 0:
+        print(f"node logs kept in {group.log_dir}", file=sys.stderr)
+
+
+def run_workers(args) -> int:
+    """Batch workers (worker_<first>..) until Ctrl-C, SIGTERM or SIGHUP: 0 on a stop, 1 if a
+    worker dies (naming it)."""
+    from msg_tools import contract as C
+
+    o = {a.name: getattr(args, a.name) for a in WORKERS_ARGS}
+    if not 0 <= o["first_worker"] <= 10**6:
+        raise ConfigError("first-worker", o["first_worker"], "an integer from 0 to 10^6")
+    plans = worker_nodes(o)  # validates before anything starts
+    domain, group, shm_before = new_group("kilobot-launch-")
+    print(f"domain {domain}, logs in {group.log_dir}", file=sys.stderr)
+    rc = 0
+    try:
+        for plan in plans:
+            _start(group, plan)
+        print(f"{len(plans)} simulator workers ({', '.join(p.name for p in plans)}) serving the "
+              f"evaluate protocol on domain {domain}; Ctrl-C stops them", file=sys.stderr,
+              flush=True)
+        while not group.failed():
+            time.sleep(0.2)  # the workers do the ROS work; this only watches their processes
+        for p in group.failed():
+            print(f"kilobot-swarm: error: {group.describe(p)}", file=sys.stderr)
+        rc = 1
+    except KeyboardInterrupt:
+        print("stopping every worker", file=sys.stderr)
+        rc = 0
+    finally:
+        group.stop()
+        C.clean_fastdds_shm(shm_before)
+    _logs_done(group, rc, args.keep_logs)
+    return rc
 
 
 def run_evolve(args) -> int:
@@ -550,6 +604,7 @@ def run_evolve(args) -> int:
     finally:
         group.stop()
         C.clean_fastdds_shm(shm_before)
+    _logs_done(group, rc, args.keep_logs)
     return rc
 
 
