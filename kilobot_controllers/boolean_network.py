@@ -131,11 +131,22 @@ class BooleanNetwork:
                else {"initial_states": self.initial_states.tolist()}),
         }
 
+    #: the keys of a network file (to_dict's); any other is refused by name
+    FILE_KEYS = ("format", "nodes", "reduction", "connections", "gates", "legend",
+                 "initial_states")
+
     @classmethod
-    def from_dict(cls, data: dict) -> "BooleanNetwork":
+    def from_dict(cls, data: dict, source: str = "the network file") -> "BooleanNetwork":
         if not isinstance(data, dict) or data.get("format") != FORMAT:
             raise ConfigError("network", data.get("format") if isinstance(data, dict) else data,
                               f"a network file with format {FORMAT!r}")
+        unknown = sorted(str(k) for k in data if k not in cls.FILE_KEYS)
+        if unknown:
+            from kilobot_sim.config import did_you_mean
+
+            raise ConfigError(unknown[0], f"in {source}", "a key of a network file"
+                              + did_you_mean(unknown[0], cls.FILE_KEYS) + ": "
+                              + ", ".join(cls.FILE_KEYS))
         reduction = data.get("reduction", "pairwise")
         if reduction not in ("pairwise", "left_fold"):
             raise ConfigError("reduction", reduction, "pairwise or left_fold")
@@ -153,7 +164,12 @@ class BooleanNetwork:
                 states = np.array(states, dtype=float)
             except (TypeError, ValueError):
                 raise ConfigError("initial_states", "ragged or non-numeric", "rows of 0 and 1") from None
-        return cls(c, g, reduction == "left_fold", states)
+        net = cls(c, g, reduction == "left_fold", states)
+        nodes = data.get("nodes", net.n_nodes)
+        if isinstance(nodes, bool) or nodes != net.n_nodes:
+            raise ConfigError("nodes", nodes, f"the size of the matrices in {source} "
+                              f"({net.n_nodes} x {net.n_nodes} connections)")
+        return net
 
     def save(self, path) -> None:
         Path(path).write_text(json.dumps(self.to_dict(), indent=1) + "\n")
@@ -175,7 +191,7 @@ class BooleanNetwork:
             data = json.loads(p.read_text())
         except (json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise ConfigError("network", str(path), f"valid JSON ({exc.msg if hasattr(exc, 'msg') else exc})") from None
-        return cls.from_dict(data)
+        return cls.from_dict(data, source=str(path))
 
     # ---- the authors' text format (parameters_rbn.txt) -----------------------------------------
     @classmethod

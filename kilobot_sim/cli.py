@@ -54,6 +54,7 @@ def _flags(parser) -> set[str]:
 class _Parser(argparse.ArgumentParser):
     def __init__(self, *args, **kwargs):
         kwargs.setdefault("formatter_class", _Formatter)
+        kwargs.setdefault("allow_abbrev", False)  # `--trial 2` is not `--trials 2`
         super().__init__(*args, **kwargs)
 
     def error(self, message):  # one line, exit 2
@@ -377,9 +378,77 @@ COMMANDS = {"evaluate": cmd_evaluate, "chaos": cmd_chaos, "network": cmd_network
             "launch": cmd_launch, "study": cmd_study, "trajectories": cmd_trajectories}
 
 
+def given_options(parser, argv: list[str]) -> dict[str, str]:
+    """{dest: the option as typed} of every option on the command line (a subcommand's too)."""
+    actions = {}
+
+    def collect(p):
+        for a in p._actions:
+            for s in a.option_strings:
+                actions[s] = a
+            if isinstance(a, argparse._SubParsersAction):
+                for sub in a.choices.values():
+                    collect(sub)
+
+    collect(parser)
+    out = {}
+    for token in argv:
+        if token == "--":
+            break
+        flag = token.split("=", 1)[0]
+        if flag in actions:
+            out[actions[flag].dest] = flag
+    return out
+
+
+#: options that do nothing unless another option has a value: {dest: (what it needs, test)}
+_NEEDS = {
+    "evaluate": {
+        "rho": ("--controller lmcrw", lambda a: a.controller == "lmcrw"),
+        "alpha": ("--controller lmcrw", lambda a: a.controller == "lmcrw"),
+        "network": ("--controller bn", lambda a: a.controller == "bn"),
+        "nodes": ("--controller rbn", lambda a: a.controller == "rbn"),
+        "network_seed": ("--controller rbn", lambda a: a.controller == "rbn"),
+        "fold": ("--controller bn or rbn", lambda a: a.controller != "lmcrw"),
+    },
+    "chaos": {"network_seed": ("--nodes", lambda a: a.nodes is not None)},
+    "network": {
+        "network_seed": ("--nodes", lambda a: a.nodes is not None),
+        "robots": ("--import", lambda a: a.import_authors is not None),
+        "states_seed": ("--fixed-states", lambda a: a.fixed_states is not None),
+    },
+    "study": {
+        "format": ("study export", lambda a: a.study == "export"),
+        "out": ("study export", lambda a: a.study == "export"),
+        "workers": ("a study that runs units", lambda a: a.study not in (
+            "report", "export", "status", "merge", "repair")),
+        "baseline": ("a study that runs or reports units", lambda a: a.study not in (
+            "merge", "repair")),
+    },
+}
+_NEEDS["trajectories"] = _NEEDS["evaluate"]
+
+
+def check_given(parser, args, argv: list[str]) -> None:
+    """Refuse (ConfigError) an empty value and an option that does nothing here."""
+    given = given_options(parser, argv)
+    for dest, flag in given.items():
+        value = getattr(args, dest, None)
+        values = value if isinstance(value, list) else [value]
+        if any(isinstance(v, str) and not v.strip() for v in values):
+            raise ConfigError(flag.lstrip("-"), "''", "a non-empty value")
+    for dest, (needs, applies) in _NEEDS.get(args.command, {}).items():
+        if dest in given and not applies(args):
+            raise ConfigError(given[dest].lstrip("-"), getattr(args, dest),
+                              f"only with {needs} (it does nothing here)")
+
+
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
     try:
+        check_given(parser, args, argv)
         return COMMANDS[args.command](args)
     except ConfigError as exc:
         sys.stderr.write(f"{PROG}: error: {exc}\n")

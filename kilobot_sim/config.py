@@ -230,9 +230,10 @@ class WorldConfig:
 def validate_config(raw: Mapping[str, Any], source: str = "config") -> WorldConfig:
     if not isinstance(raw, Mapping):
         raise ConfigError(source, type(raw).__name__, "a mapping of key: value")
+    where = "" if source == "config" else f" (in {source})"  # a profile file names itself
     unknown = sorted(set(raw) - set(SCHEMA))
     if unknown:
-        raise ConfigError(unknown[0], raw[unknown[0]], "not a known key"
+        raise ConfigError(unknown[0], raw[unknown[0]], f"not a known key{where}"
                           + did_you_mean(unknown[0], SCHEMA) + "; known keys are "
                           + ", ".join(SCHEMA))
     modes = {mode for mode, _ in ACTIVE_WHEN.values()}
@@ -250,10 +251,10 @@ def validate_config(raw: Mapping[str, Any], source: str = "config") -> WorldConf
         if key not in raw:
             needs = f" when {ACTIVE_WHEN[key][0]} is {clean[ACTIVE_WHEN[key][0]]!r}" \
                 if key in ACTIVE_WHEN else ""
-            raise ConfigError(key, None, f"the key is required{needs}")
+            raise ConfigError(key, None, f"the key is required{needs}, and missing{where}")
         value = check(raw[key])
         if value is None:
-            raise ConfigError(key, raw[key], text)
+            raise ConfigError(key, raw[key], text + where)
         clean[key] = value
     cfg = WorldConfig(**clean)
     _check_consistency(cfg)

@@ -184,6 +184,34 @@ BAD_INPUTS = [
     ('launch swarm --processes 50 --robots 20', 'processes'),
     ('launch swarm --trials 0', 'trials'),
     ('launch swarm --trials 100000000000000000000', 'trials'),
+    ('evaluate --network bad_net.json', 'network'),
+    ('evaluate --nodes 22', 'nodes'),
+    ('evaluate --network-seed 3', 'network-seed'),
+    ('evaluate --fold left', 'fold'),
+    ('evaluate --controller rbn --rho 0.5', 'rho'),
+    ('evaluate --controller rbn --alpha 1.5', 'alpha'),
+    ('evaluate --trial 2', '--trial'),
+    ('evaluate --out ""', 'out'),
+    ('evaluate --profile ""', 'profile'),
+    ('trajectories --nodes 22', 'nodes'),
+    ('trajectories --trials 2', '--trials'),
+    ('chaos --network-seed 3 --network bad_net.json', 'network-seed'),
+    ('network --nodes 6 --robots 5 --out n.json', 'robots'),
+    ('network --nodes 6 --states-seed 5 --out n.json', 'states-seed'),
+    ('network --nod 6 --out n.json', '--nod'),
+    ('study rbn --scale ""', 'scale'),
+    ('study rbn --results ""', 'results'),
+    ('study report --format parquet', 'format'),
+    ('study rbn --out x.csv', 'out'),
+    ('study status --workers 2', 'workers'),
+    ('study merge a b --baseline 0.75,1.8', 'baseline'),
+    ('study rbn --scale tiny --set rho=[0.45,0.45]', 'rho'),
+    ('study rbn --scale tiny --set sizes=[20,22,20]', 'sizes'),
+    ('study rbn --scale tiny --set alpha=[1.8,1.80]', 'alpha'),
+    ('study rbn --sca tiny', '--sca'),
+    ('evaluate --controller bn --network extra_key.json', 'initial_state'),
+    ('evaluate --controller bn --network wrong_nodes.json', 'nodes'),
+    ('evaluate --profile partial.yaml', 'partial.yaml'),
     ('launch swarm --robots 5000 --processes 1', 'robots'),
     ('launch swarm --log adir', 'log'),
     ('launch swarm --log afile/evaluator.jsonl', 'log'),
@@ -287,6 +315,12 @@ def bad_input_folder(tmp_path, monkeypatch):
     (tmp_path / "binary.yaml").write_bytes(b"\x00\xff\xfe")
     (tmp_path / "afile").write_text("hi\n")
     (tmp_path / "adir").mkdir()
+    from kilobot_controllers.boolean_network import BooleanNetwork
+
+    net = BooleanNetwork.random(20, 3).to_dict()
+    (tmp_path / "extra_key.json").write_text(json.dumps({**net, "initial_state": [[0] * 20]}))
+    (tmp_path / "wrong_nodes.json").write_text(json.dumps({**net, "nodes": 22}))
+    (tmp_path / "partial.yaml").write_text("robots: 20\n")
     (tmp_path / "badstore").mkdir()
     (tmp_path / "badstore" / "results.sqlite").write_text("garbage\n")
     monkeypatch.chdir(tmp_path)

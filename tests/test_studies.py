@@ -145,6 +145,10 @@ def test_results_of_another_config_are_refused_and_kept(tmp_path, capsys):
     before = units()
     assert main([*base, "--seed", "2"]) == 2
     assert "differs in seed" in capsys.readouterr().err
+    # another world config names its key (before: "it differs in overrides, config")
+    assert main([*base[:-3], "--world", "trial_length_s=30", *base[-3:]]) == 2
+    err = capsys.readouterr().err
+    assert "differs in trial_length_s (the folder's 60.0, this run's 30.0)" in err, err
     assert main(["study", "status", "--scale", "tiny", "--world", "trial_length_s=60",
                  "--results", str(tmp_path)]) == 0
     out = capsys.readouterr().out
@@ -445,7 +449,7 @@ def test_shards_merged_equal_a_whole_run(tmp_path, capsys):
     assert main(["study", "merge", str(shards[0]), str(other), "--into",
                  str(tmp_path / "m2")]) == 2
     err = capsys.readouterr().err
-    assert "differs in config" in err and len(err.strip().splitlines()) == 1
+    assert "differs in trial_length_s" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "m2").exists()
 
 

@@ -146,6 +146,14 @@ def make_scale(name: str, overrides: dict) -> Scale:
         if key in overrides and (not isinstance(overrides[key], list) or not overrides[key]):
             raise ConfigError(key, overrides[key], f"a non-empty list, e.g. {key}="
                               + {"rho": "[0.45,0.75]", "alpha": "[1.8,2.0]", "sizes": "[20,22]"}[key])
+    for key in grids:
+        if key in overrides:
+            values = [float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else v
+                      for v in overrides[key]]
+            dupes = sorted({str(v) for v in values if values.count(v) > 1})
+            if dupes:
+                raise ConfigError(key, overrides[key], "a grid without repeats (it has "
+                                  + ", ".join(dupes) + " more than once)")
     scale = dataclasses.replace(base, **{k: tuple(v) if isinstance(v, list) else v
                                          for k, v in overrides.items()})
     for key in ("evaluations", "trials", "networks", "ga_runs", "generations", "population",
@@ -393,7 +401,7 @@ class StudyRunner:
             self.differs = ["everything (it holds no settings)"]
         elif (old != settings) if readonly else not self.store.claim(
                 "settings", settings):
-            differs = [k for k in settings if k != "scale_numbers" and old.get(k) != settings[k]]
+            differs = _differing(old, settings)
             if old.get("scale_numbers") != settings["scale_numbers"]:
                 changed = [k for k in SCALE_NUMBERS
                            if (old.get("scale_numbers") or {}).get(k) != getattr(scale, k)]
@@ -666,6 +674,25 @@ class StudyRunner:
                 "longest_ga_run_hours": run_floor,
                 "rate_robot_steps_per_cpu_s": work / cpu,
                 "rate_robot_steps_per_wall_s": wall_rate, "measured_on_units": counts}
+
+def _differing(old: dict, new: dict) -> list[str]:
+    """What a folder's settings and this run's differ in, naming the world keys themselves
+    (`trial_length_s (the folder's 60.0, this run's 120.0)`), not just "config"."""
+    out = []
+    for key in new:
+        if key == "scale_numbers" or old.get(key) == new[key]:
+            continue
+        if key == "overrides" and old.get("config") != new.get("config"):
+            continue  # the world keys below say it
+        a, b = old.get(key), new[key]
+        if key in ("config", "overrides") and isinstance(a, dict) and isinstance(b, dict):
+            for sub in sorted(set(a) | set(b)):
+                if a.get(sub) != b.get(sub):
+                    out.append(f"{sub} (the folder's {a.get(sub)!r}, this run's {b.get(sub)!r})")
+        else:
+            out.append(f"{key} (the folder's {a!r}, this run's {b!r})")
+    return out
+
 
 def _parse_strategy(strategy: str) -> tuple[int, int]:
     inner = strategy[strategy.index("(") + 1:-1]

@@ -152,8 +152,9 @@ def _merge_stores(sources: list[Path], into: Path) -> dict:
         if these is None:
             raise ConfigError("merge", str(src), "a results store with settings (it has none)")
         if settings is not None and these != settings:
-            differs = sorted(k for k in set(settings) | set(these)
-                             if settings.get(k) != these.get(k))
+            from kilobot_sim.studies.runner import _differing
+
+            differs = _differing(settings, these) or ["its settings"]
             raise ConfigError("merge", str(src), "a store made with the same settings as "
                               f"{sources[0]} (it differs in {', '.join(differs)})")
         settings = these
