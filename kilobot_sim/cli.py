@@ -444,6 +444,9 @@ def check_given(parser, args, argv: list[str]) -> None:
 
 
 def main(argv=None) -> int:
+    from kilobot_sim import end_quiet_start_up
+
+    end_quiet_start_up()
     argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser()
     args = parser.parse_args(argv)

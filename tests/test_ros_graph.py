@@ -389,6 +389,53 @@ def test_interrupted_launch_leaves_no_process_and_no_shared_memory(tmp_path, sig
     assert _leaked_shm(before) == set()
 
 
+@pytest.mark.parametrize("module", [SIM, "kilobot_sim.cli"])
+def test_ctrl_c_while_still_importing_is_one_line(tmp_path, module):
+    """Before, Ctrl-C during the seconds of imports gave a KeyboardInterrupt traceback."""
+    from tests.ros_graph import fresh_domain, ros_env
+
+    args = ["--ros-args", "-p", "lockstep:=false"] if module == SIM else ["evaluate"]
+    proc = subprocess.Popen([sys.executable, "-m", module, *args], env=ros_env(fresh_domain()),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while True:  # the process table: llvmlite loaded means numba is being imported
+            assert time.monotonic() < deadline and proc.poll() is None
+            try:
+                if "llvmlite" in open(f"/proc/{proc.pid}/maps").read():
+                    break
+            except OSError:
+                pass
+            time.sleep(0.01)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
+    assert "Traceback" not in err and len(err.strip().splitlines()) <= 1, err
+    assert proc.returncode in (130, 0), err
+
+
+def test_sighup_stops_a_node_cleanly_and_leaves_no_shared_memory(tmp_path):
+    """Before, SIGHUP's default action ended a node without rclpy's shutdown: its Fast DDS
+    shared memory stayed behind."""
+    from msg_tools import contract as C
+    from msg_tools.contract import fastdds_shm_files
+
+    before = fastdds_shm_files()
+    with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
+        worker = nodes.start("worker", SIM, *ros_args(lockstep=False), "-r", "__node:=hup")
+        pub = node.create_publisher(C.EvaluateRequestMsg, C.evaluate_request_topic("/hup"),
+                                    C.evaluate_qos())
+        assert spin_until(ex, lambda: pub.get_subscription_count() > 0, 60, [worker])
+        os.killpg(worker.pid, signal.SIGHUP)
+        assert worker.wait(30) == 0
+        log = worker.log_path.read_text()
+    assert "Traceback" not in log, log
+    assert _leaked_shm(before) == set()
+
+
 def _leaked_shm(before: set) -> set:
     """Fast DDS segments that appeared since `before` and that no live process maps (other runs
     on the machine have segments of their own, in use)."""

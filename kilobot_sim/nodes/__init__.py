@@ -48,6 +48,9 @@ def note_interrupts() -> list:
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGINT, on_interrupt)
+    # SIGHUP (a closed terminal) stops a node as Ctrl-C does: rclpy shuts down cleanly and
+    # Fast DDS removes its shared memory (the default action left it behind)
+    signal.signal(signal.SIGHUP, on_interrupt)
     return noted
 
 
@@ -57,6 +60,7 @@ def ignore_further_interrupts() -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGHUP, signal.SIG_IGN)
 
 
 def parameter_type_error(prog: str, exc: Exception) -> int:
