@@ -436,6 +436,29 @@ def test_sighup_stops_a_node_cleanly_and_leaves_no_shared_memory(tmp_path):
     assert _leaked_shm(before) == set()
 
 
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_busy_worker_stops_on_a_signal_without_waiting_for_its_engine_call(tmp_path, sig):
+    """One engine call of about a minute (4000 paper trials in one chunk). Before, the node
+    shut down and then waited for the call to end before the process exited."""
+    from msg_tools.evaluate import request_text
+    from tests.ros_graph import EvaluateClient
+
+    with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
+        worker = nodes.start("worker", SIM, *ros_args(lockstep=False, chunk_robot_ticks=10**12,
+                                                      max_request_robot_ticks=10**12),
+                             "-r", "__node:=busy_1")
+        client = EvaluateClient(node, ex, "/busy_1")
+        client.wait_ready(60, [worker])
+        client.send(request_text("long", LMCRW, seed=1, trials=4000))
+        assert spin_until(ex, lambda: client.of("long", "accepted"), 60, [worker])
+        # the heartbeat says it runs (it is sent only while a goal is on the engine thread)
+        assert spin_until(ex, lambda: client.of("long", "progress"), 60, [worker])
+        os.killpg(worker.pid, sig)
+        assert worker.wait(20) == 0, worker.log_path.read_text()[-2000:]
+        assert not client.of("long", "done")
+    assert "Traceback" not in worker.log_path.read_text()
+
+
 def _leaked_shm(before: set) -> set:
     """Fast DDS segments that appeared since `before` and that no live process maps (other runs
     on the machine have segments of their own, in use)."""

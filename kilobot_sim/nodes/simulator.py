@@ -11,6 +11,7 @@ answering requests, cancels and parameter calls while the engine runs.
 """
 from __future__ import annotations
 
+import os
 import sys
 import threading
 import time
@@ -232,6 +233,7 @@ class SimulatorNode(Node):
 
 
 HEARTBEAT_S = 1.0
+_WORKERS: list = []  # this process's evaluate workers (main() ends at once if one is busy)
 
 
 class EvaluateWorker:
@@ -242,6 +244,7 @@ class EvaluateWorker:
     KEEP_FINISHED_CHARS = E.MAX_KEPT_REPLY_CHARS  # and their characters in all
 
     def __init__(self, node, max_queued: int, max_robot_ticks: int, chunk_robot_ticks: int):
+        _WORKERS.append(self)
         self.node, self.log = node, node.get_logger()
         self.max_queued, self.max_robot_ticks = max_queued, max_robot_ticks
         self.chunk_robot_ticks = chunk_robot_ticks
@@ -406,7 +409,12 @@ class EvaluateWorker:
         with self.cond:
             self.stopping = True
             self.cond.notify_all()
-        self.thread.join(timeout=1.0)  # a daemon thread: a chunk in flight ends with the process
+        # a daemon thread: a chunk in flight ends with the process (main() does not wait)
+        self.thread.join(timeout=0.1)
+
+    @property
+    def busy(self) -> bool:
+        return self.thread.is_alive()
 
 
 class CommandGate:
@@ -486,8 +494,16 @@ def main(args=None):
         node.events_pub.wait_for_all_acked(Duration(seconds=5.0))
         return 1 if failed else 0
 
-    return run_node("simulator", "kilobot_swarm simulator node: lockstep trials with controller "
-                    "nodes, and the evaluate service", body, args)
+    rc = run_node("simulator", "kilobot_swarm simulator node: lockstep trials with controller "
+                  "nodes, and the evaluate service", body, args)
+    if any(w.busy for w in _WORKERS):
+        # an engine call is still running on its thread (it takes the CPU until its chunk
+        # ends, and the interpreter's exit would wait for numba's threads): the node has shut
+        # down cleanly, so end now, within a second of Ctrl-C or SIGTERM
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(rc)
+    return rc
 
 if __name__ == "__main__":
     sys.exit(main())
