@@ -449,8 +449,12 @@ def test_a_busy_worker_stops_on_a_signal_without_waiting_for_its_engine_call(tmp
                              "-r", "__node:=busy_1")
         client = EvaluateClient(node, ex, "/busy_1")
         client.wait_ready(60, [worker])
-        client.send(request_text("long", LMCRW, seed=1, trials=4000))
-        assert spin_until(ex, lambda: client.of("long", "accepted"), 60, [worker])
+        goal = request_text("long", LMCRW, seed=1, trials=4000)
+        for _ in range(30):  # re-sent with its id until accepted, as a WorkerPool does
+            client.send(goal)
+            if spin_until(ex, lambda: client.of("long", "accepted"), 2, [worker]):
+                break
+        assert client.of("long", "accepted")
         # the heartbeat says it runs (it is sent only while a goal is on the engine thread)
         assert spin_until(ex, lambda: client.of("long", "progress"), 60, [worker])
         os.killpg(worker.pid, sig)

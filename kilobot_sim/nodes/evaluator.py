@@ -216,14 +216,16 @@ def main(args=None):
 
         from rclpy.executors import SingleThreadedExecutor
 
-        node = EvaluatorNode()
-        cleanup.append(node.destroy_node)
         # Ctrl-C, SIGTERM and SIGHUP end the loop between two callbacks, never inside one (an
         # event taken from the reader and not yet logged would be lost); the context stays up,
-        # so the node then logs what its reader still holds
+        # so the node then logs what its reader still holds. Set before the node is made (its
+        # imports take seconds): a signal then only ends the node once it stands, without a
+        # KeyboardInterrupt inside rclpy's own calls
         stop: list = []
         for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
             signal.signal(sig, lambda signum, frame: stop.append(signum))
+        node = EvaluatorNode()
+        cleanup.append(node.destroy_node)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         while not stop and rclpy.ok():
