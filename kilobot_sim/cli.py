@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import re
+import sqlite3
 import sys
 import time
 from pathlib import Path
@@ -53,6 +54,7 @@ def _flags(parser) -> set[str]:
 class _Parser(argparse.ArgumentParser):
     def __init__(self, *args, **kwargs):
         kwargs.setdefault("formatter_class", _Formatter)
+        kwargs.setdefault("allow_abbrev", False)  # `--trial 2` is not `--trials 2`
         super().__init__(*args, **kwargs)
 
     def error(self, message):  # one line, exit 2
@@ -211,7 +213,10 @@ def cmd_evaluate(args) -> int:
                 for start in starts}
 
     # ---- run, chunk by chunk, keeping each finished chunk
-    folder.start()
+    from kilobot_sim.runs import removed_if_failed
+
+    with removed_if_failed(out):  # a disk too full for the manifest leaves no folder
+        folder.start()
     t0 = time.perf_counter()
     compile_s = warm_up(cfg, spec)
     parts = []
@@ -327,19 +332,23 @@ def cmd_network(args) -> int:
         raise ConfigError("export-authors", args.export_authors,
                           "a network with fixed initial states (the format ends with them): "
                           "import one, or add --fixed-states ROBOTS")
+    from kilobot_sim.runs import removed_if_failed
+
     if args.out:
-        atomic_write_text(Path(args.out), json.dumps(net.to_dict(), indent=1) + "\n")
+        with removed_if_failed(Path(args.out).parent):
+            atomic_write_text(Path(args.out), json.dumps(net.to_dict(), indent=1) + "\n")
         print(f"wrote {what} to {args.out}")
     if args.export_authors:
-        atomic_write_text(Path(args.export_authors), net.to_authors_text())
+        with removed_if_failed(Path(args.export_authors).parent):
+            atomic_write_text(Path(args.export_authors), net.to_authors_text())
         print(f"wrote {what} in the authors' format to {args.export_authors}")
     return 0
 
 
 def cmd_launch(args) -> int:
-    from kilobot_sim.nodes.launcher import run_evolve, run_swarm
+    from kilobot_sim.nodes.launcher import run_evolve, run_swarm, run_workers
 
-    return {"swarm": run_swarm, "evolve": run_evolve}[args.group](args)
+    return {"swarm": run_swarm, "evolve": run_evolve, "workers": run_workers}[args.group](args)
 
 
 def cmd_study(args) -> int:
@@ -349,18 +358,100 @@ def cmd_study(args) -> int:
 
 
 def cmd_trajectories(args) -> int:
+    from kilobot_sim.runs import check_creatable
     from kilobot_sim.trajectories import run
 
-    return run(args)
+    check_creatable("out", Path(args.out))  # before a trial is run
+    from kilobot_sim.runs import removed_if_failed
+
+    from kilobot_sim.runs import named
+
+    try:
+        with removed_if_failed(Path(args.out)):
+            return run(args)
+    except OSError as exc:
+        raise named(exc, args.out) from None
+
 
 
 COMMANDS = {"evaluate": cmd_evaluate, "chaos": cmd_chaos, "network": cmd_network,
             "launch": cmd_launch, "study": cmd_study, "trajectories": cmd_trajectories}
 
 
+def given_options(parser, argv: list[str]) -> dict[str, str]:
+    """{dest: the option as typed} of every option on the command line (a subcommand's too)."""
+    actions = {}
+
+    def collect(p):
+        for a in p._actions:
+            for s in a.option_strings:
+                actions[s] = a
+            if isinstance(a, argparse._SubParsersAction):
+                for sub in a.choices.values():
+                    collect(sub)
+
+    collect(parser)
+    out = {}
+    for token in argv:
+        if token == "--":
+            break
+        flag = token.split("=", 1)[0]
+        if flag in actions:
+            out[actions[flag].dest] = flag
+    return out
+
+
+#: options that do nothing unless another option has a value: {dest: (what it needs, test)}
+_NEEDS = {
+    "evaluate": {
+        "rho": ("--controller lmcrw", lambda a: a.controller == "lmcrw"),
+        "alpha": ("--controller lmcrw", lambda a: a.controller == "lmcrw"),
+        "network": ("--controller bn", lambda a: a.controller == "bn"),
+        "nodes": ("--controller rbn", lambda a: a.controller == "rbn"),
+        "network_seed": ("--controller rbn", lambda a: a.controller == "rbn"),
+        "fold": ("--controller bn or rbn", lambda a: a.controller != "lmcrw"),
+    },
+    "chaos": {"network_seed": ("--nodes", lambda a: a.nodes is not None)},
+    "network": {
+        "network_seed": ("--nodes", lambda a: a.nodes is not None),
+        "robots": ("--import", lambda a: a.import_authors is not None),
+        "states_seed": ("--fixed-states", lambda a: a.fixed_states is not None),
+    },
+    "study": {
+        "format": ("study export", lambda a: a.study == "export"),
+        "out": ("study export", lambda a: a.study == "export"),
+        "workers": ("a study that runs units", lambda a: a.study not in (
+            "report", "export", "status", "merge", "repair")),
+        "baseline": ("a study that runs or reports units", lambda a: a.study not in (
+            "merge", "repair")),
+    },
+}
+_NEEDS["trajectories"] = _NEEDS["evaluate"]
+
+
+def check_given(parser, args, argv: list[str]) -> None:
+    """Refuse (ConfigError) an empty value and an option that does nothing here."""
+    given = given_options(parser, argv)
+    for dest, flag in given.items():
+        value = getattr(args, dest, None)
+        values = value if isinstance(value, list) else [value]
+        if any(isinstance(v, str) and not v.strip() for v in values):
+            raise ConfigError(flag.lstrip("-"), "''", "a non-empty value")
+    for dest, (needs, applies) in _NEEDS.get(args.command, {}).items():
+        if dest in given and not applies(args):
+            raise ConfigError(given[dest].lstrip("-"), getattr(args, dest),
+                              f"only with {needs} (it does nothing here)")
+
+
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
+    from kilobot_sim import end_quiet_start_up
+
+    end_quiet_start_up()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
     try:
+        check_given(parser, args, argv)
         return COMMANDS[args.command](args)
     except ConfigError as exc:
         sys.stderr.write(f"{PROG}: error: {exc}\n")
@@ -371,6 +462,21 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         sys.stderr.write(f"{PROG}: interrupted; finished chunks are kept, run again to resume\n")
         return 130
+    except OSError as exc:  # a full disk, a read-only folder, a file where a folder should be
+        sys.stderr.write(f"{PROG}: error: {os_error_line(exc)}\n")
+        return 2
+    except sqlite3.Error as exc:  # the results store (e.g. a disk that filled during a study)
+        sys.stderr.write(f"{PROG}: error: the results store: {str(exc).splitlines()[0]}\n")
+        return 2
+
+
+def os_error_line(exc: OSError) -> str:
+    """'PATH: the reason' of a file-system error, in one line."""
+    where = exc.filename if exc.filename is not None else ""
+    if exc.filename2 is not None:
+        where = f"{where} -> {exc.filename2}"
+    reason = exc.strerror or (str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+    return f"{where}: {reason}" if where else reason
 
 
 if __name__ == "__main__":

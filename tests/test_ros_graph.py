@@ -1,6 +1,7 @@
 """The node graph over DDS: lockstep equals the batch engine, failures are named, bad requests
 are refused, the evaluator's log survives a restart. Each test has its own ROS domain and
 localhost-only discovery, and ends every process it starts."""
+import contextlib
 import json
 import os
 import signal
@@ -326,7 +327,43 @@ def _children_cmdlines(pid: int) -> list[str]:
     return out
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_launch_workers_serves_goals_until_sighup_and_keeps_logs_only_on_request(tmp_path):
+    """`launch workers` beside workers.launch.py (before, only ros2 launch had it); SIGHUP (a
+    closed terminal) stops it as SIGTERM does."""
+    from msg_tools.evaluate import request_text
+    from tests.ros_graph import EvaluateClient, fresh_domain, ros_env
+
+    domain = fresh_domain()
+    launch = subprocess.Popen([sys.executable, "-m", "kilobot_sim.cli", "launch", "workers",
+                               "--workers", "1", "--first-worker", "3", "--keep-logs"],
+                              env=ros_env(domain), stdout=subprocess.PIPE,
+                              stderr=subprocess.STDOUT, text=True)
+    try:
+        with listener(domain) as (node, ex):
+            client = EvaluateClient(node, ex, "/worker_3")
+            client.wait_ready(120, [launch])
+            client.send(request_text("w", LMCRW, seed=2, trials=2,
+                                     overrides={"trial_length_s": 30.0}))
+            done = client.final("w", 300, [launch])
+        children = _children(launch.pid)
+        launch.send_signal(signal.SIGHUP)
+        out, _ = launch.communicate(timeout=60)
+    finally:
+        if launch.poll() is None:
+            launch.kill()
+            launch.wait(10)
+    assert launch.returncode == 0 and "Traceback" not in out, out
+    assert children and not any(_alive(p) for p in children)
+    batch = simulate(load_profile("paper", trial_length_s=30.0), LMCRWSpec(0.75, 1.8), 2, 2)
+    assert done["first_passage_steps"] == batch.first_passage_steps.tolist()
+    logs = _launch_logs(out)
+    assert logs and all(log.is_file() for log in logs)  # --keep-logs
+    for log in logs:
+        log.unlink()
+    logs[0].parent.rmdir()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
 def test_interrupted_launch_leaves_no_process_and_no_shared_memory(tmp_path, sig):
     from msg_tools.contract import fastdds_shm_files
     from tests.ros_graph import fresh_domain, ros_env
@@ -350,6 +387,80 @@ def test_interrupted_launch_leaves_no_process_and_no_shared_memory(tmp_path, sig
     for log in _launch_logs(out):
         assert "Traceback" not in log.read_text(), log
     assert _leaked_shm(before) == set()
+
+
+@pytest.mark.parametrize("module", [SIM, "kilobot_sim.cli"])
+def test_ctrl_c_while_still_importing_is_one_line(tmp_path, module):
+    """Before, Ctrl-C during the seconds of imports gave a KeyboardInterrupt traceback."""
+    from tests.ros_graph import fresh_domain, ros_env
+
+    args = ["--ros-args", "-p", "lockstep:=false"] if module == SIM else ["evaluate"]
+    proc = subprocess.Popen([sys.executable, "-m", module, *args], env=ros_env(fresh_domain()),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while True:  # the process table: llvmlite loaded means numba is being imported
+            assert time.monotonic() < deadline and proc.poll() is None
+            try:
+                if "llvmlite" in open(f"/proc/{proc.pid}/maps").read():
+                    break
+            except OSError:
+                pass
+            time.sleep(0.01)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
+    assert "Traceback" not in err and len(err.strip().splitlines()) <= 1, err
+    assert proc.returncode in (130, 0), err
+
+
+def test_sighup_stops_a_node_cleanly_and_leaves_no_shared_memory(tmp_path):
+    """Before, SIGHUP's default action ended a node without rclpy's shutdown: its Fast DDS
+    shared memory stayed behind."""
+    from msg_tools import contract as C
+    from msg_tools.contract import fastdds_shm_files
+
+    before = fastdds_shm_files()
+    with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
+        worker = nodes.start("worker", SIM, *ros_args(lockstep=False), "-r", "__node:=hup")
+        pub = node.create_publisher(C.EvaluateRequestMsg, C.evaluate_request_topic("/hup"),
+                                    C.evaluate_qos())
+        assert spin_until(ex, lambda: pub.get_subscription_count() > 0, 60, [worker])
+        os.killpg(worker.pid, signal.SIGHUP)
+        assert worker.wait(30) == 0
+        log = worker.log_path.read_text()
+    assert "Traceback" not in log, log
+    assert _leaked_shm(before) == set()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_busy_worker_stops_on_a_signal_without_waiting_for_its_engine_call(tmp_path, sig):
+    """One engine call of about a minute (4000 paper trials in one chunk). Before, the node
+    shut down and then waited for the call to end before the process exited."""
+    from msg_tools.evaluate import request_text
+    from tests.ros_graph import EvaluateClient
+
+    with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
+        worker = nodes.start("worker", SIM, *ros_args(lockstep=False, chunk_robot_ticks=10**12,
+                                                      max_request_robot_ticks=10**12),
+                             "-r", "__node:=busy_1")
+        client = EvaluateClient(node, ex, "/busy_1")
+        client.wait_ready(60, [worker])
+        goal = request_text("long", LMCRW, seed=1, trials=4000)
+        for _ in range(30):  # re-sent with its id until accepted, as a WorkerPool does
+            client.send(goal)
+            if spin_until(ex, lambda: client.of("long", "accepted"), 2, [worker]):
+                break
+        assert client.of("long", "accepted")
+        # the heartbeat says it runs (it is sent only while a goal is on the engine thread)
+        assert spin_until(ex, lambda: client.of("long", "progress"), 60, [worker])
+        os.killpg(worker.pid, sig)
+        assert worker.wait(20) == 0, worker.log_path.read_text()[-2000:]
+        assert not client.of("long", "done")
+    assert "Traceback" not in worker.log_path.read_text()
 
 
 def _leaked_shm(before: set) -> set:
@@ -377,7 +488,29 @@ def _launch_logs(out: str):
     return []
 
 
+@contextlib.contextmanager
+def cpu_hog(processes: int = 2):
+    """Busy loops on every core, ended (and reaped) on leaving."""
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(processes)]
+    try:
+        yield hogs
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait(10)
+
+
+def _end_event(t, robots=2):
+    from msg_tools import contract as C
+
+    return C.json_msg(C.trial_event("end", trial=t, seed=1, evaluation=0, status="completed",
+                                    robots=robots, n_steps=100, step_s=1.0,
+                                    first_passage_steps=[1 + t % 90] + [-1] * (robots - 1)))
+
+
 def test_the_evaluator_logs_a_2000_event_burst_and_every_event_sent_while_it_was_stalled(tmp_path):
+    """Beside a CPU hog on both cores. Before, every event refitted Kaplan-Meier and the Weibull
+    over the whole log: 218 of 2000 events were logged within 180 s on a loaded machine."""
     from msg_tools import contract as C
 
     log = tmp_path / "log.jsonl"
@@ -394,9 +527,11 @@ def test_the_evaluator_logs_a_2000_event_burst_and_every_event_sent_while_it_was
                                  lambda m: summaries.append(json.loads(m.data)), C.latched_qos())
         ev = nodes.start("evaluator", N.EVALUATOR, *ros_args(log_path=str(log)))
         assert spin_until(ex, lambda: pub.get_subscription_count() > 0 and summaries, 60, [ev])
-        for t in range(2000):
-            pub.publish(end(t))
-        assert spin_until(ex, lambda: summaries[-1]["trials"] == 2000, 180, [ev]), summaries[-1]
+        with cpu_hog():
+            for t in range(2000):
+                pub.publish(end(t))
+            assert spin_until(ex, lambda: summaries[-1]["trials"] == 2000, 180, [ev]), \
+                summaries[-1]
         # a stalled evaluator: 30 events while it is stopped for 15 s
         os.kill(ev.pid, signal.SIGSTOP)
         try:
@@ -411,6 +546,35 @@ def test_the_evaluator_logs_a_2000_event_burst_and_every_event_sent_while_it_was
         assert spin_until(ex, lambda: summaries[-1]["trials"] == 2030, 120, [ev]), summaries[-1]
     trials = [json.loads(line) for line in log.read_text().splitlines()]
     assert sorted(r["trial"] for r in trials if r["type"] == "trial") == list(range(2030))
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_events_the_evaluators_reader_holds_are_logged_when_it_stops(tmp_path, sig):
+    """Every event its reader has acknowledged is in the log once the evaluator has stopped
+    (before, those the executor had not handed over yet were lost)."""
+    from rclpy.duration import Duration
+
+    from msg_tools import contract as C
+
+    log = tmp_path / "log.jsonl"
+    with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
+        pub = node.create_publisher(C.EventMsg, C.TOPIC_TRIAL_EVENTS, C.events_qos())
+        summaries = []
+        node.create_subscription(C.SummaryMsg, C.TOPIC_SUMMARY,
+                                 lambda m: summaries.append(json.loads(m.data)), C.latched_qos())
+        ev = nodes.start("evaluator", N.EVALUATOR, *ros_args(log_path=str(log)))
+        assert spin_until(ex, lambda: pub.get_subscription_count() > 0 and summaries, 60, [ev])
+        os.kill(ev.pid, signal.SIGSTOP)  # its executor takes nothing while the burst arrives
+        try:
+            for t in range(3000):
+                pub.publish(_end_event(t, robots=20))
+        finally:
+            os.kill(ev.pid, signal.SIGCONT)
+        assert pub.wait_for_all_acked(Duration(seconds=120))  # all in the evaluator's reader
+        os.kill(ev.pid, sig)
+        assert ev.wait(60) == 0, ev.log_path.read_text()[-2000:]
+    trials = [json.loads(line) for line in log.read_text().splitlines()]
+    assert sorted(r["trial"] for r in trials if r["type"] == "trial") == list(range(3000))
 
 
 def _children(pid: int) -> list[int]:

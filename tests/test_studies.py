@@ -145,6 +145,10 @@ def test_results_of_another_config_are_refused_and_kept(tmp_path, capsys):
     before = units()
     assert main([*base, "--seed", "2"]) == 2
     assert "differs in seed" in capsys.readouterr().err
+    # another world config names its key (before: "it differs in overrides, config")
+    assert main([*base[:-3], "--world", "trial_length_s=30", *base[-3:]]) == 2
+    err = capsys.readouterr().err
+    assert "differs in trial_length_s (the folder's 60.0, this run's 30.0)" in err, err
     assert main(["study", "status", "--scale", "tiny", "--world", "trial_length_s=60",
                  "--results", str(tmp_path)]) == 0
     out = capsys.readouterr().out
@@ -230,20 +234,34 @@ def test_export_is_one_tidy_row_per_unit(tmp_path, capsys, fmt):
         assert row.t_f_s == pytest.approx(unit["t_f"], rel=1e-3)
 
 
-def test_headline_study_through_ros_workers(tmp_path, capsys):
-    assert main(["study", "headline", "--scale", "tiny", "--workers", "2", "--world",
-                 "trial_length_s=120", "--no-progress", "--results", str(tmp_path)]) == 0
+def test_headline_study_through_ros_workers_exports_what_a_local_run_exports(tmp_path, capsys):
+    """Before, a worker's `done` reply carried no segment tallies: the behaviour study re-ran
+    only each network's first unit, so D-bar, "decisions" and the export differed from a local
+    run of the same study."""
+    common = ["study", "headline", "--scale", "tiny", "--world", "trial_length_s=120",
+              "--no-progress"]
+    assert main([*common, "--workers", "2", "--results", str(tmp_path / "ros")]) == 0
     out = capsys.readouterr().out
     assert "report:" in out
     counts = json.loads(out.split("units: ")[1].splitlines()[0])
     assert counts["baseline"] == 3 and counts["rbn"] == 6 and counts["evolve"] == 3
-    # the same units on the batch engine in this process
-    local = runner(tmp_path / "local")
-    local.baseline_units()
-    local.rbn()
-    con = sqlite3.connect(tmp_path / "results.sqlite")
-    ros = dict(con.execute("SELECT key, t_f FROM units WHERE study='rbn'").fetchall())
-    assert ros == {u["key"]: u["t_f"] for u in local.store.units("rbn")}
+    # the same study on the batch engine in this process
+    assert main([*common, "--results", str(tmp_path / "local")]) == 0
+    for where in ("ros", "local"):
+        assert main(["study", "export", "--scale", "tiny", "--world", "trial_length_s=120",
+                     "--results", str(tmp_path / where)]) == 0
+    ros = (tmp_path / "ros" / "units.csv").read_bytes()
+    assert ros == (tmp_path / "local" / "units.csv").read_bytes()
+    # every stored field but the timings, as a local unit stores it (no reply envelope)
+    timing = {"engine_s", "engine_cpu_s", "threads"}
+    stored = {}
+    for where in ("ros", "local"):
+        con = sqlite3.connect(tmp_path / where / "results.sqlite")
+        stored[where] = {k: {f: v for f, v in json.loads(r).items() if f not in timing}
+                         for k, r in con.execute("SELECT key, result FROM units")}
+        con.close()
+    assert stored["ros"] == stored["local"]
+    assert all(r.get("segments") for k, r in stored["ros"].items() if "behaviour" not in k)
 
 
 def test_a_rejected_study_command_writes_nothing_and_the_corrected_one_runs(tmp_path, capsys):
@@ -431,7 +449,7 @@ def test_shards_merged_equal_a_whole_run(tmp_path, capsys):
     assert main(["study", "merge", str(shards[0]), str(other), "--into",
                  str(tmp_path / "m2")]) == 2
     err = capsys.readouterr().err
-    assert "differs in config" in err and len(err.strip().splitlines()) == 1
+    assert "differs in trial_length_s" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "m2").exists()
 
 
@@ -586,3 +604,61 @@ def test_the_shipped_reproduction_is_the_reference_scale_run():
     assert "scale `reference`" in md
     for n in s.sizes:
         assert f"\n| {n} | {s.networks} | " in md  # a Table I row per N
+
+
+def test_the_report_is_made_when_no_strategy_has_a_finite_t_f(tmp_path, capsys):
+    """3 s trials: no robot finds the target. Before, Fig. 5's log axis raised after every unit
+    was stored, and the report could never be made."""
+    args = ["--scale", "tiny", "--world", "trial_length_s=3", "--no-progress", "--results",
+            str(tmp_path)]
+    assert main(["study", "headline", *args]) == 0
+    assert "report:" in capsys.readouterr().out
+    assert (tmp_path / "report" / "fig5_regressions.png").is_file()
+    assert all(not np.isfinite(t) for t in frame(runner_of(tmp_path)).t_f_paper_s)
+    assert main(["study", "report", *args]) == 0
+
+
+def runner_of(path):
+    return StudyRunner(path, make_scale("tiny", {}), "tiny", "argos", 1, Local(), progress=False,
+                       overrides={"trial_length_s": 3.0})
+
+
+def _damage(path, how):
+    con = sqlite3.connect(path)
+    con.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+    con.close()
+    data = path.read_bytes()
+    if how == "truncated":
+        path.write_bytes(data[: len(data) // 2])
+    else:  # 4 KB of garbage in the middle of the file
+        at = len(data) // 2
+        path.write_bytes(data[:at] + bytes(range(256)) * 16 + data[at + 4096:])
+
+
+@pytest.mark.parametrize("how", ["truncated", "garbage at an offset"])
+@pytest.mark.parametrize("repair", [False, True])
+def test_a_damaged_store_keeps_its_intact_units_and_the_rerun_equals_a_whole_run(
+        tmp_path, capsys, how, repair):
+    """Before, a damaged results.sqlite was refused and every unit had to be computed again."""
+    args = ["--scale", "tiny", "--set", "networks=3", "--world", "trial_length_s=120",
+            "--no-progress"]
+    for where in ("whole", "damaged"):
+        assert main(["study", "rbn", *args, "--results", str(tmp_path / where)]) == 0
+    _damage(tmp_path / "damaged" / "results.sqlite", how)
+    capsys.readouterr()
+    if repair:
+        assert main(["study", "repair", "--results", str(tmp_path / "damaged")]) == 0
+        line = capsys.readouterr().out
+    else:
+        assert main(["study", "rbn", *args, "--results", str(tmp_path / "damaged")]) == 0
+        line = capsys.readouterr().err
+    kept = int(line.split("kept its ")[1].split()[0])
+    assert 0 < kept < 12 and (tmp_path / "damaged" / "results.sqlite.damaged").is_file()
+    if repair:
+        assert main(["study", "rbn", *args, "--results", str(tmp_path / "damaged")]) == 0
+    for where in ("whole", "damaged"):
+        assert main(["study", "export", *args, "--results", str(tmp_path / where)]) == 0
+    assert ((tmp_path / "damaged" / "units.csv").read_bytes()
+            == (tmp_path / "whole" / "units.csv").read_bytes())
+    assert main(["study", "repair", "--results", str(tmp_path / "damaged")]) == 0
+    assert "is whole" in capsys.readouterr().out

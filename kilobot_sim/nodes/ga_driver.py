@@ -73,6 +73,8 @@ class GADriverNode(Node):
     def run(self, executor) -> int:
         evolution = Evolution(self.settings)
         done = self.checkpoint.load()
+        if self.checkpoint.note:
+            self.get_logger().warning(self.checkpoint.note)
         digests = resume(evolution, done)
         for rec in evolution.history:
             print(f"generation {rec['generation']}: best t_f = {rec['best_t_f']:.1f} s "
@@ -108,7 +110,7 @@ def main(args=None):
 
     return run_node("ga_driver", "kilobot_swarm ga_driver node: evolves Boolean networks on the "
                     "simulator workers it discovers", body, args, stopped=130,
-                    one_line_errors=(RuntimeError,))
+                    one_line_errors=(RuntimeError, OSError))
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -11,6 +11,7 @@ answering requests, cancels and parameter calls while the engine runs.
 """
 from __future__ import annotations
 
+import os
 import sys
 import threading
 import time
@@ -232,15 +233,18 @@ class SimulatorNode(Node):
 
 
 HEARTBEAT_S = 1.0
+_WORKERS: list = []  # this process's evaluate workers (main() ends at once if one is busy)
 
 
 class EvaluateWorker:
     """The evaluate protocol's server side (msg_tools.evaluate): goals queue, one runs at a time
     on this object's thread, every reply carries its goal's id, and no input ends the worker."""
 
-    KEEP_FINISHED = 256  # final replies kept to answer a re-sent goal or cancel
+    KEEP_FINISHED = E.KEEP_REPLIES  # final replies kept to answer a re-sent goal or cancel
+    KEEP_FINISHED_CHARS = E.MAX_KEPT_REPLY_CHARS  # and their characters in all
 
     def __init__(self, node, max_queued: int, max_robot_ticks: int, chunk_robot_ticks: int):
+        _WORKERS.append(self)
         self.node, self.log = node, node.get_logger()
         self.max_queued, self.max_robot_ticks = max_queued, max_robot_ticks
         self.chunk_robot_ticks = chunk_robot_ticks
@@ -253,6 +257,7 @@ class EvaluateWorker:
         self.running = None
         self.cancel_running = False
         self.finished: OrderedDict = OrderedDict()
+        self.finished_chars = 0
         self.stopping = False
         self.trials_done = 0
         self.thread = threading.Thread(target=self._serve, name="evaluate", daemon=True)
@@ -275,9 +280,14 @@ class EvaluateWorker:
 
     def _finish(self, id: str, sha: str, text: str) -> None:
         with self.cond:
+            old = self.finished.pop(id, None)
+            if old is not None:
+                self.finished_chars -= len(old[1])
             self.finished[id] = (sha, text)
-            while len(self.finished) > self.KEEP_FINISHED:
-                self.finished.popitem(last=False)
+            self.finished_chars += len(text)
+            while len(self.finished) > 1 and (len(self.finished) > self.KEEP_FINISHED
+                                               or self.finished_chars > self.KEEP_FINISHED_CHARS):
+                self.finished_chars -= len(self.finished.popitem(last=False)[1][1])
         self._send(text)
 
     def on_request(self, msg) -> None:
@@ -287,15 +297,16 @@ class EvaluateWorker:
             self.log.error(f"request handling failed: {type(exc).__name__}: {exc}")
 
     def _on_request(self, text) -> None:
+        # the sha256 of whatever text came, so that even a refusal of it can be checked
+        sha = E.text_sha256(text) if isinstance(text, str) else ""
         try:
             op, id, data = E.read_envelope(text)
         except E.RequestError as exc:
             self.log.warning(f"refused a request: {exc}")
-            self._send(E.reply_text(exc.id, "refused", reason=str(exc)))
+            self._send(E.reply_text(exc.id, "refused", sha, reason=str(exc)))
             return
-        sha = E.text_sha256(text)
         if op == "cancel":
-            self._cancel(id)
+            self._cancel(id, sha)
             return
         with self.cond:
             known = self.finished.get(id)
@@ -334,7 +345,7 @@ class EvaluateWorker:
             self._send(E.reply_text(id, "busy", sha, reason=f"{ahead} goals are queued or running "
                                     f"(at most {self.max_queued} wait): send it again later"))
 
-    def _cancel(self, id: str) -> None:
+    def _cancel(self, id: str, sha: str = "") -> None:
         with self.cond:
             job = next((j for j in self.queue if j.id == id), None)
             if job is not None:
@@ -348,7 +359,8 @@ class EvaluateWorker:
         elif known is not None:
             self._send(known[1])
         else:
-            self._send(E.reply_text(id, "refused", reason=f"id = {id!r}: no such goal to cancel"))
+            self._send(E.reply_text(id, "refused", sha,
+                                    reason=f"id = {id!r}: no such goal to cancel"))
 
     def _serve(self) -> None:
         while True:
@@ -378,7 +390,7 @@ class EvaluateWorker:
 
         per_trial = max(1, job.cfg.n_steps * job.cfg.robots)
         chunk = max(numba.get_num_threads(), self.chunk_robot_ticks // per_trial, 1)
-        parts, t0, n = [], time.perf_counter(), job.trials.size
+        parts, t0, c0, n = [], time.perf_counter(), time.process_time(), job.trials.size
         for start in range(0, n, chunk):
             if self.cancel_running or self.stopping:
                 self.log.info(f"goal {job.id!r} cancelled after {start} of {n} trials")
@@ -389,15 +401,20 @@ class EvaluateWorker:
             if done < n:
                 self._send(E.reply_text(job.id, "progress", job.sha256, trials_done=done, trials=n))
         records = TrialRecords.concatenate(parts)
-        engine_s = time.perf_counter() - t0
+        engine_s, engine_cpu_s = time.perf_counter() - t0, time.process_time() - c0
         fit = fit_records(records, mle=False, at_risk_one_short=job.cfg.compat == "original-code")
-        return E.done_text(job, records, fit, engine_s)
+        return E.done_text(job, records, fit, engine_s, engine_cpu_s, numba.get_num_threads())
 
     def stop(self) -> None:
         with self.cond:
             self.stopping = True
             self.cond.notify_all()
-        self.thread.join(timeout=1.0)  # a daemon thread: a chunk in flight ends with the process
+        # a daemon thread: a chunk in flight ends with the process (main() does not wait)
+        self.thread.join(timeout=0.1)
+
+    @property
+    def busy(self) -> bool:
+        return self.thread.is_alive()
 
 
 class CommandGate:
@@ -477,8 +494,16 @@ def main(args=None):
         node.events_pub.wait_for_all_acked(Duration(seconds=5.0))
         return 1 if failed else 0
 
-    return run_node("simulator", "kilobot_swarm simulator node: lockstep trials with controller "
-                    "nodes, and the evaluate service", body, args)
+    rc = run_node("simulator", "kilobot_swarm simulator node: lockstep trials with controller "
+                  "nodes, and the evaluate service", body, args)
+    if any(w.busy for w in _WORKERS):
+        # an engine call is still running on its thread (it takes the CPU until its chunk
+        # ends, and the interpreter's exit would wait for numba's threads): the node has shut
+        # down cleanly, so end now, within a second of Ctrl-C or SIGTERM
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(rc)
+    return rc
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -17,6 +17,7 @@ import hashlib
 import json
 import math
 import sqlite3
+import sys
 import time
 from pathlib import Path
 
@@ -24,7 +25,7 @@ import numpy as np
 
 from kilobot_sim.config import ConfigError, did_you_mean, load_profile
 from kilobot_sim.runs import code_version
-from kilobot_sim.studies.store import ResultsStore
+from kilobot_sim.studies.store import ResultsStore, repair_store, store_is_sound
 
 STUDIES = ("lmcrw-sweep", "rbn", "evolve", "behaviour")
 RHO_GRID = (0.0, 0.15, 0.3, 0.45, 0.6, 0.75, 0.9)
@@ -98,6 +99,16 @@ def unit_identity(job: dict, world: dict) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:12]
 
 
+def intact_unit(key: str, config: dict) -> bool:
+    """Whether a stored unit's request is the one its key names (its digest, `/id=...`): a
+    check on a unit read back from a damaged store. Behaviour units carry no digest."""
+    if "/id=" not in key:
+        return key.startswith("behaviour/")
+    world = config.get("world")
+    job = {k: v for k, v in config.items() if k not in ("world", "scale", "scale_values")}
+    return isinstance(world, dict) and key.rsplit("/id=", 1)[1] == unit_identity(job, world)
+
+
 def records_of(result: dict, cfg):
     """A unit's stored first passage steps as TrialRecords (no poses)."""
     from kilobot_sim.engine import TrialRecords
@@ -135,6 +146,14 @@ def make_scale(name: str, overrides: dict) -> Scale:
         if key in overrides and (not isinstance(overrides[key], list) or not overrides[key]):
             raise ConfigError(key, overrides[key], f"a non-empty list, e.g. {key}="
                               + {"rho": "[0.45,0.75]", "alpha": "[1.8,2.0]", "sizes": "[20,22]"}[key])
+    for key in grids:
+        if key in overrides:
+            values = [float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else v
+                      for v in overrides[key]]
+            dupes = sorted({str(v) for v in values if values.count(v) > 1})
+            if dupes:
+                raise ConfigError(key, overrides[key], "a grid without repeats (it has "
+                                  + ", ".join(dupes) + " more than once)")
     scale = dataclasses.replace(base, **{k: tuple(v) if isinstance(v, list) else v
                                          for k, v in overrides.items()})
     for key in ("evaluations", "trials", "networks", "ga_runs", "generations", "population",
@@ -322,13 +341,14 @@ class OverRos:
         return max(1, self.pool.alive)
 
     def run(self, jobs: list[dict], on_result, group=None, fits: bool = True) -> None:
-        from msg_tools.evaluate import request_text
+        from msg_tools.evaluate import request_text, result_of
 
         texts = [request_text(f"unit-{i}", j["controller"], seed=j["seed"],
                               trial_indices=j["trial_indices"], evaluation=j["evaluation"],
                               profile=j["profile"], overrides=j.get("overrides"),
                               initial_states=j.get("initial_states")) for i, j in enumerate(jobs)]
-        self.pool.run(texts, on_result=on_result)
+        # stored as a local unit is (its segment tallies included), without the reply's envelope
+        self.pool.run(texts, on_result=lambda i, reply: on_result(i, result_of(reply)))
 
 
 # ---- the runner ---------------------------------------------------------------------------------
@@ -350,8 +370,23 @@ class StudyRunner:
         from kilobot_sim.runs import check_creatable
 
         check_creatable("results", self.results)
+        db = self.results / "results.sqlite"
+        if db.is_file() and not store_is_sound(db):
+            if readonly:
+                raise ConfigError("results", str(self.results), "a readable results store (it is "
+                                  "damaged: `kilobot-swarm study repair --results "
+                                  f"{self.results}` keeps its intact units)")
+            kept, damaged = repair_store(db, intact_unit)
+            print(f"{db} was damaged: kept its {kept} intact units (the damaged file is now "
+                  f"{damaged.name}); the units lost are computed again", file=sys.stderr,
+                  flush=True)
+        from kilobot_sim.runs import removed_if_failed
+
         try:
-            self.store = ResultsStore(self.results / "results.sqlite")
+            with removed_if_failed(self.results, (OSError, sqlite3.Error)):
+                self.store = ResultsStore(db)
+        except sqlite3.OperationalError as exc:
+            raise OSError(None, str(exc), str(db)) from None
         except sqlite3.DatabaseError:
             raise ConfigError("results", str(self.results),
                               "a folder whose results.sqlite is a readable results store") from None
@@ -366,7 +401,7 @@ class StudyRunner:
             self.differs = ["everything (it holds no settings)"]
         elif (old != settings) if readonly else not self.store.claim(
                 "settings", settings):
-            differs = [k for k in settings if k != "scale_numbers" and old.get(k) != settings[k]]
+            differs = _differing(old, settings)
             if old.get("scale_numbers") != settings["scale_numbers"]:
                 changed = [k for k in SCALE_NUMBERS
                            if (old.get("scale_numbers") or {}).get(k) != getattr(scale, k)]
@@ -484,6 +519,8 @@ class StudyRunner:
                                 world=self.cfg.to_dict())
                 ev = Evolution(settings)
                 digests = resume(ev, ck.load())
+                if ck.note:
+                    print(ck.note, file=sys.stderr, flush=True)
                 while ev.generation < s.generations:
                     digests.append(self.evolve_generation(ev)["digest"])
                     ck.save(ev, digests)
@@ -524,8 +561,9 @@ class StudyRunner:
         """Delta (chaos runs) and D-bar (exploration trials) of every RBN and EBN evaluated.
 
         D-bar is the mean straight duration the robots' networks decided during the network's
-        stored exploration trials (the engine's segment tallies). Units from workers that do not
-        report the tallies are re-run here for evaluation 0 (the same seed gives the same trials)."""
+        stored exploration trials (the engine's segment tallies, which workers' replies carry as a
+        local run stores them). Units of an older store that lack the tallies are re-run here
+        for evaluation 0 (the same seed gives the same trials)."""
         from kilobot_controllers.boolean_network import chaos_measure
 
         s = self.scale
@@ -636,6 +674,25 @@ class StudyRunner:
                 "longest_ga_run_hours": run_floor,
                 "rate_robot_steps_per_cpu_s": work / cpu,
                 "rate_robot_steps_per_wall_s": wall_rate, "measured_on_units": counts}
+
+def _differing(old: dict, new: dict) -> list[str]:
+    """What a folder's settings and this run's differ in, naming the world keys themselves
+    (`trial_length_s (the folder's 60.0, this run's 120.0)`), not just "config"."""
+    out = []
+    for key in new:
+        if key == "scale_numbers" or old.get(key) == new[key]:
+            continue
+        if key == "overrides" and old.get("config") != new.get("config"):
+            continue  # the world keys below say it
+        a, b = old.get(key), new[key]
+        if key in ("config", "overrides") and isinstance(a, dict) and isinstance(b, dict):
+            for sub in sorted(set(a) | set(b)):
+                if a.get(sub) != b.get(sub):
+                    out.append(f"{sub} (the folder's {a.get(sub)!r}, this run's {b.get(sub)!r})")
+        else:
+            out.append(f"{key} (the folder's {a!r}, this run's {b!r})")
+    return out
+
 
 def _parse_strategy(strategy: str) -> tuple[int, int]:
     inner = strategy[strategy.index("(") + 1:-1]
