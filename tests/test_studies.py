@@ -223,7 +223,11 @@ def test_export_is_one_tidy_row_per_unit(tmp_path, capsys, fmt):
                 "t_f_s", "lambda_paper_s", "k", "capped_t_f_paper_s", "capped_k", "mle_t_f_s",
                 "fraction_found", "extrapolated", "fit_failed", "delta", "d_bar_kilo_ticks"):
         assert col in df.columns
-    row = df[df.study == "rbn"].iloc[0]
+    rbn = df[df.study == "rbn"]
+    # a unit whose fit is measured, if there is one (an extrapolated Weibull is ill-conditioned:
+    # its t_f moves by a fraction of a percent with the unit it is fitted in)
+    row = (rbn[~rbn.extrapolated.astype(bool)] if (~rbn.extrapolated.astype(bool)).any()
+           else rbn).iloc[0]
     unit = units[row.key]
     steps = np.array(unit["result"]["first_passage_steps"])
     assert row.trials == steps.shape[0] == 2 and row.nodes == 20
@@ -231,7 +235,7 @@ def test_export_is_one_tidy_row_per_unit(tmp_path, capsys, fmt):
     # t_f in both units: the paper's (kilo-ticks / 32) is simulated seconds x 31/32 under argos
     if np.isfinite(row.t_f_s):
         assert row.t_f_paper_s == pytest.approx(row.t_f_s * 31 / 32)
-        assert row.t_f_s == pytest.approx(unit["t_f"], rel=1e-3)
+        assert row.t_f_s == pytest.approx(unit["t_f"], rel=1e-3 if not row.extrapolated else 0.01)
 
 
 def test_headline_study_through_ros_workers_exports_what_a_local_run_exports(tmp_path, capsys):
