@@ -97,7 +97,8 @@ def test_authors_n30_networks_find_the_target_as_in_their_pipeline(k):
     values of the three networks spread evenly (one below 0.01, under either draw), and the
     networks' tests move together, because one seed gives them the same placements and biases.
     So one seed's 100 trials was a weak test; three seeds' 300 test the same claim with more
-    of our side's data (p 0.04, 0.98, 0.21; before the change 0.04, 0.79, 0.21)."""
+    of our side's data (p 0.04, 0.98, 0.21; before the change 0.04, 0.79, 0.21). On the contact
+    solver: found 0.728, 0.745, 0.731 (ARGoS 0.747, 0.720, 0.748), p 0.04, 0.68, 0.17."""
     net = authors_network(k)
     rows = [r for r in csv.DictReader(reference("argos-authors-rbn30", "fpt_n30_raw.csv").open())
             if int(r["network"]) == k]
@@ -108,7 +109,7 @@ def test_authors_n30_networks_find_the_target_as_in_their_pipeline(k):
     rec = TrialRecords.concatenate([simulate(cfg, BNSpec(net), seed, 100,
                                              initial_states=net.initial_states)
                                     for seed in (1, 2, 3)])
-    assert rec.found.mean() == pytest.approx(ref_found.mean(), abs=0.05)
+    assert rec.found.mean() == pytest.approx(ref_found.mean(), abs=0.03)
     p = logrank_p(rec.first_passage_kilo_ticks().ravel(), rec.found.ravel(),
                   np.where(ref_found, ref, horizon), ref_found)
     assert p > 0.01
@@ -121,7 +122,7 @@ def test_lmcrw_agrees_with_the_peer_simulator():
     0.743, t_f 2261 s. Our `paper` profile with the kilolib speed 1.129 cm/s and the target
     uniform over the disk of radius 0.435 m, as that run placed it. Each of three seeds of
     S = 100 must pass a log-rank test against it (the axle-point column, our reference point);
-    the fraction and t_f of the 300 trials together must sit within 0.05 and 10%."""
+    the fraction and t_f of the 300 trials together must sit within 0.02 and 5%."""
     rows = list(csv.DictReader(reference("argos-paper-setup", "fpt_cpp.csv").open()))
     ref_found = np.array([bool(r["fpt_origin_anchor_s"]) for r in rows])
     ref_t = np.array([float(r["fpt_origin_anchor_s"] or 3000.0) for r in rows])
@@ -133,8 +134,10 @@ def test_lmcrw_agrees_with_the_peer_simulator():
         parts.append(rec)
         assert logrank_p(rec.first_passage_s().ravel(), rec.found.ravel(), ref_t, ref_found) > 0.01
     fit = fit_records(TrialRecords.concatenate(parts), "s", mle=False)
-    assert fit.fraction_found_ == pytest.approx(0.743, abs=0.05)
-    assert fit.t_f_ == pytest.approx(2261.0, rel=0.10)
+    # the contact solver's run: found 0.733, t_f 2309 s (the position projection gave 0.721 and
+    # 2445 s, 8% high)
+    assert fit.fraction_found_ == pytest.approx(0.743, abs=0.02)
+    assert fit.t_f_ == pytest.approx(2261.0, rel=0.05)
 
 
 # ---- physical sanity: the closed-form bias circle ----------------------------------------------
