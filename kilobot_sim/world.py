@@ -186,7 +186,8 @@ def wheel_speeds(mode, bl, br, v, turn_v):
 #   arb[A_*, q] float64 per candidate pair q (aligned with `pairs`): accumulated normal and
 #               tangent impulse of its contact, last physics step in contact
 #   tc[T_*]     int64 per trial: steps done, candidate-pair count, last beacon kilo-tick, robots
-#               found, physics steps done
+#               found, physics steps done; and two counters that only describe the solver's
+#               work (physics steps solved with contacts, sequential-impulse iterations run)
 (F_X, F_Y, F_C, F_S, F_BX, F_BY, F_VX, F_VY, F_W, F_JX, F_JY, F_JW, F_TVX, F_TVY, F_TW,
  F_BIAS_L, F_BIAS_R, F_ANCHOR_X, F_ANCHOR_Y, F_WALL_JN, F_WALL_JT, F_WALL2_JN, F_WALL2_JT,
  F_RING_JN, F_RING_JT, F_SIZE) = range(26)
