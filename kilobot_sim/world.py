@@ -186,8 +186,7 @@ def wheel_speeds(mode, bl, br, v, turn_v):
 #   arb[A_*, q] float64 per candidate pair q (aligned with `pairs`): accumulated normal and
 #               tangent impulse of its contact, last physics step in contact
 #   tc[T_*]     int64 per trial: steps done, candidate-pair count, last beacon kilo-tick, robots
-#               found, physics steps done; and two counters that only describe the solver's
-#               work (physics steps solved with contacts, sequential-impulse iterations run)
+#               found, physics steps done
 (F_X, F_Y, F_C, F_S, F_BX, F_BY, F_VX, F_VY, F_W, F_JX, F_JY, F_JW, F_TVX, F_TVY, F_TW,
  F_BIAS_L, F_BIAS_R, F_ANCHOR_X, F_ANCHOR_Y, F_WALL_JN, F_WALL_JT, F_WALL2_JN, F_WALL2_JT,
  F_RING_JN, F_RING_JT, F_SIZE) = range(26)
@@ -196,7 +195,7 @@ def wheel_speeds(mode, bl, br, v, turn_v):
 A_JN, A_JT, A_STAMP, A_SIZE = range(4)
 #: the length of a per-robot row of fs, ist and advance's own per-robot arrays
 ROW = MAX_ROBOTS
-T_STEP, T_NPAIRS, T_BEACON_KT, T_NFOUND, T_SUBSTEP, T_SOLVES, T_ITERS, T_SIZE = range(8)
+T_STEP, T_NPAIRS, T_BEACON_KT, T_NFOUND, T_SUBSTEP, T_SIZE = range(6)
 #: I_CLUSTER bits: near another robot, near the wall, near the target ring this step
 NEAR_ROBOT, NEAR_WALL, NEAR_RING = 1, 2, 4
 #: a contact absent for more physics steps than this starts afresh (Chipmunk's collision
@@ -716,9 +715,7 @@ def solve_clusters(wp, wi, target, fs, ist, pairs, arb, tc, cand, n_cand, member
             loc[L_W, u] += loc[L_JW, u] * inv_i
         # (4) sequential impulses, until an iteration changes no impulse by more than
         # CONVERGED of its cap
-        tc[T_SOLVES] += 1
         for _ in range(iters):
-            tc[T_ITERS] += 1
             change = 0.0
             for c in range(nc):
                 a, b = ci[0, c], ci[1, c]
