@@ -71,7 +71,9 @@ def removed_if_failed(path: Path, errors: tuple = (OSError,)):
         raise
 
 
-def atomic_write_text(path: Path, text: str) -> None:
+def _atomic_write(path: Path, mode: str, write) -> None:
+    """write(file) into a temporary file beside path, then move it over path: a reader sees the
+    old file or the whole new one. A failure leaves no .tmp; an OSError names the path."""
     path = Path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -79,8 +81,8 @@ def atomic_write_text(path: Path, text: str) -> None:
     except OSError as exc:
         raise named(exc, path) from None
     try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
+        with os.fdopen(fd, mode) as fh:
+            write(fh)
         os.replace(tmp, path)
     except OSError as exc:
         Path(tmp).unlink(missing_ok=True)
@@ -88,25 +90,14 @@ def atomic_write_text(path: Path, text: str) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    _atomic_write(path, "w", lambda fh: fh.write(text))
 
 
 def atomic_save_npz(path: Path, **arrays) -> None:
-    path = Path(path)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    except OSError as exc:
-        raise named(exc, path) from None
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, **arrays)
-        os.replace(tmp, path)
-    except OSError as exc:
-        Path(tmp).unlink(missing_ok=True)
-        raise named(exc, path) from None
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    _atomic_write(path, "wb", lambda fh: np.savez(fh, **arrays))
 
 
 def check_creatable(key: str, path: Path, folder: bool = True) -> None:
