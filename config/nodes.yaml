@@ -14,11 +14,18 @@
     rho: 0.75
     alpha: 1.8
     nodes: 20
+    network_file: ""           # a network JSON file (controller bn)
+    genome: [0]                # a BN genome (controller bn without a network file)
+    fold: ""                   # pairwise or left; empty: a network file keeps its own
     network_seed: 0
     # simulator (and seed, trial_length_s for the GA driver)
     seed: 1
     evaluation: 0
+    first_trial: 0             # index of the first lockstep trial
     trials: 1
+    robots: 0                  # 0 = the profile's 20
+    lockstep: true             # false: a worker, serving evaluate goals only
+    discovery_timeout_s: 60.0  # to wait for every robot to answer the readiness ping
     trial_length_s: 0.0        # 0 = the profile's 3000 s
     reply_timeout_s: 2.0
     event_subscribers: 0       # trial-event readers to discover before the first trial
@@ -36,3 +43,6 @@
     trials_per_individual: 8
     generations: 700
     checkpoint: runs/evolve/checkpoint.jsonl
+    fixed_trials: false        # true: one set of trials for the whole run
+    job_timeout_s: 120.0       # a worker silent this long on a job loses it to another
+    worker_wait_s: 120.0       # to wait for any worker

@@ -32,7 +32,6 @@ from kilobot_sim.rng import (
 
 # motor modes (what cmd_vel carries)
 STOP, STRAIGHT, LEFT, RIGHT = 0, 1, 2, 3
-MODE_NAMES = ("stop", "straight", "left", "right")
 
 # controller kinds
 KIND_LMCRW, KIND_BN = 0, 1

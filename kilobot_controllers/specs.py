@@ -88,9 +88,6 @@ class BNSpec:
         return {"controller": self.name, "source": self.source, **self.network.to_dict()}
 
 
-REGISTRY = {"lmcrw": LMCRWSpec, "bn": BNSpec}
-
-
 def rbn_spec(n_nodes: int, seed: int, left_fold: bool = False) -> BNSpec:
     return BNSpec(BooleanNetwork.random(n_nodes, seed, left_fold), source=f"rbn(N={n_nodes}, seed={seed})")
 

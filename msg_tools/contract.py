@@ -109,12 +109,10 @@ SCHEMA_SUMMARY = "kilobot-summary/1"
 SCHEMA_EVALUATE_REQUEST = "kilobot-evaluate-request/2"
 SCHEMA_EVALUATE_REPLY = "kilobot-evaluate-reply/1"
 
-TICK_FIELDS = ("seed", "evaluation", "trial", "step")
 #: a tick whose trial is PING_TRIAL asks every robot to answer once, with frame_id PING_FRAME;
 #: the simulator repeats it until all have answered, so it starts only when every robot hears it
 PING_TRIAL = -1
 PING_FRAME = "ping"
-HIT_FIELDS = ("trial", "robot", "time_s", "x_m", "y_m")
 
 #: depth of reliable queues: a burst of 20+ robots answering one tick must never be dropped
 QUEUE_DEPTH = 1000
@@ -334,11 +332,6 @@ def poses_msg(poses: np.ndarray, stamp):
         p.orientation = _quaternion_z(float(yaw))
         msg.poses.append(p)
     return msg
-
-
-def poses_from_msg(msg) -> np.ndarray:
-    return np.array([[p.position.x, p.position.y,
-                      2 * math.atan2(p.orientation.z, p.orientation.w)] for p in msg.poses])
 
 
 def target_msg(target, stamp):

@@ -230,14 +230,6 @@ def reply_chars_bound(job: EvaluateJob) -> int:
     return int(job.trials.size) * (int(job.cfg.robots) * step + 4 + tally + index) + 2000
 
 
-def parse_request(text: str, max_robot_ticks: int = MAX_REQUEST_ROBOT_TICKS) -> EvaluateJob:
-    """A goal's text to a checked job (RequestError otherwise)."""
-    op, id, data = read_envelope(text)
-    if op != "evaluate":
-        raise RequestError(f"op = {op!r} is not allowed here: evaluate", id)
-    return parse_job(data, id, text_sha256(text), max_robot_ticks)
-
-
 def request_text(id: str, controller: dict, seed: int, trials=None, trial_indices=None,
                  evaluation: int = 0, profile: str = "paper", overrides: dict | None = None,
                  initial_states=None) -> str:

@@ -16,13 +16,53 @@ if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
 
 
 
+# The test layers. The README's command (no -m) runs the model and protocol suite; .ci/run then
+# runs the marked layers: -m "ros or packaging or multihost", then -m slow.
+LAYERS = {
+    "ros": "starts ROS nodes over DDS",
+    "packaging": "builds a venv, a colcon workspace or a prefix install, or installs the ros2 CLI kit",
+    "multihost": "runs hosts in network namespaces",
+    "slow": "heavy statistical check",
+}
+#: modules whose every test belongs to one layer
+MODULE_LAYERS = {"test_ros_graph": "ros", "test_ros_names": "ros", "test_ros_cli": "packaging",
+                 "test_multihost": "multihost"}
+
+
 def pytest_collection_modifyitems(config, items):
+    for item in items:
+        layer = MODULE_LAYERS.get(item.module.__name__.rpartition(".")[2])
+        if layer:
+            item.add_marker(getattr(pytest.mark, layer))
     if config.getoption("-m"):
         return
-    skip = pytest.mark.skip(reason="heavy statistical check: run with -m slow")
     for item in items:
-        if "slow" in item.keywords:
-            item.add_marker(skip)
+        for layer, what in LAYERS.items():
+            if layer in item.keywords:
+                item.add_marker(pytest.mark.skip(reason=f"{what}: run with -m {layer}"))
+                break
+
+
+@pytest.fixture(scope="session", autouse=True)
+def compiled_kernels(request):
+    """Compile (or load from numba's cache) the simulation kernels once, before the first test,
+    and say how long it took: otherwise --durations blames the first compile on whichever test
+    happens to run first."""
+    import time
+
+    from kilobot_controllers.specs import LMCRWSpec, rbn_spec
+    from kilobot_sim.config import load_profile
+    from kilobot_sim.engine import simulate_many, Unit
+
+    t0 = time.perf_counter()
+    for profile in ("paper", "argos"):
+        cfg = load_profile(profile, trial_length_s=load_profile(profile).step_s)
+        simulate_many(cfg, [Unit(LMCRWSpec(0.75, 1.8), 0, 1), Unit(rbn_spec(6, 2), 0, 1)])
+    seconds = time.perf_counter() - t0
+    reporter = request.config.pluginmanager.get_plugin("terminalreporter")
+    if reporter is not None:
+        reporter.write_line(f"simulation kernels compiled or loaded from numba's cache in "
+                            f"{seconds:.1f} s (before the first test)")
 
 
 @pytest.fixture

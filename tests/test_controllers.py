@@ -8,13 +8,13 @@ from scipy import stats
 
 from kilobot_controllers import kernels as K
 from kilobot_controllers.boolean_network import BooleanNetwork
-from kilobot_controllers.specs import (REGISTRY, BNSpec, LMCRWSpec, RobotController,
+from kilobot_controllers.specs import (BNSpec, LMCRWSpec, RobotController,
                                        initial_bn_state, timing_vector)
 from kilobot_sim.config import ConfigError, load_profile
 from kilobot_sim.rng import exponential, new_stream, uniform_open
 
 
-@njit
+@njit(cache=True)
 def draw_theta(rho, n, st):
     out = np.empty(n)
     for i in range(n):
@@ -22,7 +22,7 @@ def draw_theta(rho, n, st):
     return out
 
 
-@njit
+@njit(cache=True)
 def draw_stable(alpha, n, st):
     out = np.empty(n)
     for i in range(n):
@@ -159,7 +159,3 @@ def test_initial_states_differ_per_robot_and_are_reproducible():
     assert np.array_equal(a, initial_bn_state(20, 1, 0, 0, 0))
     others = [initial_bn_state(20, 1, 0, 0, r) for r in range(1, 6)]
     assert all(not np.array_equal(a, o) for o in others)
-
-
-def test_registry_is_covered():
-    assert set(REGISTRY) == {"lmcrw", "bn"}

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from kilobot_controllers.specs import REGISTRY, BNSpec, LMCRWSpec, RobotController, rbn_spec
+from kilobot_controllers.specs import BNSpec, LMCRWSpec, RobotController, rbn_spec
 from kilobot_controllers.boolean_network import BooleanNetwork
 from kilobot_sim.config import ConfigError, load_profile
 from kilobot_sim.engine import Unit, simulate, simulate_chunked, simulate_many
@@ -13,10 +13,6 @@ SPECS = {"lmcrw": LMCRWSpec(0.75, 1.8), "bn": rbn_spec(20, 3)}
 
 def short(profile, seconds=60.0):
     return load_profile(profile, trial_length_s=seconds)
-
-
-def test_every_registered_controller_has_a_smoke_spec():
-    assert set(SPECS) == set(REGISTRY)
 
 
 def same(a, b):

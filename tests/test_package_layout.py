@@ -3,9 +3,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
+@pytest.mark.packaging
 def test_install_into_a_prefix_gives_the_ros2_run_layout(tmp_path):
     prefix, build = tmp_path / "install", tmp_path / "build"
     build.mkdir()

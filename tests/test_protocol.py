@@ -30,13 +30,20 @@ def test_an_unknown_key_is_refused_by_name(key, op):
         assert "did you mean overrides" in str(exc.value)
 
 
+def parse(text):
+    """A goal's text to its job, as the worker reads it: the envelope, then the job."""
+    op, id, data = E.read_envelope(text)
+    assert op == "evaluate"
+    return E.parse_job(data, id, E.text_sha256(text), E.MAX_REQUEST_ROBOT_TICKS)
+
+
 def test_a_goal_whose_reply_would_pass_the_size_bound_is_refused():
     """A cheap goal (100 000 one-second trials) made a 9 MB reply."""
     text = E.request_text("big", LMCRW, seed=1, trials=100_000, overrides={"trial_length_s": 1.0})
     with pytest.raises(E.RequestError) as exc:
-        E.parse_request(text)
+        parse(text)
     assert "reply size" in str(exc.value) and exc.value.id == "big"
-    job = E.parse_request(E.request_text("ok", LMCRW, seed=1, trials=100))
+    job = parse(E.request_text("ok", LMCRW, seed=1, trials=100))
     assert E.reply_chars_bound(job) <= E.MAX_REPLY_CHARS
 
 
@@ -44,8 +51,8 @@ def test_the_size_bound_holds_for_a_real_reply():
     from kilobot_sim.engine import simulate
     from kilobot_sim.survival import fit_records
 
-    job = E.parse_request(E.request_text("r", LMCRW, seed=1, trials=4,
-                                         overrides={"trial_length_s": 20.0}))
+    job = parse(E.request_text("r", LMCRW, seed=1, trials=4,
+                               overrides={"trial_length_s": 20.0}))
     rec = simulate(job.cfg, job.spec, job.seed, job.trials)
     text = E.done_text(job, rec, fit_records(rec, mle=False), 0.1, 0.1, 2)
     assert len(text) <= E.reply_chars_bound(job)

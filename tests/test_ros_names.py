@@ -23,9 +23,41 @@ from tests.ros_graph import fresh_domain, listener, node_processes, spin_until
 NODES_YAML = ROOT / "config" / "nodes.yaml"
 
 
-def test_nodes_yaml_sets_every_key_for_all_nodes():
+NODE_CLASSES = (("kilobot_sim.nodes.simulator", "SimulatorNode"),
+                ("kilobot_sim.nodes.controller", "ControllerNode"),
+                ("kilobot_sim.nodes.evaluator", "EvaluatorNode"),
+                ("kilobot_sim.nodes.ga_driver", "GADriverNode"))
+#: parameters that name one instance (or are rclpy's own), so the shared file cannot set them
+PER_INSTANCE = {"use_sim_time", "robot_id", "start_type_description_service"}
+
+
+def test_nodes_yaml_sets_every_key_that_some_node_declares_and_no_other(tmp_path):
+    """Every parameter a node declares (but those naming one instance) has its line in
+    config/nodes.yaml, and every line there is declared by some node: the file is the nodes'
+    whole shared configuration, with no stale key."""
+    import importlib
+
+    import rclpy
+
     data = yaml.safe_load(NODES_YAML.read_text())
     assert list(data) == ["/**"] and list(data["/**"]) == ["ros__parameters"]
+    in_file = set(data["/**"]["ros__parameters"])
+    args = ["--ros-args", "--params-file", str(NODES_YAML), "-p", "robot_id:=0",
+            "-p", f"checkpoint:={tmp_path / 'ck.jsonl'}",
+            "-p", f"log_path:={tmp_path / 'log.jsonl'}"]
+    declared = {}
+    ctx = rclpy.Context()
+    rclpy.init(args=args, context=ctx, domain_id=fresh_domain())
+    try:
+        for module, cls in NODE_CLASSES:
+            node = getattr(importlib.import_module(module), cls)(context=ctx)
+            declared[cls] = set(node.get_parameters_by_prefix("")) - PER_INSTANCE
+            node.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
+    for cls, names in declared.items():
+        assert names <= in_file, (cls, sorted(names - in_file))
+    assert in_file == set().union(*declared.values()), sorted(in_file - set().union(*declared.values()))
 
 
 @pytest.mark.parametrize("module, cls, key, in_file, on_command_line, extra", [

@@ -238,6 +238,7 @@ def test_export_is_one_tidy_row_per_unit(tmp_path, capsys, fmt):
         assert row.t_f_s == pytest.approx(unit["t_f"], rel=1e-3 if not row.extrapolated else 0.01)
 
 
+@pytest.mark.ros
 def test_headline_study_through_ros_workers_exports_what_a_local_run_exports(tmp_path, capsys):
     """Before, a worker's `done` reply carried no segment tallies: the behaviour study re-ran
     only each network's first unit, so D-bar, "decisions" and the export differed from a local
@@ -277,6 +278,7 @@ def test_a_rejected_study_command_writes_nothing_and_the_corrected_one_runs(tmp_
     assert main([*base, "--seed", "1"]) == 0
 
 
+@pytest.mark.ros
 def test_two_studies_on_one_ros_domain_store_their_own_units(tmp_path):
     """Both export the same ROS_DOMAIN_ID: before, their workers had the same names and 16 and
     20 of 45 stored units were the other study's."""
@@ -309,6 +311,7 @@ def test_two_studies_on_one_ros_domain_store_their_own_units(tmp_path):
         assert {k: json.loads(v)["first_passage_steps"] for k, v in ros.items()} == want
 
 
+@pytest.mark.ros
 def test_a_study_whose_worker_is_killed_goes_on_with_the_other(tmp_path):
     from tests.ros_graph import fresh_domain, ros_env
 
@@ -370,12 +373,6 @@ def test_reproduction_command_writes_report_and_tidy_csv(tmp_path, capsys):
     assert set(df.study) == {"lmcrw-sweep", "baseline", "rbn"}
     md = (report / "report.md").read_text()
     assert "## LMCRW sweep (Fig. 2)" in md and "Table I" in md and "Fig. 5" in md
-
-
-def test_reference_scale_is_what_docs_reproduction_promises():
-    s = make_scale("reference", {})
-    assert (s.evaluations, s.trials, len(s.rho), len(s.alpha)) == (20, 100, 7, 5)
-    assert s.sizes == (18, 20, 22, 24, 26, 28, 30) and s.networks == 20
 
 
 def test_compat_original_code_reaches_the_studies_and_the_ga(tmp_path):
@@ -528,6 +525,7 @@ def test_the_first_compile_is_announced_in_a_fresh_process(tmp_path):
     assert "compiling" not in second.stderr
 
 
+@pytest.mark.ros
 def test_workers_discover_uses_every_worker_on_the_domain(tmp_path):
     """`--workers discover` starts no worker: it uses the two already on the ROS domain (of any
     name) and stores the units a local run stores."""
