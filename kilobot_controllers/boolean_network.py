@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 
 from kilobot_controllers.kernels import bn_decode, bn_step
-from kilobot_sim import kernel
-from kilobot_sim.config import ConfigError
+from kilobot_controllers.base import kernel
+from kilobot_controllers.base import ConfigError
 
 MAX_NODES = 60  # the straight duration 2^(N/2) - 1 must fit an int64 with room to spare
 FORMAT = "kilobot-boolean-network/1"
@@ -142,7 +142,7 @@ class BooleanNetwork:
                               f"a network file with format {FORMAT!r}")
         unknown = sorted(str(k) for k in data if k not in cls.FILE_KEYS)
         if unknown:
-            from kilobot_sim.config import did_you_mean
+            from kilobot_controllers.base import did_you_mean
 
             raise ConfigError(unknown[0], f"in {source}", "a key of a network file"
                               + did_you_mean(unknown[0], cls.FILE_KEYS) + ": "

@@ -19,8 +19,8 @@ from collections import namedtuple
 
 import numpy as np
 
-from kilobot_sim import kernel
-from kilobot_sim.rng import (
+from kilobot_controllers.base import kernel
+from kilobot_controllers.rng import (
     STREAM_BN_INIT,
     STREAM_CONTROLLER,
     exponential,

@@ -8,11 +8,11 @@ import numpy as np
 
 from kilobot_controllers import kernels as K
 from kilobot_controllers.boolean_network import BooleanNetwork
-from kilobot_sim.config import ConfigError, WorldConfig
+from kilobot_controllers.base import ConfigError
 
 
 
-def timing_vector(cfg: WorldConfig) -> np.ndarray:
+def timing_vector(cfg) -> np.ndarray:
     """The profile's controller timing: segment rule, turn-duration rule, LMCRW step scale."""
     ct = np.zeros(K.CT_SIZE)
     ct[K.CT_SEGMENT_AFTER] = cfg.segment_end == "after"
@@ -138,7 +138,7 @@ def initial_bn_state(n_nodes: int, seed: int, evaluation: int, trial: int, robot
     return out
 
 
-def controllers(spec, cfg: WorldConfig, seed: int, evaluation: int, trial: int,
+def controllers(spec, cfg, seed: int, evaluation: int, trial: int,
                 initial_states: np.ndarray | None = None, first_robot: int = 0,
                 n: int | None = None) -> K.Controllers:
     """The Controllers bundle of robots first_robot .. first_robot + n - 1 (all of the
@@ -168,7 +168,7 @@ class RobotController:
     This is what a per-robot ROS node runs. Steps must be asked in order 0, 1, 2, ...
     """
 
-    def __init__(self, spec, cfg: WorldConfig, seed: int, evaluation: int, trial: int, robot: int,
+    def __init__(self, spec, cfg, seed: int, evaluation: int, trial: int, robot: int,
                  initial_state: np.ndarray | None = None):
         self.spec, self.cfg, self.robot = spec, cfg, robot
         states = None

@@ -16,25 +16,11 @@ from typing import Any, Callable, Mapping
 
 import yaml
 
+from kilobot_controllers.base import ConfigError, did_you_mean  # noqa: F401 - re-exported
+
 PROFILES = ("paper", "argos")
 DEFAULT_PROFILE = "paper"
 PACKAGE_SHARE_NAME = "kilobot_swarm"
-
-
-def did_you_mean(word, options) -> str:
-    """' (did you mean X?)' for the closest of options to a mistyped word, or ''."""
-    import difflib
-
-    close = difflib.get_close_matches(str(word), [str(o) for o in options], n=1, cutoff=0.6)
-    return f" (did you mean {close[0]}?)" if close else ""
-
-
-class ConfigError(ValueError):
-    """A configuration value that is missing, unknown or out of its allowed range."""
-
-    def __init__(self, key: str, value: Any, allowed: str):
-        self.key, self.value, self.allowed = key, value, allowed
-        super().__init__(f"{key} = {value!r} is not allowed: {allowed}")
 
 
 def _number(lo: float | None, hi: float | None, lo_open=False, hi_open=False, integer=False):

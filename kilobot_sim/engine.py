@@ -18,7 +18,7 @@ from kilobot_controllers import kernels as K
 from kilobot_sim import kernel
 from kilobot_sim import world as W
 from kilobot_sim.config import ConfigError, WorldConfig
-from kilobot_sim.rng import STREAM_WORLD, WORLD, stream_seed
+from kilobot_controllers.rng import STREAM_WORLD, WORLD, stream_seed
 
 MAX_TRIALS = 1_000_000
 

@@ -26,7 +26,7 @@ import numpy as np
 from kilobot_controllers.boolean_network import check_nodes, genome_length
 from kilobot_sim.config import ConfigError
 from kilobot_sim.runs import atomic_write_text
-from kilobot_sim.rng import new_stream, uniform
+from kilobot_controllers.rng import new_stream, uniform
 
 INIT_STATE_PURPOSE = 7  # the random stream of the run's fixed initial network states
 

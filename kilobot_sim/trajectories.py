@@ -43,7 +43,7 @@ def record(cfg: WorldConfig, spec, seed: int, trial: int, evaluation: int = 0, e
            initial_states: np.ndarray | None = None) -> Trajectory:
     """Run one trial with the engine's kernel, keeping the poses every `every` steps."""
     from kilobot_controllers.specs import controllers
-    from kilobot_sim.rng import STREAM_WORLD, WORLD, stream_seed
+    from kilobot_controllers.rng import STREAM_WORLD, WORLD, stream_seed
 
     if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
         raise ConfigError("every", every, "an integer number of steps >= 1")

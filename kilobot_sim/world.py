@@ -21,7 +21,7 @@ from kilobot_controllers.kernels import (
 )
 from kilobot_sim import kernel
 from kilobot_sim.config import MAX_ROBOTS, WorldConfig
-from kilobot_sim.rng import NORMAL_MAX, normal, normal_pairs, skip_normal, uniform
+from kilobot_controllers.rng import NORMAL_MAX, normal, normal_pairs, skip_normal, uniform
 
 (WP_DT, WP_ARENA_R, WP_BODY_R, WP_BODY_OFF, WP_WHEEL_BASE, WP_V, WP_TURN_V, WP_BIAS_MEAN,
  WP_BIAS_SD, WP_FACTOR_SD, WP_OBST_R, WP_TARGET_MARGIN, WP_DET_RANGE, WP_DET_NOISE,
@@ -926,7 +926,7 @@ class TrialWorld:
     """
 
     def __init__(self, cfg: WorldConfig, seed: int, evaluation: int, trial: int):
-        from kilobot_sim.rng import STREAM_WORLD, WORLD, stream_seed
+        from kilobot_controllers.rng import STREAM_WORLD, WORLD, stream_seed
 
         self.cfg = cfg
         self.wp, self.wi = pack_world(cfg)

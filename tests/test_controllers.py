@@ -11,7 +11,7 @@ from kilobot_controllers.boolean_network import BooleanNetwork
 from kilobot_controllers.specs import (BNSpec, LMCRWSpec, RobotController,
                                        initial_bn_state, timing_vector)
 from kilobot_sim.config import ConfigError, load_profile
-from kilobot_sim.rng import exponential, new_stream, uniform_open
+from kilobot_controllers.rng import exponential, new_stream, uniform_open
 
 
 @njit(cache=True)

@@ -114,3 +114,15 @@ def test_package_xml_declares_every_runtime_dependency():
                 if IMPORT_KEYS.get(top, top) not in declared:
                     missing.add(f"{path.relative_to(ROOT)}: {top}")
     assert missing == set()
+
+
+def test_the_controllers_import_nothing_of_the_model():
+    """kilobot_sim imports kilobot_controllers; the other way round would be a package cycle
+    (it was one: the kernel decorator, the random streams and ConfigError lived in the model)."""
+    code = ("import sys, importlib, pkgutil, kilobot_controllers\n"
+            "for m in pkgutil.iter_modules(kilobot_controllers.__path__):\n"
+            "    importlib.import_module('kilobot_controllers.' + m.name)\n"
+            "print(sorted(n for n in sys.modules if n.split('.')[0] == 'kilobot_sim'))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         cwd=ROOT).stdout
+    assert out.strip() == "[]"

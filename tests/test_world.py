@@ -253,7 +253,7 @@ def test_beacon_hearing_equals_the_rule_drawn_robot_by_robot():
     """Stopped robots from 0.05 to 0.75 m off the target, noise sd 0.1 m (a robot beyond
     0.1 + 8.66 * 0.1 = 0.966 m would skip the arithmetic, not its draws): who hears, and when,
     equals the MODEL.md rule read draw by draw from the world stream in Python."""
-    from kilobot_sim.rng import NORMAL_MAX, TWO_POW_M53, normal
+    from kilobot_controllers.rng import NORMAL_MAX, TWO_POW_M53, normal
 
     # no value of normal() is out of NORMAL_MAX: its largest is at uniform_open's least value
     assert math.sqrt(-2.0 * math.log(0.5 * TWO_POW_M53)) <= NORMAL_MAX
@@ -391,7 +391,7 @@ def test_quantile_table_is_the_normal_quantiles_with_unit_variance():
     factor within 0.1% of 1 to mean 0 and variance 1 exactly, symmetric, increasing."""
     from scipy import stats
 
-    from kilobot_sim.rng import QUANTILE_MAX, QUANTILES
+    from kilobot_controllers.rng import QUANTILE_MAX, QUANTILES
 
     assert QUANTILES.shape == (4096,)
     q = stats.norm.ppf((np.arange(4096) + 0.5) / 4096)
@@ -412,7 +412,7 @@ def test_normal_pairs_are_standard_normal_and_independent(n):
     resolution), and no correlation within a pair or between successive rows."""
     from scipy import stats
 
-    from kilobot_sim.rng import QUANTILES, new_stream, normal_pairs
+    from kilobot_controllers.rng import QUANTILES, new_stream, normal_pairs
 
     st = new_stream(11, 0, 0, -1, 0)
     rows = []
@@ -437,7 +437,7 @@ def test_normal_pairs_equal_a_value_by_value_reading(n):
     """normal_pairs gives, and leaves the stream where, a plain value-by-value reading of its
     rule does: value k of out (row 0, then row 1) is table entry number (word >> 12 (k % 5)) &
     4095 of the stream's (k // 5 + 1)-th word, and the stream moves on by the words used."""
-    from kilobot_sim.rng import GOLDEN, QUANTILES, mix64, new_stream, normal_pairs
+    from kilobot_controllers.rng import GOLDEN, QUANTILES, mix64, new_stream, normal_pairs
 
     st = new_stream(5, 0, 0, -1, 0)
     mask = (1 << 64) - 1

@@ -9,7 +9,7 @@ import statistics
 
 import numpy as np
 
-from kilobot_sim import kernel
+from kilobot_controllers.base import kernel
 
 GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 MIX1 = np.uint64(0xBF58476D1CE4E5B9)
