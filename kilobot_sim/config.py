@@ -62,65 +62,15 @@ def _boolean():
     return check, "true or false"
 
 
+def _key(check: tuple[Callable[[Any], Any], str], when: tuple[str, tuple] | None = None):
+    """A WorldConfig field: its check (a function returning the clean value or None, and the
+    allowed values in words) and, if it acts in one mode only, (the mode's key, its values)."""
+    return dataclasses.field(metadata={"check": check, "when": when})
+
+
 #: the most robots a world may hold (the world kernels lay per-robot state out in rows of this
 #: fixed length)
 MAX_ROBOTS = 200
-
-SCHEMA: dict[str, tuple[Callable[[Any], Any], str]] = {
-    "profile": _choice(*PROFILES),
-    "robots": _number(1, MAX_ROBOTS, integer=True),
-    "trial_length_s": _number(0, 1e6, lo_open=True),
-    "kilo_ticks_per_s": _number(0, 1000, lo_open=True, integer=True),
-    "step_s": _number(0, 10, lo_open=True),
-    "segment_end": _choice("exact", "after"),
-    "arena_radius_m": _number(0.05, 100),
-    "wall_segments": _number(0, 10000, integer=True),
-    "body_radius_m": _number(0.001, 1),
-    "body_offset_m": _number(0, 1),
-    "wheel_base_m": _number(0.001, 1),
-    "straight_speed_m_per_s": _number(0, 1, lo_open=True),
-    "turn_rate_deg_per_s": _number(0, 3600, lo_open=True),
-    "turn_duration": _choice("exact_angle", "argos_160"),
-    "turn_kilo_ticks_per_pi": _number(0, 1e5, lo_open=True),
-    "wheel_bias_mean_m_per_s": _number(-1, 1),
-    "wheel_bias_sd_m_per_s": _number(0, 1),
-    "wheel_speed_factor_sd": _number(0, 1),
-    "target_is_obstacle": _boolean(),
-    "target_obstacle_radius_m": _number(0, 10),
-    "target_placement": _choice("area_uniform", "radius_uniform"),
-    "target_wall_margin_m": _number(0, 10),
-    "detection": _choice("proximity", "beacon"),
-    "detection_range_m": _number(0, 10, lo_open=True),
-    "detection_noise_sd_m": _number(0, 10),
-    "beacon_period_kilo_ticks": _number(1, 1e6, integer=True),
-    "start_placement": _choice("area_uniform", "argos_spacing"),
-    "start_spacing_min_m": _number(0, 10),
-    "start_spacing_max_m": _number(0, 10),
-    "lmcrw_step_scale_kilo_ticks": _number(0, 1e6, lo_open=True),
-    "robot_mass_kg": _number(0, 100, lo_open=True),
-    "robot_moment_of_inertia_kg_m2": _number(0, 100, lo_open=True),
-    "servo_max_force_n": _number(0, 1000, lo_open=True),
-    "servo_max_torque_n_m": _number(0, 1000, lo_open=True),
-    "physics_substeps": _number(1, 1000, integer=True),
-    "collision_iterations": _number(1, 100, integer=True),
-    "wall_friction_coefficient": _number(0, 100),
-    "robot_friction_coefficient": _number(0, 100),
-    "target_friction_coefficient": _number(0, 100),
-    "compat": _choice("none", "original-code"),
-}
-
-
-#: keys that act in one mode only: key -> (the mode's key, the values under which it acts).
-#: Elsewhere such a key is refused, and it is None in the WorldConfig.
-ACTIVE_WHEN: dict[str, tuple[str, tuple]] = {
-    "turn_kilo_ticks_per_pi": ("turn_duration", ("argos_160",)),
-    "target_obstacle_radius_m": ("target_is_obstacle", (True,)),
-    "target_friction_coefficient": ("target_is_obstacle", (True,)),
-    "detection_noise_sd_m": ("detection", ("beacon",)),
-    "beacon_period_kilo_ticks": ("detection", ("beacon",)),
-    "start_spacing_min_m": ("start_placement", ("argos_spacing",)),
-    "start_spacing_max_m": ("start_placement", ("argos_spacing",)),
-}
 
 
 def _acts(key: str, modes: Mapping[str, Any]) -> bool:
@@ -132,49 +82,56 @@ def _acts(key: str, modes: Mapping[str, Any]) -> bool:
 
 @dataclasses.dataclass(frozen=True)
 class WorldConfig:
-    """One validated profile. Field names are the YAML keys; a key that has no effect in the
-    profile's modes (ACTIVE_WHEN) is None."""
+    """One validated profile. Field names are the YAML keys, each declared once here with its
+    check (the allowed values, which SCHEMA lists) and, for a key that acts in one mode only, that
+    mode (ACTIVE_WHEN); such a key is None where it has no effect."""
 
-    profile: str
-    robots: int
-    trial_length_s: float
-    kilo_ticks_per_s: int
-    step_s: float
-    segment_end: str
-    arena_radius_m: float
-    wall_segments: int
-    body_radius_m: float
-    body_offset_m: float
-    wheel_base_m: float
-    straight_speed_m_per_s: float
-    turn_rate_deg_per_s: float
-    turn_duration: str
-    turn_kilo_ticks_per_pi: float | None
-    wheel_bias_mean_m_per_s: float
-    wheel_bias_sd_m_per_s: float
-    wheel_speed_factor_sd: float
-    target_is_obstacle: bool
-    target_obstacle_radius_m: float | None
-    target_placement: str
-    target_wall_margin_m: float
-    detection: str
-    detection_range_m: float
-    detection_noise_sd_m: float | None
-    beacon_period_kilo_ticks: int | None
-    start_placement: str
-    start_spacing_min_m: float | None
-    start_spacing_max_m: float | None
-    lmcrw_step_scale_kilo_ticks: float
-    robot_mass_kg: float
-    robot_moment_of_inertia_kg_m2: float
-    servo_max_force_n: float
-    servo_max_torque_n_m: float
-    physics_substeps: int
-    collision_iterations: int
-    wall_friction_coefficient: float
-    robot_friction_coefficient: float
-    target_friction_coefficient: float | None
-    compat: str
+    profile: str = _key(_choice(*PROFILES))
+    robots: int = _key(_number(1, MAX_ROBOTS, integer=True))
+    trial_length_s: float = _key(_number(0, 1e6, lo_open=True))
+    kilo_ticks_per_s: int = _key(_number(0, 1000, lo_open=True, integer=True))
+    step_s: float = _key(_number(0, 10, lo_open=True))
+    segment_end: str = _key(_choice("exact", "after"))
+    arena_radius_m: float = _key(_number(0.05, 100))
+    wall_segments: int = _key(_number(0, 10000, integer=True))
+    body_radius_m: float = _key(_number(0.001, 1))
+    body_offset_m: float = _key(_number(0, 1))
+    wheel_base_m: float = _key(_number(0.001, 1))
+    straight_speed_m_per_s: float = _key(_number(0, 1, lo_open=True))
+    turn_rate_deg_per_s: float = _key(_number(0, 3600, lo_open=True))
+    turn_duration: str = _key(_choice("exact_angle", "argos_160"))
+    turn_kilo_ticks_per_pi: float | None = _key(
+        _number(0, 1e5, lo_open=True), when=("turn_duration", ("argos_160",)))
+    wheel_bias_mean_m_per_s: float = _key(_number(-1, 1))
+    wheel_bias_sd_m_per_s: float = _key(_number(0, 1))
+    wheel_speed_factor_sd: float = _key(_number(0, 1))
+    target_is_obstacle: bool = _key(_boolean())
+    target_obstacle_radius_m: float | None = _key(
+        _number(0, 10), when=("target_is_obstacle", (True,)))
+    target_placement: str = _key(_choice("area_uniform", "radius_uniform"))
+    target_wall_margin_m: float = _key(_number(0, 10))
+    detection: str = _key(_choice("proximity", "beacon"))
+    detection_range_m: float = _key(_number(0, 10, lo_open=True))
+    detection_noise_sd_m: float | None = _key(_number(0, 10), when=("detection", ("beacon",)))
+    beacon_period_kilo_ticks: int | None = _key(
+        _number(1, 1e6, integer=True), when=("detection", ("beacon",)))
+    start_placement: str = _key(_choice("area_uniform", "argos_spacing"))
+    start_spacing_min_m: float | None = _key(
+        _number(0, 10), when=("start_placement", ("argos_spacing",)))
+    start_spacing_max_m: float | None = _key(
+        _number(0, 10), when=("start_placement", ("argos_spacing",)))
+    lmcrw_step_scale_kilo_ticks: float = _key(_number(0, 1e6, lo_open=True))
+    robot_mass_kg: float = _key(_number(0, 100, lo_open=True))
+    robot_moment_of_inertia_kg_m2: float = _key(_number(0, 100, lo_open=True))
+    servo_max_force_n: float = _key(_number(0, 1000, lo_open=True))
+    servo_max_torque_n_m: float = _key(_number(0, 1000, lo_open=True))
+    physics_substeps: int = _key(_number(1, 1000, integer=True))
+    collision_iterations: int = _key(_number(1, 100, integer=True))
+    wall_friction_coefficient: float = _key(_number(0, 100))
+    robot_friction_coefficient: float = _key(_number(0, 100))
+    target_friction_coefficient: float | None = _key(
+        _number(0, 100), when=("target_is_obstacle", (True,)))
+    compat: str = _key(_choice("none", "original-code"))
 
     # ---- derived quantities -------------------------------------------------------------------
     @property
@@ -213,6 +170,15 @@ class WorldConfig:
             if key in raw and key not in overrides and not _acts(key, raw):
                 del raw[key]
         return validate_config(raw, source="override")
+
+
+#: every key's check, in the dataclass's order: key -> (check, the allowed values in words)
+SCHEMA: dict[str, tuple[Callable[[Any], Any], str]] = {
+    f.name: f.metadata["check"] for f in dataclasses.fields(WorldConfig)}
+#: keys that act in one mode only: key -> (the mode's key, the values under which it acts).
+#: Elsewhere such a key is refused, and it is None in the WorldConfig.
+ACTIVE_WHEN: dict[str, tuple[str, tuple]] = {
+    f.name: f.metadata["when"] for f in dataclasses.fields(WorldConfig) if f.metadata["when"]}
 
 
 def validate_config(raw: Mapping[str, Any], source: str = "config") -> WorldConfig:
