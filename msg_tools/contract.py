@@ -106,8 +106,8 @@ EVALUATOR_NODE = "kilobot_evaluator"
 
 SCHEMA_TRIAL_EVENT = "kilobot-trial-event/1"
 SCHEMA_SUMMARY = "kilobot-summary/1"
-SCHEMA_EVALUATE_REQUEST = "kilobot-evaluate-request/2"
-SCHEMA_EVALUATE_REPLY = "kilobot-evaluate-reply/1"
+# the evaluate protocol's schemas live with its payloads (msg_tools.evaluate, which imports no ROS)
+from msg_tools.evaluate import SCHEMA_EVALUATE_REPLY, SCHEMA_EVALUATE_REQUEST  # noqa: E402, F401
 
 #: a tick whose trial is PING_TRIAL asks every robot to answer once, with frame_id PING_FRAME;
 #: the simulator repeats it until all have answered, so it starts only when every robot hears it

@@ -1,4 +1,5 @@
-"""The evaluate protocol's payloads: versioned JSON goals and replies, checked, with ids.
+"""The evaluate protocol's payloads: versioned JSON goals and replies, checked, with ids. Imports
+no ROS (the protocol's state machines, kilobot_sim.nodes.protocol, are tested without DDS).
 
 The protocol is a small action on two standard topics per worker (see msg_tools.contract):
 a client publishes a goal or a cancel on `/<worker>/evaluate/request` (std_msgs/String) and
@@ -48,7 +49,8 @@ import json
 
 import numpy as np
 
-from msg_tools.contract import SCHEMA_EVALUATE_REPLY, SCHEMA_EVALUATE_REQUEST
+SCHEMA_EVALUATE_REQUEST = "kilobot-evaluate-request/2"
+SCHEMA_EVALUATE_REPLY = "kilobot-evaluate-reply/1"
 
 #: the largest batch one goal may ask for in trials (a paper-scale GA generation is 40 x 8)
 MAX_REQUEST_TRIALS = 100_000

@@ -126,3 +126,21 @@ def test_the_controllers_import_nothing_of_the_model():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          cwd=ROOT).stdout
     assert out.strip() == "[]"
+
+
+def test_the_protocol_core_and_its_payloads_import_without_rclpy():
+    """The evaluate protocol's state machines and payloads are tested without DDS: they must not
+    need rclpy or a message package (msg_tools.evaluate did, for two schema names)."""
+    blocked = tuple(p for p in ROS_PACKAGES if p != "msg_tools")
+    code = f"""
+import importlib, importlib.abc, sys
+class Block(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in {blocked!r}:
+            raise ImportError("blocked for this test: " + name)
+sys.meta_path.insert(0, Block())
+import kilobot_sim.nodes.protocol, msg_tools.evaluate
+"""
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                          cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr[-3000:]

@@ -15,7 +15,6 @@ import os
 import sys
 import threading
 import time
-from collections import OrderedDict, deque
 
 import numpy as np
 import rclpy
@@ -24,6 +23,7 @@ from rclpy.node import Node
 
 from kilobot_controllers.kernels import STOP
 from kilobot_sim.config import load_profile
+from kilobot_sim.nodes.protocol import EvaluateServer
 from kilobot_sim.world import TrialWorld
 from msg_tools import contract as C
 from msg_tools import evaluate as E
@@ -237,150 +237,47 @@ _WORKERS: list = []  # this process's evaluate workers (main() ends at once if o
 
 
 class EvaluateWorker:
-    """The evaluate protocol's server side (msg_tools.evaluate): goals queue, one runs at a time
-    on this object's thread, every reply carries its goal's id, and no input ends the worker."""
-
-    KEEP_FINISHED = E.KEEP_REPLIES  # final replies kept to answer a re-sent goal or cancel
-    KEEP_FINISHED_CHARS = E.MAX_KEPT_REPLY_CHARS  # and their characters in all
+    """The evaluate protocol's server (protocol.EvaluateServer) on this node's topics: the
+    server's replies go out on the reply topic, goals run one at a time on this object's thread
+    in chunks of trials (cancel is checked between chunks), and a timer sends the running goal's
+    heartbeat."""
 
     def __init__(self, node, max_queued: int, max_robot_ticks: int, chunk_robot_ticks: int):
         _WORKERS.append(self)
         self.node, self.log = node, node.get_logger()
-        self.max_queued, self.max_robot_ticks = max_queued, max_robot_ticks
         self.chunk_robot_ticks = chunk_robot_ticks
         qos = C.evaluate_qos()
         self.pub = node.create_publisher(C.EvaluateReplyMsg, C.TOPIC_EVALUATE_REPLY, qos)
+        self.server = EvaluateServer(self._send, self.log.warning, max_queued, max_robot_ticks)
         node.create_subscription(C.EvaluateRequestMsg, C.TOPIC_EVALUATE_REQUEST,
                                  self.on_request, qos)
-        self.cond = threading.Condition()
-        self.queue: deque = deque()
-        self.running = None
-        self.cancel_running = False
-        self.finished: OrderedDict = OrderedDict()
-        self.finished_chars = 0
-        self.stopping = False
-        self.trials_done = 0
         self.thread = threading.Thread(target=self._serve, name="evaluate", daemon=True)
         self.thread.start()
         # a heartbeat while a goal runs: clients time out on silence, not on a long engine call
-        node.create_timer(HEARTBEAT_S, self._heartbeat)
-
-    def _heartbeat(self) -> None:
-        job = self.running
-        if job is not None:
-            self._send(E.reply_text(job.id, "progress", job.sha256, trials_done=self.trials_done,
-                                    trials=int(job.trials.size)))
+        node.create_timer(HEARTBEAT_S, self.server.heartbeat)
 
     def _send(self, text: str) -> None:
         try:
             self.pub.publish(C.EvaluateReplyMsg(data=text))
         except Exception as exc:  # noqa: BLE001 - a shut-down context while stopping
-            if not self.stopping:
+            if not self.server.stopping:
                 self.log.warning(f"could not publish a reply: {exc}")
-
-    def _finish(self, id: str, sha: str, text: str) -> None:
-        with self.cond:
-            old = self.finished.pop(id, None)
-            if old is not None:
-                self.finished_chars -= len(old[1])
-            self.finished[id] = (sha, text)
-            self.finished_chars += len(text)
-            while len(self.finished) > 1 and (len(self.finished) > self.KEEP_FINISHED
-                                               or self.finished_chars > self.KEEP_FINISHED_CHARS):
-                self.finished_chars -= len(self.finished.popitem(last=False)[1][1])
-        self._send(text)
 
     def on_request(self, msg) -> None:
         try:
-            self._on_request(msg.data)
+            self.server.on_request(msg.data)
         except Exception as exc:  # noqa: BLE001 - no request may end the worker
             self.log.error(f"request handling failed: {type(exc).__name__}: {exc}")
 
-    def _on_request(self, text) -> None:
-        # the sha256 of whatever text came, so that even a refusal of it can be checked
-        sha = E.text_sha256(text) if isinstance(text, str) else ""
-        try:
-            op, id, data = E.read_envelope(text)
-        except E.RequestError as exc:
-            self.log.warning(f"refused a request: {exc}")
-            self._send(E.reply_text(exc.id, "refused", sha, reason=str(exc)))
-            return
-        if op == "cancel":
-            self._cancel(id, sha)
-            return
-        with self.cond:
-            known = self.finished.get(id)
-            queued = next((j for j in self.queue if j.id == id), None)
-            running = self.running if self.running is not None and self.running.id == id else None
-        if known is not None:
-            if known[0] == sha:
-                self._send(known[1])  # a re-sent goal: the stored final reply again
-            else:
-                self._send(E.reply_text(id, "refused", sha, reason=f"id = {id!r} is not allowed: "
-                                        "it was used by another goal"))
-            return
-        same = queued or running
-        if same is not None:
-            if same.sha256 == sha:
-                self._send(E.reply_text(id, "accepted", sha, queued=0))
-            else:
-                self._send(E.reply_text(id, "refused", sha, reason=f"id = {id!r} is not allowed: "
-                                        "it is in use by another goal"))
-            return
-        try:
-            job = E.parse_job(data, id, sha, self.max_robot_ticks)
-        except E.RequestError as exc:
-            self.log.warning(f"refused goal {id!r}: {exc}")
-            self._finish(id, sha, E.reply_text(id, "refused", sha, reason=str(exc)))
-            return
-        with self.cond:
-            ahead = len(self.queue) + (self.running is not None)
-            busy = len(self.queue) >= self.max_queued
-            if not busy:
-                # acknowledged before the serving thread can take it (and the engine the CPU)
-                self._send(E.reply_text(id, "accepted", sha, queued=ahead))
-                self.queue.append(job)
-                self.cond.notify()
-        if busy:
-            self._send(E.reply_text(id, "busy", sha, reason=f"{ahead} goals are queued or running "
-                                    f"(at most {self.max_queued} wait): send it again later"))
-
-    def _cancel(self, id: str, sha: str = "") -> None:
-        with self.cond:
-            job = next((j for j in self.queue if j.id == id), None)
-            if job is not None:
-                self.queue.remove(job)
-            elif self.running is not None and self.running.id == id:
-                self.cancel_running = True
-                return  # the serving thread answers after its current chunk
-            known = self.finished.get(id)
-        if job is not None:
-            self._finish(id, job.sha256, E.reply_text(id, "cancelled", job.sha256, trials_done=0))
-        elif known is not None:
-            self._send(known[1])
-        else:
-            self._send(E.reply_text(id, "refused", sha,
-                                    reason=f"id = {id!r}: no such goal to cancel"))
-
     def _serve(self) -> None:
-        while True:
-            with self.cond:
-                while not self.queue and not self.stopping:
-                    self.cond.wait()
-                if self.stopping:
-                    return
-                job = self.running = self.queue.popleft()
-                self.cancel_running = False
-                self.trials_done = 0
+        while (job := self.server.next_job()) is not None:
             try:
                 text = self._run(job)
             except Exception as exc:  # noqa: BLE001 - a failed run is a reply, not a crash
                 self.log.error(f"goal {job.id!r} failed: {type(exc).__name__}: {exc}")
                 text = E.reply_text(job.id, "failed", job.sha256,
                                     reason=f"{type(exc).__name__}: {str(exc)[:300]}")
-            with self.cond:
-                self.running = None
-            self._finish(job.id, job.sha256, text)
+            self.server.job_ended(job, text)
 
     def _run(self, job) -> str:
         import numba
@@ -392,23 +289,19 @@ class EvaluateWorker:
         chunk = max(numba.get_num_threads(), self.chunk_robot_ticks // per_trial, 1)
         parts, t0, c0, n = [], time.perf_counter(), time.process_time(), job.trials.size
         for start in range(0, n, chunk):
-            if self.cancel_running or self.stopping:
+            if self.server.should_stop():
                 self.log.info(f"goal {job.id!r} cancelled after {start} of {n} trials")
                 return E.reply_text(job.id, "cancelled", job.sha256, trials_done=start)
             parts.append(simulate(job.cfg, job.spec, job.seed, job.trials[start:start + chunk],
                                   job.evaluation, job.initial_states))
-            done = self.trials_done = min(n, start + chunk)
-            if done < n:
-                self._send(E.reply_text(job.id, "progress", job.sha256, trials_done=done, trials=n))
+            self.server.progress(job, min(n, start + chunk))
         records = TrialRecords.concatenate(parts)
         engine_s, engine_cpu_s = time.perf_counter() - t0, time.process_time() - c0
         fit = fit_records(records, mle=False, at_risk_one_short=job.cfg.compat == "original-code")
         return E.done_text(job, records, fit, engine_s, engine_cpu_s, numba.get_num_threads())
 
     def stop(self) -> None:
-        with self.cond:
-            self.stopping = True
-            self.cond.notify_all()
+        self.server.stop()
         # a daemon thread: a chunk in flight ends with the process (main() does not wait)
         self.thread.join(timeout=0.1)
 
