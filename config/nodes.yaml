@@ -25,6 +25,7 @@
     trials: 1
     robots: 0                  # 0 = the profile's 20
     lockstep: true             # false: a worker, serving evaluate goals only
+    public_command_gate: false # true: commands through rclpy's public API (slower, same trials)
     discovery_timeout_s: 60.0  # to wait for every robot to answer the readiness ping
     trial_length_s: 0.0        # 0 = the profile's 3000 s
     reply_timeout_s: 2.0

@@ -29,9 +29,11 @@ def ros_args(**params):
     return out
 
 
-@pytest.mark.parametrize("profile, controller", [("paper", "lmcrw"), ("argos", "rbn")])
+@pytest.mark.parametrize("profile, controller, public_gate", [
+    ("paper", "lmcrw", False), ("argos", "rbn", False),
+    ("argos", "lmcrw", True)])  # the command gate on rclpy's public API (command_gate.py)
 def test_lockstep_trial_with_20_controller_nodes_equals_the_batch_engine(tmp_path, profile,
-                                                                         controller):
+                                                                         controller, public_gate):
     seconds = 120.0
     ctrl = {"controller": controller, "profile": profile, "rho": 0.75, "alpha": 1.8,
             "nodes": 20, "network_seed": 3}
@@ -40,7 +42,8 @@ def test_lockstep_trial_with_20_controller_nodes_equals_the_batch_engine(tmp_pat
         procs = [nodes.start("ctrl_a", CTRL, "--robots", "0-9", *ros_args(**ctrl)),
                  nodes.start("ctrl_b", CTRL, "--robots", "10-19", *ros_args(**ctrl)),
                  nodes.start("sim", SIM, *ros_args(profile=profile, trial_length_s=seconds, seed=7,
-                                                   evaluation=2, first_trial=3, trials=1))]
+                                                   evaluation=2, first_trial=3, trials=1,
+                                                   public_command_gate=public_gate))]
         assert spin_until(ex, lambda: any(e["event"] == "end" for e in events), 300, procs)
     end = next(e for e in events if e["event"] == "end")
     assert end["status"] == "completed" and end["trial"] == 3
@@ -665,3 +668,32 @@ def test_a_killed_controller_gives_a_non_zero_exit_that_names_its_robots(tmp_pat
     err = (tmp_path / "launch.err").read_text()
     assert launch.returncode == 1, err
     assert "kilobot_1" in err and "kilobot_3" in err and "Traceback" not in err
+
+
+def test_the_command_gate_falls_back_to_the_public_api_without_rclpys_internals(monkeypatch):
+    """WaitSetGate reads rclpy internals; where they are missing the simulator still runs, on
+    ExecutorGate (whose trials the lockstep test above compares with the batch engine)."""
+    import rclpy
+    from rclpy.node import Node
+
+    from kilobot_sim.nodes import command_gate as G
+    from tests.ros_graph import fresh_domain
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=fresh_domain())
+    try:
+        node = Node("gate_probe", context=ctx)
+        gate = G.command_gate(node, 3, lambda robot, msg: None)
+        assert isinstance(gate, G.WaitSetGate) and gate.poll(0.01) == 0
+        gate.destroy()
+        class Changed(G.WaitSetGate):  # an rclpy whose internals moved
+            def __init__(self, *args):
+                raise AttributeError("module 'rclpy_implementation' has no attribute 'WaitSet'")
+
+        monkeypatch.setattr(G, "WaitSetGate", Changed)
+        gate = G.command_gate(node, 3, lambda robot, msg: None)
+        assert isinstance(gate, G.ExecutorGate) and gate.poll(0.01) == 0
+        gate.destroy()
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)

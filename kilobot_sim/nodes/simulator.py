@@ -23,6 +23,7 @@ from rclpy.node import Node
 
 from kilobot_controllers.kernels import STOP
 from kilobot_sim.config import load_profile
+from kilobot_sim.nodes.command_gate import command_gate
 from kilobot_sim.nodes.protocol import EvaluateServer
 from kilobot_sim.world import TrialWorld
 from msg_tools import contract as C
@@ -58,6 +59,9 @@ class SimulatorNode(Node):
         self.marker_rate_hz = p("marker_rate_hz", 10.0, "RViz marker arrays per wall-clock second, "
                                 "sent only while someone subscribes (0: none)", 0.0, 1000.0)
         self.lockstep = p("lockstep", True, "run lockstep trials (false: serve evaluate only)")
+        self.public_command_gate = p("public_command_gate", False, "take the robots' commands "
+                                     "through rclpy's public API (an executor) instead of a "
+                                     "wait set on rclpy internals: slower, same trials")
         self.max_queued = p("max_queued_requests", 16, "evaluate goals a worker queues before "
                             "it answers busy", 1, 10_000)
         self.max_robot_ticks = p("max_request_robot_ticks", E.MAX_REQUEST_ROBOT_TICKS,
@@ -94,7 +98,8 @@ class SimulatorNode(Node):
         self.replies = np.full(self.cfg.robots, -1, np.int64)  # step of each robot's last answer
         self.modes = np.zeros(self.cfg.robots, np.int64)
         self.pinged = np.zeros(self.cfg.robots, bool)
-        self.gate = CommandGate(self, self.cfg.robots, self._on_cmd) if self.lockstep else None
+        self.gate = (command_gate(self, self.cfg.robots, self._on_cmd, self.public_command_gate)
+                     if self.lockstep else None)
         self.worker = EvaluateWorker(self, self.max_queued, self.max_robot_ticks,
                                      self.chunk_robot_ticks)
 
@@ -308,51 +313,6 @@ class EvaluateWorker:
     @property
     def busy(self) -> bool:
         return self.thread.is_alive()
-
-
-class CommandGate:
-    """The robots' cmd_vel subscriptions, read straight from their handles after one wait on
-    all of them: the lockstep barrier without an executor round per message. They live on a
-    helper node that no executor spins."""
-
-    def __init__(self, node: Node, robots: int, on_cmd):
-        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-
-        self.node = Node(node.get_name() + "_commands", context=node.context,
-                         start_parameter_services=False, enable_rosout=False)
-        qos = C.reliable_qos()
-        self.subs = [self.node.create_subscription(C.CmdMsg, C.cmd_vel_topic(r), lambda m: None,
-                                                   qos, event_callbacks=C.quiet_subscription())
-                     for r in range(robots)]
-        self.on_cmd = on_cmd
-        self.wait_set = _rclpy.WaitSet(len(self.subs), 0, 0, 0, 0, 0, node.context.handle)
-
-    def _drain(self) -> int:
-        taken = 0
-        for robot, sub in enumerate(self.subs):
-            with sub.handle:
-                while True:
-                    got = sub.handle.take_message(C.CmdMsg, False)
-                    if got is None:
-                        break
-                    self.on_cmd(robot, got[0])
-                    taken += 1
-        return taken
-
-    def poll(self, timeout_s: float) -> int:
-        """Hand every waiting command to on_cmd; wait up to timeout_s if none is waiting."""
-        taken = self._drain()
-        if taken or timeout_s <= 0:
-            return taken
-        self.wait_set.clear_entities()
-        for sub in self.subs:
-            with sub.handle:
-                self.wait_set.add_subscription(sub.handle)
-        self.wait_set.wait(int(timeout_s * 1e9))
-        return self._drain()
-
-    def destroy(self):
-        self.node.destroy_node()
 
 
 def main(args=None):
