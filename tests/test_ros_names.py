@@ -109,6 +109,7 @@ def _sub(node, msg_type, topic, out, qos=None):
 
 def test_two_namespaced_swarms_on_one_domain_give_the_batch_engines_trials(tmp_path):
     from msg_tools import contract as C
+    from msg_tools import markers as M
 
     seconds = 30.0
     seeds = {"/arena_a": 3, "/arena_b": 4}
@@ -170,7 +171,7 @@ def test_two_namespaced_swarms_on_one_domain_give_the_batch_engines_trials(tmp_p
         colour = tuple(round(c, 3) for c in (last[("robots", i)].color.r,
                                                last[("robots", i)].color.g,
                                                last[("robots", i)].color.b))
-        expected = C.COLOUR_FOUND if steps >= 0 else C.COLOUR_SEARCHING
+        expected = M.COLOUR_FOUND if steps >= 0 else M.COLOUR_SEARCHING
         assert colour == tuple(round(c, 3) for c in expected[:3]), i
         x, y, yaw = end["final_poses"][i]
         body = last[("robots", i)].pose.position

@@ -28,6 +28,7 @@ from kilobot_sim.nodes.protocol import EvaluateServer
 from kilobot_sim.world import TrialWorld
 from msg_tools import contract as C
 from msg_tools import evaluate as E
+from msg_tools import markers as M
 
 
 class SimulatorNode(Node):
@@ -228,7 +229,7 @@ class SimulatorNode(Node):
         if not (force or world.done or now - self.last_markers >= 1.0 / self.marker_rate_hz):
             return
         self.last_markers = now
-        self.markers_pub.publish(C.markers_msg(self.cfg, world.target, world.poses(),
+        self.markers_pub.publish(M.markers_msg(self.cfg, world.target, world.poses(),
                                                world.body_centres(),
                                                world.first_passage_steps >= 0, stamp))
 
