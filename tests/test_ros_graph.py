@@ -20,6 +20,8 @@ from tests.ros_graph import call, collect_events, listener, node_processes, spin
 
 SIM = N.SIMULATOR
 CTRL = N.CONTROLLER
+#: the least reply timeout beside a CPU hog: below what the loaded machine's ticks take at times
+LOADED_REPLY_TIMEOUT_S = 0.2
 
 
 def ros_args(**params):
@@ -49,6 +51,30 @@ def test_lockstep_trial_with_20_controller_nodes_equals_the_batch_engine(tmp_pat
     batch = simulate(cfg, spec, 7, [3], evaluation=2)
     assert np.array_equal(end["first_passage_steps"], batch.first_passage_steps[0])
     assert (batch.first_passage_steps[0] >= 0).any()  # the short trial still records hits
+    assert np.array_equal(np.array(end["final_poses"]), batch.final_poses[0])
+
+
+def test_20_controller_processes_beside_a_cpu_hog_finish_a_trial_equal_to_the_batch_engine(
+        tmp_path):
+    """One process a robot, and busy loops on both cores: the reply times stretch, late ticks
+    are sent again (and answered with the same command), and the trial still completes with the
+    engine's numbers. Before, a tick unanswered for reply_timeout_s failed the whole trial."""
+    seconds = 30.0
+    ctrl = {"controller": "lmcrw", "profile": "paper", "rho": 0.75, "alpha": 1.8}
+    with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
+        events = collect_events(node)
+        procs = [nodes.start(f"ctrl_{r}", CTRL, *ros_args(robot_id=r, **ctrl)) for r in range(20)]
+        with cpu_hog():
+            procs.append(nodes.start("sim", SIM, *ros_args(
+                profile="paper", trial_length_s=seconds, seed=5, evaluation=1, first_trial=2,
+                trials=1, reply_timeout_s=LOADED_REPLY_TIMEOUT_S, discovery_timeout_s=600.0)))
+            assert spin_until(ex, lambda: any(e["event"] == "end" for e in events), 900, procs)
+        log = procs[-1].log_path.read_text()
+    end = next(e for e in events if e["event"] == "end")
+    assert end["status"] == "completed", log[-2000:]
+    batch = simulate(load_profile("paper", trial_length_s=seconds), LMCRWSpec(0.75, 1.8), 5, [2],
+                     evaluation=1)
+    assert np.array_equal(end["first_passage_steps"], batch.first_passage_steps[0])
     assert np.array_equal(np.array(end["final_poses"]), batch.final_poses[0])
 
 

@@ -19,6 +19,7 @@ from rclpy.node import Node
 from kilobot_controllers.kernels import STOP
 from kilobot_controllers.specs import RobotController, network_file_spec, spec_from_dict
 from kilobot_sim.config import ConfigError, load_profile
+from kilobot_sim.nodes.lockstep import TickAnswers, TickError
 from msg_tools import contract as C
 
 
@@ -60,8 +61,9 @@ class ControllerNode(Node):
                                       choices=("paper", "argos"))
         self.cfg = load_profile(profile)
         self.spec = spec_from_parameters(self)
-        self.key = None
-        self.controller = None
+        # a re-sent tick (the simulator's reply was late) gets the same command again
+        self.answers = TickAnswers(lambda seed, evaluation, trial: RobotController(
+            self.spec, self.cfg, seed, evaluation, trial, self.robot))
         self._commands = {}
         qos = C.reliable_qos()
         self.cmd_pub = self.create_publisher(C.CmdMsg, C.cmd_vel_topic(self.robot), qos,
@@ -79,18 +81,11 @@ class ControllerNode(Node):
             answer.header.frame_id = C.PING_FRAME
             self.cmd_pub.publish(answer)
             return
-        key = (seed, evaluation, trial)
-        if key != self.key or step == 0:
-            if step != 0:
-                self.get_logger().error(f"joined trial {trial} at step {step}: not answering")
-                return
-            self.key = key
-            self.controller = RobotController(self.spec, self.cfg, seed, evaluation, trial,
-                                              self.robot)
-        if step != self.controller.next_step:
-            self.get_logger().error(f"tick {step} out of order (expected {self.controller.next_step})")
+        try:
+            mode = self.answers.answer((seed, evaluation, trial), step)
+        except TickError as exc:
+            self.get_logger().error(str(exc))
             return
-        mode = self.controller.mode_at(step)
         msg = self._commands.get(mode)
         if msg is None:  # one message per mode, re-stamped each tick (publish copies it out)
             msg = self._commands[mode] = C.mode_to_twist(mode, step, self.cfg, self.robot)

@@ -2,10 +2,12 @@
 
 Lockstep: for each step it publishes a tick, waits until every robot's cmd_vel for that tick has
 arrived, and steps the world (the batch engine's own kernel, so one seed gives the engine's first
-passage times). A robot that does not answer within reply_timeout_s is named in the log and the
-trial ends as failed, or, with on_timeout:=stop_robot, the robot stands still for the rest of the
-trial. Batch: the evaluate protocol (msg_tools.evaluate) on the fast engine: goals with their
-ids arrive on the worker's request topic, wait in a queue, and run one at a time on a thread of
+passage times). A tick whose answers are late is sent again (a controller answers it with the
+same command); a robot that stays silent past the timeout (reply_timeout_s, or more on a machine
+whose measured reply times are long: lockstep.ReplyClock) is named in the log and the trial ends
+as failed, or, with on_timeout:=stop_robot, the robot stands still for the rest of the trial.
+Batch: the evaluate protocol (msg_tools.evaluate) on the fast engine: goals with their ids
+arrive on the worker's request topic, wait in a queue, and run one at a time on a thread of
 their own in chunks of trials (cancel is checked between chunks), so the executor keeps
 answering requests, cancels and parameter calls while the engine runs.
 """
@@ -24,6 +26,7 @@ from rclpy.node import Node
 
 from kilobot_controllers.kernels import STOP
 from kilobot_sim.config import load_profile
+from kilobot_sim.nodes.lockstep import ReplyClock
 from kilobot_sim.world import TrialWorld
 from msg_tools import contract as C
 from msg_tools import evaluate as E
@@ -45,8 +48,9 @@ class SimulatorNode(Node):
         self.evaluation = p("evaluation", 0, "evaluation index of lockstep trials", 0, big)
         self.first_trial = p("first_trial", 0, "index of the first lockstep trial", 0, 2**62)
         self.trials = p("trials", 1, "lockstep trials to run (0: none, serve only)", 0, 10**6)
-        self.reply_timeout_s = p("reply_timeout_s", 2.0, "seconds to wait for a robot's "
-                                 "cmd_vel before it counts as failed", 0.01, 3600.0)
+        self.reply_timeout_s = p("reply_timeout_s", 2.0, "least seconds to wait for a "
+                                 "robot's cmd_vel before it counts as failed (more where the "
+                                 "measured reply times are long)", 0.01, 3600.0)
         self.event_subscribers = p("event_subscribers", 0, "trial-event readers (the evaluator, "
                                    "a launcher) to discover before the first trial", 0, 1000)
         self.discovery_timeout_s = p("discovery_timeout_s", 60.0, "seconds to wait for every "
@@ -92,6 +96,9 @@ class SimulatorNode(Node):
                                                        C.static_frame_qos(), **quiet)
             self.tf_static_pub.publish(frame)
         self.replies = np.full(self.cfg.robots, -1, np.int64)  # step of each robot's last answer
+        self.awaited_step = -1
+        # the barrier's re-sends and its timeout, scaled by the reply times measured so far
+        self.clock = ReplyClock(self.reply_timeout_s)
         self.modes = np.zeros(self.cfg.robots, np.int64)
         self.pinged = np.zeros(self.cfg.robots, bool)
         self.gate = CommandGate(self, self.cfg.robots, self._on_cmd) if self.lockstep else None
@@ -103,8 +110,11 @@ class SimulatorNode(Node):
         if msg.header.frame_id == C.PING_FRAME:
             self.pinged[robot] = True
             return
+        step = C.time_to_step(msg.header.stamp, self.cfg.step_s)
+        if step != self.awaited_step:
+            return  # an answer to a tick sent again, after the first answer was taken
         self.modes[robot] = C.twist_to_mode(msg)
-        self.replies[robot] = C.time_to_step(msg.header.stamp, self.cfg.step_s)
+        self.replies[robot] = step
 
     def wait_for_robots(self, executor) -> bool:
         """Ping until every robot has answered: then each one hears the ticks."""
@@ -148,31 +158,39 @@ class SimulatorNode(Node):
         found_before = np.zeros(cfg.robots, bool)
         status, missing = "completed", []
         self.replies[:] = -1
+        clock = self.clock
+        resends_before = clock.resends
         t0 = time.monotonic()
         while not world.done:
             if not rclpy.ok():
                 raise KeyboardInterrupt
             step = world.step_index
-            self.tick_pub.publish(C.tick_msg(self.seed, self.evaluation, trial, step))
-            deadline = time.monotonic() + self.reply_timeout_s
+            self.awaited_step = step
+            tick = C.tick_msg(self.seed, self.evaluation, trial, step)
+            self.tick_pub.publish(tick)
+            clock.start(time.monotonic())
             while True:
                 waiting = (self.replies != step) & ~stopped
                 if not waiting.any():
+                    clock.answered(time.monotonic())
                     break
                 if not self.context.ok():  # Ctrl-C or SIGTERM: stop now, publish nothing
                     raise ExternalShutdownException()
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:
-                    missing = np.nonzero(waiting)[0].tolist()
-                    break
                 if not rclpy.ok():
                     raise KeyboardInterrupt
-                self.gate.poll(min(remaining, 0.1))
+                now = time.monotonic()
+                due = clock.due(now)
+                if due == "expired":
+                    missing = np.nonzero(waiting)[0].tolist()
+                    break
+                if due == "resend":  # controllers answer a tick sent again with the same command
+                    self.tick_pub.publish(tick)
+                self.gate.poll(min(clock.wait_s(now), 0.1))
             if missing:
                 names = ", ".join(C.robot_name(r) for r in missing)
                 if self.on_timeout == "fail":
                     self.get_logger().error(f"trial {trial} failed at step {step}: no answer within "
-                                            f"{self.reply_timeout_s:g} s from {names}")
+                                            f"{clock.timeout_s:.3g} s from {names}")
                     status = "failed"
                     break
                 self.get_logger().warning(f"trial {trial}: {names} stopped at step {step} "
@@ -195,7 +213,9 @@ class SimulatorNode(Node):
         self.events_pub.publish(C.json_msg(end))
         rate = world.step_index / elapsed if elapsed > 0 else float("inf")
         self.get_logger().info(f"trial {trial} {status}: {int((fp >= 0).sum())}/{cfg.robots} found "
-                               f"the target, {world.step_index} steps at {rate:.0f} ticks/s")
+                               f"the target, {world.step_index} steps at {rate:.0f} ticks/s, "
+                               f"{clock.resends - resends_before} ticks sent again, slowest reply "
+                               f"{clock.slowest_s:.3g} s, reply timeout {clock.timeout_s:.3g} s")
         return end
 
     def _publish_step(self, world, trial, found_before, pose_every):
