@@ -644,12 +644,13 @@ def _wait_for_children(launch, modules, timeout=120):
         time.sleep(0.1)  # polling the process table, not waiting for DDS
 
 
-@pytest.mark.parametrize("group", ["swarm", "evolve"])
+@pytest.mark.parametrize("group", ["swarm", "swarm with a stopped controller", "evolve"])
 def test_a_sigkilled_launcher_leaves_no_child_after_5_s(tmp_path, group):
+    """A stopped (SIGSTOP) controller too: before, it kept its SIGTERM pending and lived on."""
     from msg_tools.contract import clean_fastdds_shm, fastdds_shm_files
 
     before = fastdds_shm_files()
-    if group == "swarm":
+    if group.startswith("swarm"):
         launch = _start_launch(tmp_path, "swarm", "--robots", "4", "--processes", "2",
                                "--no-progress", "--log", str(tmp_path / "log.jsonl"))
         modules = [N.SIMULATOR, N.CONTROLLER, N.EVALUATOR]
@@ -660,7 +661,10 @@ def test_a_sigkilled_launcher_leaves_no_child_after_5_s(tmp_path, group):
                                str(tmp_path / "ck.jsonl"))
         modules = [N.SIMULATOR, N.GA_DRIVER]
     try:
-        children = list(_wait_for_children(launch, modules))
+        cmds = _wait_for_children(launch, modules)
+        children = list(cmds)
+        if group.endswith("stopped controller"):
+            os.kill(next(p for p, c in cmds.items() if N.CONTROLLER in c), signal.SIGSTOP)
         os.kill(launch.pid, signal.SIGKILL)
         launch.wait(10)
         deadline = time.monotonic() + 5.0

@@ -1,8 +1,9 @@
 """Node-group launcher: starts node processes, waits for them through discovery, shows progress,
 and ends every process it started (also on Ctrl-C), leaving no Fast DDS shared-memory files.
 
-Every child asks the kernel for SIGTERM when the launcher dies (PR_SET_PDEATHSIG), so even a
-SIGKILLed launcher leaves no node running. A child that dies, or bad input, ends the launch
+Every child asks the kernel for SIGTERM when the launcher dies (PR_SET_PDEATHSIG), and a guardian
+process (guardian.py) resumes and then kills those that a stop (SIGSTOP, Ctrl-Z) keeps from it,
+so even a SIGKILLed launcher leaves no node running. A child that dies, or bad input, ends the launch
 with a non-zero exit code and a line naming the node (and its robots).
 
   kilobot-swarm launch swarm --robots 20 --controller lmcrw --processes 2
@@ -296,10 +297,25 @@ def die_with_parent(parent_pid: int, sig: int = signal.SIGTERM):
 
 class ProcessGroup:
     """Child processes in their own sessions; stop() ends every one of them, and each one ends
-    by itself if the launcher dies."""
+    by itself if the launcher dies (PR_SET_PDEATHSIG), or, if it is stopped (SIGSTOP), by the
+    group's guardian (guardian.py), which outlives the launcher."""
 
-    def __init__(self, env: dict, log_dir: Path):
+    def __init__(self, env: dict, log_dir: Path, grace_s: float = 5.0):
         self.env, self.log_dir, self.procs = env, log_dir, []
+        self.grace_s = grace_s
+        self.guardian = None
+
+    def _tell_guardian(self, line: str) -> None:
+        if self.guardian is None:
+            self.guardian = subprocess.Popen(
+                [sys.executable, str(Path(__file__).with_name("guardian.py")),
+                 str(min(self.grace_s, 4.0))], stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
+                start_new_session=True, text=True)
+        try:
+            self.guardian.stdin.write(line + "\n")
+            self.guardian.stdin.flush()
+        except (BrokenPipeError, ValueError):
+            pass  # the guardian is gone: stop() still ends the children
 
     def start(self, name: str, module: str, args: list[str], robots=(), log: bool = True
               ) -> subprocess.Popen:
@@ -307,6 +323,7 @@ class ProcessGroup:
         proc = subprocess.Popen([sys.executable, "-m", module, *args], env=self.env, stdout=out,
                                 stderr=subprocess.STDOUT if log else None, start_new_session=True,
                                 preexec_fn=die_with_parent(os.getpid()))
+        self._tell_guardian(f"+{proc.pid}")
         proc.name = name
         proc.log_path = self.log_dir / f"{name}.log" if log else "(this terminal)"
         proc.robots = list(robots)
@@ -314,6 +331,10 @@ class ProcessGroup:
         return proc
 
     def failed(self):
+        for p in self.procs:
+            if p.poll() is not None and not getattr(p, "forgotten", False):
+                self._tell_guardian(f"-{p.pid}")  # reaped: its pid may be another's soon
+                p.forgotten = True
         return [p for p in self.procs if p.poll() not in (None, 0)]
 
     @staticmethod
@@ -327,7 +348,10 @@ class ProcessGroup:
                   if proc.robots else "")
         return f"{proc.name}{robots} {how}; see {proc.log_path}"
 
-    def stop(self, grace_s: float = 5.0) -> None:
+    def stop(self, grace_s: float | None = None) -> None:
+        """SIGTERM (and SIGCONT, for a stopped child) to every child, SIGKILL to those still
+        there after grace_s; then the guardian, told that none is left, ends too."""
+        grace_s = self.grace_s if grace_s is None else grace_s
         # SIGTERM, not SIGINT: a node still importing ends silently (no KeyboardInterrupt
         # traceback), and a running one shuts rclpy down cleanly (rclpy handles SIGTERM)
         for p in self.procs:
@@ -347,6 +371,11 @@ class ProcessGroup:
                 except ProcessLookupError:
                     pass
                 p.wait(5)
+        if self.guardian is not None:
+            self.failed()  # every child is reaped: the guardian forgets them all
+            self.guardian.stdin.close()
+            self.guardian.wait(10)
+            self.guardian = None
 
 
 def _interrupt_on_sigterm() -> None:
