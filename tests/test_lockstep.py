@@ -31,13 +31,27 @@ def test_a_fast_machine_keeps_the_configured_timeout_and_sends_nothing_again():
 
 
 def test_a_late_tick_is_sent_again_until_the_timeout_then_expires():
-    clock = L.ReplyClock(0.5)
+    clock = L.ReplyClock(3.0)
     events, _ = _run_tick(clock, 0.0, 10.0)
     resends = [t for e, t in events if e == "resend"]
-    assert events[-1] == ("expired", 0.5)
+    assert events[-1] == ("expired", pytest.approx(3.0, abs=0.002))
     # every RESEND_MIN_S while nothing is measured yet, and never after the timeout
     assert resends[0] == pytest.approx(L.RESEND_MIN_S, abs=0.002)
-    assert len(resends) == pytest.approx(0.5 / L.RESEND_MIN_S - 1, abs=1)
+    assert len(resends) == pytest.approx(3.0 / L.RESEND_MIN_S - 1, abs=1)
+
+
+def test_the_first_ticks_wait_longer_than_a_tiny_timeout_then_it_applies():
+    """Before any reply time is measured a timeout of 10 ms would fail the first tick, which
+    also builds every robot's controller; once measured, fast replies bring it down to 20 x
+    their reply time (a few ms here)."""
+    clock = L.ReplyClock(0.01)
+    events, now = _run_tick(clock, 0.0, 0.5)
+    assert "expired" not in [e for e, _ in events] and clock.timeout_s == L.UNMEASURED_TIMEOUT_S
+    for _ in range(L.WINDOW):
+        _, now = _run_tick(clock, now, 0.002)
+    assert clock.timeout_s == L.TIMEOUT_FACTOR * clock.high_s and clock.high_s < 0.005
+    events, now = _run_tick(clock, now, 1.0)
+    assert events[-1] == ("expired", pytest.approx(clock.timeout_s, abs=0.002))
 
 
 def test_the_timeout_scales_with_the_measured_reply_times():

@@ -4,7 +4,8 @@ ReplyClock decides, for one tick at a time, when the simulator sends the tick ag
 silent robot counts as failed: the timeout is max(reply_timeout_s, TIMEOUT_FACTOR x a high
 quantile of the recent ticks' reply times), so a machine that is slow for everyone (a CPU hog,
 twenty processes on two cores) stretches it, and only a robot that stays silent far beyond
-what its peers need fails the trial.
+what its peers need fails the trial. Before enough ticks are measured it is at least
+UNMEASURED_TIMEOUT_S.
 
 TickAnswers is a robot's side: it answers each tick of a trial once from its controller, and a
 tick sent again with the answer it gave, so a re-sent tick never advances the controller.
@@ -24,6 +25,9 @@ RESEND_MIN_S = 0.05
 QUANTILE = 0.99
 WINDOW = 256
 REFRESH_EVERY = 16  # ticks between recomputations of the quantile
+#: until REFRESH_EVERY ticks are measured (a run's first ticks, which also build the robots'
+#: controllers) the timeout is at least this
+UNMEASURED_TIMEOUT_S = 2.0
 
 
 class ReplyClock:
@@ -43,6 +47,8 @@ class ReplyClock:
 
     @property
     def timeout_s(self) -> float:
+        if len(self.latencies) < REFRESH_EVERY:
+            return max(self.reply_timeout_s, UNMEASURED_TIMEOUT_S)
         return max(self.reply_timeout_s, TIMEOUT_FACTOR * self.high_s)
 
     @property
