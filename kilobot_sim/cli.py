@@ -429,6 +429,19 @@ _NEEDS = {
 _NEEDS["trajectories"] = _NEEDS["evaluate"]
 
 
+def _swarm_with(controller: str):
+    return lambda a: a.group != "swarm" or a.controller == controller
+
+
+_NEEDS["launch"] = {
+    "rho": ("--controller lmcrw", _swarm_with("lmcrw")),
+    "alpha": ("--controller lmcrw", _swarm_with("lmcrw")),
+    "network": ("--controller bn", _swarm_with("bn")),
+    "nodes": ("--controller rbn", _swarm_with("rbn")),
+    "network_seed": ("--controller rbn", _swarm_with("rbn")),
+}
+
+
 def check_given(parser, args, argv: list[str]) -> None:
     """Refuse (ConfigError) an empty value and an option that does nothing here."""
     given = given_options(parser, argv)

@@ -347,13 +347,16 @@ def _load_profile(name_or_path: str, **overrides: Any) -> WorldConfig:
     return cfg.replace(**overrides) if overrides else cfg
 
 
-def parse_overrides(items: list[str]) -> dict:
-    """`KEY=VALUE` items (from --set and the like) as a dict, each value read as YAML."""
+def parse_overrides(items: list[str], option: str = "--set") -> dict:
+    """`KEY=VALUE` items (of --set, or `option`) as a dict, each value read as YAML."""
     out = {}
     for item in items:
         if "=" not in item:
-            raise ConfigError("--set", item, "KEY=VALUE, e.g. trial_length_s=600")
+            raise ConfigError(option, item, "KEY=VALUE, e.g. trial_length_s=600")
         key, value = item.split("=", 1)
+        if key.strip() == "profile":  # it names the file the values came from, changes none
+            raise ConfigError("profile", value, "a profile chosen with --profile, not with "
+                              "KEY=VALUE")
         try:
             out[key.strip()] = yaml.safe_load(value)
         except yaml.YAMLError:

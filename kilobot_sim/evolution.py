@@ -48,10 +48,13 @@ class EvolutionSettings:
 
     def __post_init__(self):
         check_nodes(self.nodes)
-        for key, lo in (("population", 2), ("trials_per_individual", 1), ("robots", 1)):
+        # the upper bounds: pymoo's duplicate elimination holds a P x P distance matrix (a
+        # population of 10^5 asked for 75 GB), and the engine's own ranges
+        for key, lo, hi in (("population", 2, 2000), ("trials_per_individual", 1, 10**5),
+                            ("robots", 1, 1000)):
             value = getattr(self, key)
-            if isinstance(value, bool) or not isinstance(value, int) or value < lo:
-                raise ConfigError(key, value, f"an integer >= {lo}")
+            if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+                raise ConfigError(key, value, f"an integer from {lo} to {hi}")
         if not 0 <= self.min_found_fraction <= 1:
             raise ConfigError("min_found_fraction", self.min_found_fraction, "a number in [0, 1]")
 

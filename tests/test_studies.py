@@ -193,10 +193,11 @@ def test_results_default_to_a_folder_per_scale(tmp_path, monkeypatch):
     assert not (tmp_path / "runs" / "study").exists()
 
 
-def test_status_of_a_missing_folder_and_report_of_an_empty_store_fail(tmp_path, capsys):
+def test_status_of_a_missing_folder_is_refused_and_report_of_an_empty_store_fails(tmp_path, capsys):
     missing = tmp_path / "nothing"
-    assert main(["study", "status", "--scale", "tiny", "--results", str(missing)]) == 1
-    assert "no results in" in capsys.readouterr().err and not missing.exists()
+    assert main(["study", "status", "--scale", "tiny", "--results", str(missing)]) == 2
+    err = capsys.readouterr().err
+    assert "results.sqlite" in err and str(missing) in err and not missing.exists()
     runner(tmp_path / "empty")  # a store with its settings and no unit
     for cmd in ("report", "export"):
         assert main(["study", cmd, "--scale", "tiny", "--world", "trial_length_s=120",

@@ -83,7 +83,7 @@ def run_study(args) -> int:
                           "(lmcrw-sweep, rbn, evolve, behaviour, all, headline)")
     scale_name = args.scale or ("reference" if args.study == "reproduction" else "quick")
     scale = make_scale(scale_name, parse_overrides(args.set))
-    world = parse_overrides(args.world)
+    world = parse_overrides(args.world, "--world")
     baseline = _baseline(args.baseline)
     discover = args.workers == "discover"
     try:
@@ -105,9 +105,8 @@ def run_study(args) -> int:
 
         scale = dataclasses.replace(scale, sizes=(20,))
     if args.study in ("status", "report", "export") and not (results / "results.sqlite").is_file():
-        print(f"no results in {results} (run a study there first, or name the folder with "
-              "--results)", file=sys.stderr)
-        return 1
+        raise ConfigError("results", str(results), "a folder holding a study's results.sqlite "
+                          "(run a study there first, or name the folder with --results)")
 
     def make(backend, progress, readonly=False):
         return StudyRunner(results, scale, scale_name, args.profile, args.seed, backend, progress,
