@@ -20,8 +20,9 @@ from tests.ros_graph import call, collect_events, listener, node_processes, spin
 
 SIM = N.SIMULATOR
 CTRL = N.CONTROLLER
-#: the least reply timeout beside a CPU hog: below what the loaded machine's ticks take at times
-LOADED_REPLY_TIMEOUT_S = 0.2
+#: the least reply timeout beside a CPU hog, below what a loaded machine's ticks take (a fixed
+#: timeout of 50 ms still passed beside the hog on a 2-core VM; 10 ms failed)
+LOADED_REPLY_TIMEOUT_S = 0.01
 
 
 def ros_args(**params):
@@ -58,7 +59,8 @@ def test_20_controller_processes_beside_a_cpu_hog_finish_a_trial_equal_to_the_ba
         tmp_path):
     """One process a robot, and busy loops on both cores: the reply times stretch, late ticks
     are sent again (and answered with the same command), and the trial still completes with the
-    engine's numbers. Before, a tick unanswered for reply_timeout_s failed the whole trial."""
+    engine's numbers. Before, a tick unanswered for reply_timeout_s failed the whole trial;
+    now the timeout is 20 x the measured reply times, with this small floor."""
     seconds = 30.0
     ctrl = {"controller": "lmcrw", "profile": "paper", "rho": 0.75, "alpha": 1.8}
     with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
