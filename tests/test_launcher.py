@@ -58,6 +58,8 @@ def test_stop_kills_children_that_ignore_it_or_are_stopped(tmp_path):
     assert stopped.returncode == -signal.SIGTERM  # resumed, it acted on the SIGTERM
     assert plain.returncode == -signal.SIGTERM
     assert _wait_gone([guard], 10) == []  # told that none is left, the guardian ended too
+    group.failed()
+    assert group.guardian is None  # asking after the stop starts no new guardian
 
 
 LAUNCHER = """

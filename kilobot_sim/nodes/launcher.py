@@ -1,10 +1,10 @@
 """Node-group launcher: starts node processes, waits for them through discovery, shows progress,
 and ends every process it started (also on Ctrl-C), leaving no Fast DDS shared-memory files.
 
-Every child asks the kernel for SIGTERM when the launcher dies (PR_SET_PDEATHSIG), and a guardian
-process (guardian.py) resumes and then kills those that a stop (SIGSTOP, Ctrl-Z) keeps from it,
-so even a SIGKILLed launcher leaves no node running. A child that dies, or bad input, ends the launch
-with a non-zero exit code and a line naming the node (and its robots).
+Every child asks the kernel for SIGTERM when the launcher dies (PR_SET_PDEATHSIG), and a
+guardian process (guardian.py) wakes and then kills those that a stop (SIGSTOP, Ctrl-Z) keeps
+from it, so even a SIGKILLed launcher leaves no node running. A child that dies, or bad input,
+ends the launch with a non-zero exit code and a line naming the node (and its robots).
 
   kilobot-swarm launch swarm --robots 20 --controller lmcrw --processes 2
 
@@ -307,6 +307,8 @@ class ProcessGroup:
 
     def _tell_guardian(self, line: str) -> None:
         if self.guardian is None:
+            if not line.startswith("+"):
+                return  # none started yet, or stop() has ended it: nothing to forget
             self.guardian = subprocess.Popen(
                 [sys.executable, str(Path(__file__).with_name("guardian.py")),
                  str(min(self.grace_s, 4.0))], stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
