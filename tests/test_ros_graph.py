@@ -80,6 +80,41 @@ def test_20_controller_processes_beside_a_cpu_hog_finish_a_trial_equal_to_the_ba
     assert np.array_equal(np.array(end["final_poses"]), batch.final_poses[0])
 
 
+def test_a_stalled_controller_is_sent_its_tick_again_and_answers_it_once(tmp_path):
+    """A controller process stopped (SIGSTOP) for a second mid-trial: the simulator sends the
+    tick again, the controller answers the copies with the same command (not "out of order"),
+    and the trial is the engine's."""
+    seconds = 120.0
+    ctrl = ros_args(controller="lmcrw", profile="paper")
+    with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
+        events = collect_events(node)
+        keep = nodes.start("ctrl_a", CTRL, "--robots", "0-9", *ctrl)
+        stalled = nodes.start("ctrl_b", CTRL, "--robots", "10-19", *ctrl)
+        sim = nodes.start("sim", SIM, *ros_args(profile="paper", trial_length_s=seconds, seed=2,
+                                                trials=1, reply_timeout_s=30.0))
+        assert spin_until(ex, lambda: any(e["event"] == "start" for e in events), 120,
+                          [keep, stalled, sim])
+        os.kill(stalled.pid, signal.SIGSTOP)
+        try:
+            stall_until = time.monotonic() + 1.0
+            while time.monotonic() < stall_until:  # the fault's length, not a wait for DDS
+                ex.spin_once(timeout_sec=0.05)
+        finally:
+            os.kill(stalled.pid, signal.SIGCONT)
+        assert spin_until(ex, lambda: any(e["event"] == "end" for e in events), 300,
+                          [keep, stalled, sim])
+        assert sim.wait(60) == 0  # its last log line written
+        nodes.stop(stalled)
+        sim_log, ctrl_log = sim.log_path.read_text(), stalled.log_path.read_text()
+    end = next(e for e in events if e["event"] == "end")
+    assert end["status"] == "completed", sim_log[-2000:]
+    resent = int(sim_log.split(" ticks sent again")[0].rsplit(" ", 1)[1])
+    assert resent >= 1 and "out of order" not in ctrl_log, (sim_log[-1000:], ctrl_log[-1000:])
+    batch = simulate(load_profile("paper", trial_length_s=seconds), LMCRWSpec(0.75, 1.8), 2, [0])
+    assert np.array_equal(end["first_passage_steps"], batch.first_passage_steps[0])
+    assert np.array_equal(np.array(end["final_poses"]), batch.final_poses[0])
+
+
 def test_a_killed_controller_fails_the_trial_and_is_named(tmp_path):
     with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
         events = collect_events(node)
