@@ -20,6 +20,9 @@ from tests.ros_graph import call, collect_events, listener, node_processes, spin
 
 SIM = N.SIMULATOR
 CTRL = N.CONTROLLER
+#: the least reply timeout beside a CPU hog, below what a loaded machine's ticks take (a fixed
+#: timeout of 50 ms still passed beside the hog on a 2-core VM; 10 ms failed)
+LOADED_REPLY_TIMEOUT_S = 0.01
 
 
 def ros_args(**params):
@@ -52,6 +55,66 @@ def test_lockstep_trial_with_20_controller_nodes_equals_the_batch_engine(tmp_pat
     batch = simulate(cfg, spec, 7, [3], evaluation=2)
     assert np.array_equal(end["first_passage_steps"], batch.first_passage_steps[0])
     assert (batch.first_passage_steps[0] >= 0).any()  # the short trial still records hits
+    assert np.array_equal(np.array(end["final_poses"]), batch.final_poses[0])
+
+
+def test_20_controller_processes_beside_a_cpu_hog_finish_a_trial_equal_to_the_batch_engine(
+        tmp_path):
+    """One process a robot, and busy loops on both cores: the reply times stretch, late ticks
+    are sent again (and answered with the same command), and the trial still completes with the
+    engine's numbers. Before, a tick unanswered for reply_timeout_s failed the whole trial;
+    now the timeout is 20 x the measured reply times, with this small floor."""
+    seconds = 30.0
+    ctrl = {"controller": "lmcrw", "profile": "paper", "rho": 0.75, "alpha": 1.8}
+    with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
+        events = collect_events(node)
+        procs = [nodes.start(f"ctrl_{r}", CTRL, *ros_args(robot_id=r, **ctrl)) for r in range(20)]
+        with cpu_hog():
+            procs.append(nodes.start("sim", SIM, *ros_args(
+                profile="paper", trial_length_s=seconds, seed=5, evaluation=1, first_trial=2,
+                trials=1, reply_timeout_s=LOADED_REPLY_TIMEOUT_S, discovery_timeout_s=600.0)))
+            assert spin_until(ex, lambda: any(e["event"] == "end" for e in events), 900, procs)
+        log = procs[-1].log_path.read_text()
+    end = next(e for e in events if e["event"] == "end")
+    assert end["status"] == "completed", log[-2000:]
+    batch = simulate(load_profile("paper", trial_length_s=seconds), LMCRWSpec(0.75, 1.8), 5, [2],
+                     evaluation=1)
+    assert np.array_equal(end["first_passage_steps"], batch.first_passage_steps[0])
+    assert np.array_equal(np.array(end["final_poses"]), batch.final_poses[0])
+
+
+def test_a_stalled_controller_is_sent_its_tick_again_and_answers_it_once(tmp_path):
+    """A controller process stopped (SIGSTOP) for a second mid-trial: the simulator sends the
+    tick again, the controller answers the copies with the same command (not "out of order"),
+    and the trial is the engine's."""
+    seconds = 120.0
+    ctrl = ros_args(controller="lmcrw", profile="paper")
+    with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
+        events = collect_events(node)
+        keep = nodes.start("ctrl_a", CTRL, "--robots", "0-9", *ctrl)
+        stalled = nodes.start("ctrl_b", CTRL, "--robots", "10-19", *ctrl)
+        sim = nodes.start("sim", SIM, *ros_args(profile="paper", trial_length_s=seconds, seed=2,
+                                                trials=1, reply_timeout_s=30.0))
+        assert spin_until(ex, lambda: any(e["event"] == "start" for e in events), 120,
+                          [keep, stalled, sim])
+        os.kill(stalled.pid, signal.SIGSTOP)
+        try:
+            stall_until = time.monotonic() + 1.0
+            while time.monotonic() < stall_until:  # the fault's length, not a wait for DDS
+                ex.spin_once(timeout_sec=0.05)
+        finally:
+            os.kill(stalled.pid, signal.SIGCONT)
+        assert spin_until(ex, lambda: any(e["event"] == "end" for e in events), 300,
+                          [keep, stalled, sim])
+        assert sim.wait(60) == 0  # its last log line written
+        nodes.stop(stalled)
+        sim_log, ctrl_log = sim.log_path.read_text(), stalled.log_path.read_text()
+    end = next(e for e in events if e["event"] == "end")
+    assert end["status"] == "completed", sim_log[-2000:]
+    resent = int(sim_log.split(" ticks sent again")[0].rsplit(" ", 1)[1])
+    assert resent >= 1 and "out of order" not in ctrl_log, (sim_log[-1000:], ctrl_log[-1000:])
+    batch = simulate(load_profile("paper", trial_length_s=seconds), LMCRWSpec(0.75, 1.8), 2, [0])
+    assert np.array_equal(end["first_passage_steps"], batch.first_passage_steps[0])
     assert np.array_equal(np.array(end["final_poses"]), batch.final_poses[0])
 
 
@@ -621,12 +684,13 @@ def _wait_for_children(launch, modules, timeout=120):
         time.sleep(0.1)  # polling the process table, not waiting for DDS
 
 
-@pytest.mark.parametrize("group", ["swarm", "evolve"])
+@pytest.mark.parametrize("group", ["swarm", "swarm with a stopped controller", "evolve"])
 def test_a_sigkilled_launcher_leaves_no_child_after_5_s(tmp_path, group):
+    """A stopped (SIGSTOP) controller too: before, it kept its SIGTERM pending and lived on."""
     from msg_tools.contract import clean_fastdds_shm, fastdds_shm_files
 
     before = fastdds_shm_files()
-    if group == "swarm":
+    if group.startswith("swarm"):
         launch = _start_launch(tmp_path, "swarm", "--robots", "4", "--processes", "2",
                                "--no-progress", "--log", str(tmp_path / "log.jsonl"))
         modules = [N.SIMULATOR, N.CONTROLLER, N.EVALUATOR]
@@ -637,7 +701,10 @@ def test_a_sigkilled_launcher_leaves_no_child_after_5_s(tmp_path, group):
                                str(tmp_path / "ck.jsonl"))
         modules = [N.SIMULATOR, N.GA_DRIVER]
     try:
-        children = list(_wait_for_children(launch, modules))
+        cmds = _wait_for_children(launch, modules)
+        children = list(cmds)
+        if group.endswith("stopped controller"):
+            os.kill(next(p for p, c in cmds.items() if N.CONTROLLER in c), signal.SIGSTOP)
         os.kill(launch.pid, signal.SIGKILL)
         launch.wait(10)
         deadline = time.monotonic() + 5.0
