@@ -43,23 +43,24 @@ def pytest_collection_modifyitems(config, items):
                 break
 
 
-@pytest.fixture(scope="session", autouse=True)
-def compiled_kernels(request):
+def pytest_collection_finish(session):
     """Compile (or load from numba's cache) the simulation kernels once, before the first test,
     and say how long it took: otherwise --durations blames the first compile on whichever test
-    happens to run first."""
+    happens to run first. (A hook, not a fixture: a fixture's output is captured.)"""
+    if session.config.option.collectonly or not session.items:
+        return
     import time
 
     from kilobot_controllers.specs import LMCRWSpec, rbn_spec
     from kilobot_sim.config import load_profile
-    from kilobot_sim.engine import simulate_many, Unit
+    from kilobot_sim.engine import Unit, simulate_many
 
     t0 = time.perf_counter()
     for profile in ("paper", "argos"):
         cfg = load_profile(profile, trial_length_s=load_profile(profile).step_s)
         simulate_many(cfg, [Unit(LMCRWSpec(0.75, 1.8), 0, 1), Unit(rbn_spec(6, 2), 0, 1)])
     seconds = time.perf_counter() - t0
-    reporter = request.config.pluginmanager.get_plugin("terminalreporter")
+    reporter = session.config.pluginmanager.get_plugin("terminalreporter")
     if reporter is not None:
         reporter.write_line(f"simulation kernels compiled or loaded from numba's cache in "
                             f"{seconds:.1f} s (before the first test)")
