@@ -8,7 +8,7 @@
 /**:
   ros__parameters:
     # every node
-    profile: paper             # paper or argos (config/<profile>.yaml)
+    profile: argos             # argos (the default: the setup behind the paper's numbers) or paper
     # controllers (kilobot_<i>); nodes is also the GA driver's network size
     controller: lmcrw          # lmcrw, bn (network_file or genome) or rbn (nodes, network_seed)
     rho: 0.75

@@ -17,7 +17,20 @@ from typing import Any, Callable, Mapping
 import yaml
 
 PROFILES = ("paper", "argos")
-DEFAULT_PROFILE = "paper"
+#: the setup behind the paper's numbers (the authors' ARGoS experiment): the default of every
+#: command and node. `paper` is the model as the paper's text states it (docs/model.md).
+DEFAULT_PROFILE = "argos"
+#: what a profile other than the default is, said in one line when it is chosen
+PROFILE_NOTES = {
+    "paper": "profile paper: the model as the paper's text states it (32 ticks/s, exact turns, a "
+             "target robots pass over); its t_f is in simulated seconds, about twice the paper's, "
+             "whose numbers come from the setup of the default profile, argos",
+}
+
+
+def profile_note(name: str) -> str | None:
+    """The one line that says what a non-default profile is (None for the default or a file)."""
+    return PROFILE_NOTES.get(name)
 PACKAGE_SHARE_NAME = "kilobot_swarm"
 
 

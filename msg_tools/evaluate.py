@@ -12,7 +12,7 @@ Goal (schema kilobot-evaluate-request/2, op "evaluate"):
    "controller": {"name": "lmcrw", "rho": 0.75, "alpha": 1.8}
                | {"name": "bn", "genome": [0, 1, 2, ...], "fold": "pairwise"}
                | {"name": "rbn", "nodes": 20, "network_seed": 3},
-   "profile": "paper" | "argos", "overrides": {"trial_length_s": 600},
+   "profile": "argos" (the default) | "paper", "overrides": {"trial_length_s": 600},
    "seed": 1, "evaluation": 0, "trials": 100  (or "trial_indices": [0, 5, 9]),
    "initial_states": [[0, 1, ...], ...]  (optional, robots x nodes)}
 Cancel: {"schema": "kilobot-evaluate-request/2", "op": "cancel", "id": "the goal's id"}
@@ -165,10 +165,10 @@ def parse_job(data: dict, id: str, sha256: str = "",
 
 def _parse_job(data, id, sha256, max_robot_ticks) -> EvaluateJob:
     from kilobot_controllers.specs import spec_from_dict
-    from kilobot_sim.config import PROFILES, ConfigError, load_profile
+    from kilobot_sim.config import DEFAULT_PROFILE, PROFILES, ConfigError, load_profile
 
     try:
-        profile = data.get("profile", "paper")
+        profile = data.get("profile", DEFAULT_PROFILE)
         if profile not in PROFILES:
             raise ValueError(f"profile = {str(profile)[:40]!r} is not allowed: one of "
                              f"{', '.join(PROFILES)}")
@@ -239,7 +239,7 @@ def parse_request(text: str, max_robot_ticks: int = MAX_REQUEST_ROBOT_TICKS) -> 
 
 
 def request_text(id: str, controller: dict, seed: int, trials=None, trial_indices=None,
-                 evaluation: int = 0, profile: str = "paper", overrides: dict | None = None,
+                 evaluation: int = 0, profile: str = "argos", overrides: dict | None = None,
                  initial_states=None) -> str:
     data = {"schema": SCHEMA_EVALUATE_REQUEST, "op": "evaluate", "id": id,
             "controller": controller, "profile": profile, "overrides": overrides or {},

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from kilobot_controllers.specs import LMCRWSpec
-from kilobot_sim.config import load_profile
+from kilobot_sim.config import DEFAULT_PROFILE, load_profile
 from kilobot_sim.engine import simulate
 from tests.ros_cli import ROOT, kit_environment, sourced
 from tests.ros_graph import collect_events, fresh_domain, listener, spin_until
@@ -120,8 +120,8 @@ def test_colcon_build_then_ros2_run_gives_the_batch_engines_trial(colcon_workspa
     finally:
         _stop(procs)
     end = next(e for e in events if e["event"] == "end")
-    batch = simulate(load_profile("paper", trial_length_s=seconds), LMCRWSpec(0.75, 1.8), seed, [0])
-    assert end["status"] == "completed" and end["n_steps"] == int(seconds * 32)
+    batch = simulate(load_profile(DEFAULT_PROFILE, trial_length_s=seconds), LMCRWSpec(0.75, 1.8), seed, [0])
+    assert end["status"] == "completed" and end["n_steps"] == batch.n_steps
     assert np.array_equal(end["first_passage_steps"], batch.first_passage_steps[0])
     assert np.array_equal(np.array(end["final_poses"]), batch.final_poses[0])
 
@@ -160,8 +160,9 @@ def test_swarm_launch_file_runs_the_batch_engines_trial_and_its_arguments_win(co
     assert launch.returncode == 0, out[-3000:]
     assert "Traceback" not in out
     end = next(e for e in events if e["event"] == "end")
-    assert end["status"] == "completed" and end["n_steps"] == 60 * 32, out[-3000:]  # override won
-    batch = simulate(load_profile("paper", trial_length_s=60.0), LMCRWSpec(0.75, 1.8), seed, [0])
+    assert end["status"] == "completed" and end["n_steps"] == load_profile(
+        DEFAULT_PROFILE, trial_length_s=60.0).n_steps, out[-3000:]  # override won
+    batch = simulate(load_profile(DEFAULT_PROFILE, trial_length_s=60.0), LMCRWSpec(0.75, 1.8), seed, [0])
     assert np.array_equal(end["first_passage_steps"], batch.first_passage_steps[0])
     assert np.array_equal(np.array(end["final_poses"]), batch.final_poses[0])
     # the evaluator logged the trial before the launch shut it down

@@ -14,7 +14,7 @@ import pytest
 
 from kilobot_controllers.specs import LMCRWSpec, rbn_spec
 from kilobot_sim import nodes as N
-from kilobot_sim.config import load_profile
+from kilobot_sim.config import DEFAULT_PROFILE, load_profile
 from kilobot_sim.engine import simulate
 from tests.ros_graph import call, collect_events, listener, node_processes, spin_until
 
@@ -138,7 +138,7 @@ def test_crashing_huge_and_bad_requests_are_refused_and_the_worker_keeps_serving
         client.send(good)
         result = client.final("d", 300, [worker])
         assert worker.poll() is None
-    batch = simulate(load_profile("paper", trial_length_s=60.0), LMCRWSpec(0.75, 1.8), 4, 3)
+    batch = simulate(load_profile(DEFAULT_PROFILE, trial_length_s=60.0), LMCRWSpec(0.75, 1.8), 4, 3)
     assert result["status"] == "done" and result["trials"] == [0, 1, 2]
     assert np.array_equal(result["first_passage_steps"], batch.first_passage_steps)
 
@@ -224,7 +224,7 @@ def test_concurrent_clients_each_get_their_own_results(tmp_path):
         for p in procs:
             p.wait(300)
             assert p.returncode == 0, (tmp_path / f"c{procs.index(p)}.log").read_text()[-2000:]
-    cfg = load_profile("paper", trial_length_s=30.0)
+    cfg = load_profile(DEFAULT_PROFILE, trial_length_s=30.0)
     for c in range(4):
         got = json.loads((tmp_path / f"c{c}.json").read_text())
         for seed, steps in zip(seeds[c], got):
@@ -354,7 +354,7 @@ def test_launch_workers_serves_goals_until_sighup_and_keeps_logs_only_on_request
             launch.wait(10)
     assert launch.returncode == 0 and "Traceback" not in out, out
     assert children and not any(_alive(p) for p in children)
-    batch = simulate(load_profile("paper", trial_length_s=30.0), LMCRWSpec(0.75, 1.8), 2, 2)
+    batch = simulate(load_profile(DEFAULT_PROFILE, trial_length_s=30.0), LMCRWSpec(0.75, 1.8), 2, 2)
     assert done["first_passage_steps"] == batch.first_passage_steps.tolist()
     logs = _launch_logs(out)
     assert logs and all(log.is_file() for log in logs)  # --keep-logs

@@ -14,7 +14,7 @@ import yaml
 
 from kilobot_controllers.specs import LMCRWSpec
 from kilobot_sim import nodes as N
-from kilobot_sim.config import load_profile
+from kilobot_sim.config import DEFAULT_PROFILE, load_profile
 from kilobot_sim.engine import simulate
 from kilobot_sim.world import TrialWorld
 from tests.ros_cli import ROOT
@@ -114,7 +114,7 @@ def test_two_namespaced_swarms_on_one_domain_give_the_batch_engines_trials(tmp_p
 
         has_tf2 = importlib.util.find_spec("tf2_msgs") is not None
         assert ("/arena_a/tf_static" in names) == has_tf2  # published only where it can be
-    cfg = load_profile("paper", trial_length_s=seconds)
+    cfg = load_profile(DEFAULT_PROFILE, trial_length_s=seconds)
     for ns, seed in seeds.items():
         end = next(e for e in events[ns] if e["event"] == "end")
         batch = simulate(cfg, LMCRWSpec(0.75, 1.8), seed, [0])
@@ -167,7 +167,7 @@ def test_a_controller_of_ones_own_drives_a_lockstep_trial(tmp_path):
                           "-p", "event_subscribers:=1")  # this test's listener
         assert spin_until(ex, lambda: any(e["event"] == "end" for e in events), 300, [own, sim])
     end = next(e for e in events if e["event"] == "end")
-    cfg = load_profile("paper", trial_length_s=seconds)
+    cfg = load_profile(DEFAULT_PROFILE, trial_length_s=seconds)
     world = TrialWorld(cfg, seed, 0, 0)
     while not world.done:
         step = world.step_index
@@ -180,7 +180,7 @@ def test_a_controller_of_ones_own_drives_a_lockstep_trial(tmp_path):
     assert not np.allclose(start[:, 2], world.poses()[:, 2])
 
 
-def test_launch_swarm_prints_a_sentence_and_json_on_request(tmp_path):
+def test_launch_swarm_prints_a_sentence_and_only_json_on_request(tmp_path):
     from tests.ros_graph import ros_env
 
     cmd = [sys.executable, "-m", "kilobot_sim.cli", "launch", "swarm", "--trial-length-s", "20",
@@ -194,16 +194,16 @@ def test_launch_swarm_prints_a_sentence_and_json_on_request(tmp_path):
     assert not os.path.exists(logs)
     lines = out.stdout.strip().splitlines()
     assert lines[0].startswith("trial 0 completed: ") and lines[0].endswith(
-        "of 20 robots found the target within 20 s (profile paper)")
-    assert lines[-1].startswith("evaluator: ") and "(profile paper)" in lines[-1]
+        "of 20 robots found the target within 20 s (profile argos)")
+    assert lines[-1].startswith("evaluator: ") and "(profile argos)" in lines[-1]
     assert "null" not in out.stdout
     out = subprocess.run(cmd + ["--json"], env=ros_env(fresh_domain()), capture_output=True,
                          text=True, timeout=300, cwd=ROOT)
-    summary = json.loads(out.stdout.strip().splitlines()[-1])
-    assert summary["schema"] == "kilobot-summary/1" and summary["profile"] == "paper"
+    summary = json.loads(out.stdout)  # stdout is the JSON alone (the trial lines on stderr)
+    assert summary["schema"] == "kilobot-summary/1" and summary["profile"] == DEFAULT_PROFILE
     # the same trial again: the evaluator's log already holds it and counts it once
     assert summary["trials"] == 1 and summary["n"] == 20
-    batch = simulate(load_profile("paper", trial_length_s=20.0), LMCRWSpec(0.75, 1.8), 1, [0])
+    batch = simulate(load_profile(DEFAULT_PROFILE, trial_length_s=20.0), LMCRWSpec(0.75, 1.8), 1, [0])
     assert summary["n_found"] == int((batch.first_passage_steps[0] >= 0).sum())
 
 
@@ -214,6 +214,9 @@ def test_summary_sentence():
     assert summary_sentence(s, 20, 60.0, "paper") == \
         "0 of 40 robots found the target within 60 s over 2 trials; t_f undefined (profile paper)"
     s = {"trials": 1, "n": 20, "n_found": 12, "t_f": 812.34, "lambda": 900.0, "k": 0.9}
+    # the evaluator fits simulated seconds: the sentence gives the paper's unit (31/32 of them)
+    assert "t_f = 787.0 s (Weibull lambda = 871.9 s" in summary_sentence(s, 20, 3000.0, "argos",
+                                                                         31 / 32)
     assert summary_sentence(s, 20, 3000.0, "argos") == (
         "12 of 20 robots found the target within 3000 s over 1 trial; t_f = 812.3 s (Weibull "
         "lambda = 900.0 s, k = 0.900, least squares on the Kaplan-Meier CDF) (profile argos)")

@@ -18,7 +18,7 @@ from rclpy.node import Node
 
 from kilobot_controllers.kernels import STOP
 from kilobot_controllers.specs import RobotController, network_file_spec, spec_from_dict
-from kilobot_sim.config import ConfigError, load_profile
+from kilobot_sim.config import DEFAULT_PROFILE, PROFILES, ConfigError, load_profile
 from msg_tools import contract as C
 
 
@@ -56,8 +56,8 @@ class ControllerNode(Node):
         self.robot = robot_id if robot_id is not None else declared
         if self.robot < 0:
             raise ConfigError("robot_id", self.robot, "an integer >= 0 (set -p robot_id:=N)")
-        profile = C.declare_read_only(self, "profile", "paper", "world profile",
-                                      choices=("paper", "argos"))
+        profile = C.declare_read_only(self, "profile", DEFAULT_PROFILE, "world profile",
+                                      choices=PROFILES)
         self.cfg = load_profile(profile)
         self.spec = spec_from_parameters(self)
         self.key = None

@@ -17,7 +17,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
-from kilobot_sim.config import load_profile
+from kilobot_sim.config import DEFAULT_PROFILE, PROFILE_NOTES as NOTES, PROFILES, load_profile
 from kilobot_sim.evolution import (Checkpoint, Evolution, EvolutionSettings, fitness_from_steps,
                                    genome_controller, resume)
 from kilobot_sim.nodes.worker_pool import WorkerPool
@@ -40,7 +40,7 @@ class GADriverNode(Node):
             new_trials_each_generation=not p("fixed_trials", False, "one set of trials for the "
                                              "whole run (default: new trials each generation)"))
         self.generations = p("generations", 700, "generations to run", 1, 10**7)
-        self.profile = p("profile", "paper", "world profile", choices=("paper", "argos"))
+        self.profile = p("profile", DEFAULT_PROFILE, "world profile", choices=PROFILES)
         trial_length_s = p("trial_length_s", 0.0, "trial length in simulated seconds (0: the "
                            "profile's)", 0.0, 1e6)
         self.overrides = {"trial_length_s": trial_length_s} if trial_length_s > 0 else {}
@@ -52,6 +52,17 @@ class GADriverNode(Node):
                                             "checkpoint file (JSON lines)")),
                                      self.settings, world=self.cfg.to_dict())
         self._pool = None
+        #: what the progress line's number is (the fitness is fitted in simulated seconds)
+        self._what = (f"of this generation on S_e = {self.settings.trials_per_individual} trials "
+                      "each (paper's s)")
+        profile_note = NOTES.get(self.profile)
+        if profile_note:
+            self.get_logger().info(profile_note)
+
+    def _paper_s(self, t_f_s: float) -> str:
+        if not t_f_s < 1e11:
+            return "none (no robot found the target)"
+        return f"{t_f_s * self.cfg.kilo_ticks_per_s / 32:.1f} s"
 
     def evaluate(self, executor, batch):
         requests = [request_text(f"g{batch.generation}-i{i}", genome_controller(g, self.cfg),
@@ -77,9 +88,8 @@ class GADriverNode(Node):
             self.get_logger().warning(self.checkpoint.note)
         digests = resume(evolution, done)
         for rec in evolution.history:
-            print(f"generation {rec['generation']}: best t_f = {rec['best_t_f']:.1f} s "
-                  f"(profile {self.profile}, from checkpoint)",
-                  flush=True)
+            print(f"generation {rec['generation']}: best t_f = {self._paper_s(rec['best_t_f'])} "
+                  f"{self._what} (profile {self.profile}, from checkpoint)", flush=True)
         while evolution.generation < self.generations:
             t0 = time.monotonic()
             batch = evolution.ask()
@@ -88,9 +98,9 @@ class GADriverNode(Node):
             digests.append(batch.digest)
             self.checkpoint.save(evolution, digests)
             feasible = "" if rec["best_feasible"] else " (infeasible: under 20% found)"
-            print(f"generation {rec['generation']}: best t_f = {rec['best_t_f']:.1f} s "
-                  f"(profile {self.profile}){feasible}, {time.monotonic() - t0:.1f} s wall, "
-                  f"{self._pool.alive} workers", flush=True)
+            print(f"generation {rec['generation']}: best t_f = {self._paper_s(rec['best_t_f'])} "
+                  f"{self._what} (profile {self.profile}){feasible}, {time.monotonic() - t0:.1f} "
+                  f"s wall, {self._pool.alive} workers", flush=True)
         final = {"best_genome": evolution.best_genome.tolist(),
                  "best_t_f": evolution.history[-1]["best_t_f"] if evolution.history else None}
         print(json.dumps({"result": "done", "generations": evolution.generation,

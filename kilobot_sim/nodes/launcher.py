@@ -27,11 +27,10 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from kilobot_sim.config import ConfigError, config_dirs
+from kilobot_sim.config import DEFAULT_PROFILE, PROFILES, ConfigError, config_dirs
 from kilobot_sim import nodes as N
 
 PACKAGE = "kilobot_swarm"
-PROFILES = ("paper", "argos")
 
 
 @dataclass(frozen=True)
@@ -77,7 +76,7 @@ SWARM_ARGS = (
     Arg("processes", int, 2, "controller processes (the robots are shared out among them)"),
     Arg("trials", int, 1, "lockstep trials, one after the other"),
     Arg("seed", int, 1, "experiment seed (the trials are the batch engine's trials of this seed)"),
-    Arg("profile", str, "paper", "world profile", PROFILES),
+    Arg("profile", str, DEFAULT_PROFILE, "world profile", PROFILES),
     Arg("trial_length_s", float, 0.0, "trial length in simulated seconds (0: the profile's)"),
     Arg("reply_timeout_s", float, 5.0, "how long the simulator waits for a robot's command"),
     Arg("log", str, "runs/swarm/evaluator.jsonl", "the evaluator's log (resumed if present)"),
@@ -90,7 +89,7 @@ EVOLVE_ARGS = (
     Arg("population", int, 40, "population size P"),
     Arg("trials_per_individual", int, 8, "trials S_e per individual and generation"),
     Arg("seed", int, 1, "experiment seed"),
-    Arg("profile", str, "paper", "world profile", PROFILES),
+    Arg("profile", str, DEFAULT_PROFILE, "world profile", PROFILES),
     Arg("trial_length_s", float, 0.0, "trial length in simulated seconds (0: the profile's)"),
     Arg("fixed_trials", bool, False, "one set of trials for the whole run (else a new set each "
         "generation)"),
@@ -103,7 +102,7 @@ WORKERS_ARGS = (
     Arg("workers", int, 2, "batch simulator workers on this machine"),
     Arg("first_worker", int, 0, "number of the first worker (worker_<k>): give each machine "
         "its own range"),
-    Arg("profile", str, "paper", "world profile", PROFILES),
+    Arg("profile", str, DEFAULT_PROFILE, "world profile", PROFILES),
 )
 
 
@@ -393,9 +392,19 @@ def _start(group, plan: NodePlan, log: bool = True):
                        robots=robots, log=log)
 
 
-def summary_sentence(summary: dict, robots: int, trial_length_s: float, profile: str) -> str:
+def _say_profile(profile: str) -> None:
+    """The one line on stderr that says what a non-default profile is."""
+    from kilobot_sim.config import profile_note
+
+    if profile_note(profile):
+        print(profile_note(profile), file=sys.stderr)
+
+
+def summary_sentence(summary: dict, robots: int, trial_length_s: float, profile: str,
+                     paper_s_per_s: float = 1.0) -> str:
     """The evaluator's summary as a sentence, e.g. '0 of 40 robots found the target within 60 s;
-    t_f undefined (profile paper)'."""
+    t_f undefined (profile argos)'. The evaluator fits simulated seconds; t_f and lambda are
+    printed in the paper's unit ("s" = Kilobot ticks / 32), paper_s_per_s of them a second."""
     n = summary.get("n") or 0
     if not n:
         return f"no completed trial to summarise (profile {profile})"
@@ -405,8 +414,9 @@ def summary_sentence(summary: dict, robots: int, trial_length_s: float, profile:
     if summary.get("t_f") is None:
         text += "t_f undefined"
     else:
-        text += (f"t_f = {summary['t_f']:.1f} s (Weibull lambda = {summary['lambda']:.1f} s, "
-                 f"k = {summary['k']:.3f}, least squares on the Kaplan-Meier CDF)")
+        text += (f"t_f = {summary['t_f'] * paper_s_per_s:.1f} s (Weibull lambda = "
+                 f"{summary['lambda'] * paper_s_per_s:.1f} s, k = {summary['k']:.3f}, least "
+                 "squares on the Kaplan-Meier CDF)")
     return text + f" (profile {profile})"
 
 
@@ -425,6 +435,7 @@ def run_swarm(args) -> int:
     if args.trial_length_s > 0:
         overrides["trial_length_s"] = args.trial_length_s
     cfg = load_profile(args.profile, **overrides)
+    _say_profile(args.profile)
 
     domain, group, shm_before = new_group("kilobot-launch-")
     log_dir = group.log_dir
@@ -480,15 +491,16 @@ def run_swarm(args) -> int:
         for end in ends:
             extra = f" (failed: {', '.join(end['failed_robots'])})" if end["failed_robots"] else ""
             found = sum(s >= 0 for s in end["first_passage_steps"])
+            # with --json, stdout holds the JSON alone
             print(f"trial {end['trial']} {end['status']}{extra}: {found} of {end['robots']} robots "
                   f"found the target within {end['steps_done'] * end['step_s']:g} s "
-                  f"(profile {args.profile})")
+                  f"(profile {args.profile})", file=sys.stderr if args.json else sys.stdout)
         s = summaries[-1] if summaries else {}
         if args.json:
             print(json.dumps({**s, "profile": args.profile}))
         else:
             print("evaluator: " + summary_sentence(s, args.robots, cfg.trial_length_s,
-                                                    args.profile))
+                                                    args.profile, cfg.kilo_ticks_per_s / 32))
         sim_rc = sim.wait(30)
         failed = [e for e in ends if e["status"] != "completed"]
         for e in failed:
@@ -574,6 +586,7 @@ def run_evolve(args) -> int:
 
     o = {a.name: getattr(args, a.name) for a in EVOLVE_ARGS}
     *workers, driver_plan = evolve_nodes(o)  # validates before anything starts
+    _say_profile(args.profile)
     domain, group, shm_before = new_group("kilobot-launch-")
     log_dir = group.log_dir
     print(f"domain {domain}, logs in {log_dir}", file=sys.stderr)

@@ -23,7 +23,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from kilobot_controllers.kernels import STOP
-from kilobot_sim.config import load_profile
+from kilobot_sim.config import DEFAULT_PROFILE, PROFILES, load_profile, profile_note
 from kilobot_sim.world import TrialWorld
 from msg_tools import contract as C
 from msg_tools import evaluate as E
@@ -36,8 +36,8 @@ class SimulatorNode(Node):
             return C.declare_read_only(self, name, default, description, lo, hi, choices)
 
         big = 2**63 - 1
-        self.profile = p("profile", "paper", "world profile of lockstep trials",
-                         choices=("paper", "argos"))
+        self.profile = p("profile", DEFAULT_PROFILE, "world profile of lockstep trials",
+                         choices=PROFILES)
         self.trial_length_s = p("trial_length_s", 0.0, "trial length in simulated seconds "
                                 "(0: the profile's)", 0.0, 1e6)
         self.robots = p("robots", 0, "robots in the arena (0: the profile's)", 0, 1000)
@@ -72,6 +72,8 @@ class SimulatorNode(Node):
         self.cfg = load_profile(self.profile, **overrides)
         self.get_logger().info(f"profile {self.profile}: {self.cfg.robots} robots, "
                                f"{self.cfg.trial_length_s:g} s trials, step {self.cfg.step_s:g} s")
+        if profile_note(self.profile):
+            self.get_logger().info(profile_note(self.profile))
 
         qos = C.reliable_qos()
         self.tick_pub = self.create_publisher(C.TickMsg, C.TOPIC_TICK, qos,
