@@ -14,7 +14,8 @@ import time
 from pathlib import Path
 
 from kilobot_sim._version import VERSION
-from kilobot_sim.config import DEFAULT_PROFILE, ConfigError, did_you_mean, parse_overrides
+from kilobot_sim.config import (DEFAULT_PROFILE, ConfigError, did_you_mean, parse_overrides,
+                                profile_note)
 
 PROG = "kilobot-swarm"
 
@@ -104,7 +105,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_strategy_options(ev)
     ev.add_argument("--trials", type=_int, default=100, help="trials S")
     ev.add_argument("--profile", default=DEFAULT_PROFILE,
-                    help="paper, argos or a YAML file (note: `study` defaults to argos)")
+                    help="argos (the setup behind the paper's numbers), paper (the paper text's "
+                         "model) or a YAML file")
     ev.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a profile key, e.g. --set trial_length_s=600")
     ev.add_argument("--compat", choices=("original-code",),
@@ -112,6 +114,11 @@ def build_parser() -> argparse.ArgumentParser:
                          "their BN controller's left-turn abs() defect (README)")
     ev.add_argument("--threads", type=_int, help="worker threads (default: all cores)")
     ev.add_argument("--out", help="run folder (default: runs/<controller>-<profile>-seed<seed>)")
+    ev.add_argument("--json", action="store_true",
+                    help="print only the results, as one JSON object, on stdout")
+    ev.add_argument("--plot", metavar="PATH",
+                    help="write the survival panel (Kaplan-Meier CDF with its 95%% band and the "
+                         "Weibull fits) to PATH (.png, .svg or .pdf)")
     ev.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     ch = sub.add_parser("chaos", help="sensitivity to perturbations (Delta) and mean straight duration")
@@ -182,7 +189,7 @@ def cmd_evaluate(args) -> int:
     from kilobot_sim.config import load_profile
     from kilobot_sim.engine import MAX_TRIALS, TrialRecords, simulate, warm_up
     from kilobot_sim.runs import CHUNK_TRIALS, RunFolder, code_version, config_yaml
-    from kilobot_sim.survival import fit_records
+    from kilobot_sim.survival import bootstrap_t_f, fit_records
 
     # ---- check everything before writing anything
     overrides = parse_overrides(args.set)
@@ -206,11 +213,20 @@ def cmd_evaluate(args) -> int:
                 "chunk_trials": CHUNK_TRIALS, "code_version": code_version()}
     folder = RunFolder(out, manifest)
     folder.check()
+    if args.plot:
+        from kilobot_sim.runs import check_creatable
+
+        if not args.plot.endswith((".png", ".svg", ".pdf")):
+            raise ConfigError("plot", args.plot, "a .png, .svg or .pdf file path")
+        check_creatable("plot", Path(args.plot), folder=False)
     # finished chunks: a damaged one is run again, one of another run refuses the command here
     starts = list(range(0, args.trials, CHUNK_TRIALS))
     finished = {start: folder.load_chunk(start, np.arange(start, min(start + CHUNK_TRIALS,
                                                                      args.trials)), cfg.robots)
                 for start in starts}
+
+    if profile_note(cfg.profile) and args.profile == cfg.profile:
+        print(profile_note(cfg.profile), file=sys.stderr)
 
     # ---- run, chunk by chunk, keeping each finished chunk
     from kilobot_sim.runs import removed_if_failed
@@ -246,24 +262,71 @@ def cmd_evaluate(args) -> int:
                "fit_s": fit.summary(), "wall_s": {"compile_or_cache_load": compile_s,
                                                  "simulate": sim_s}}
     paper_unit = cfg.profile == "argos" or cfg.kilo_ticks_per_s != 32
+    # what is printed: the paper's unit ("s"), which under a 32-ticks/s profile is simulated time
+    shown = fit_records(records, "paper_s", at_risk_one_short=one_short) if paper_unit else fit
+    times = (records.first_passage_kilo_ticks() / 32.0 if paper_unit
+             else records.first_passage_s())
+    interval = bootstrap_t_f(times, records.found, shown.horizon_, at_risk_one_short=one_short)
     if paper_unit:
-        results["fit_paper_s"] = fit_records(records, "paper_s",
-                                             at_risk_one_short=one_short).summary()
+        results["fit_paper_s"] = shown.summary()
+    results["fit_paper_s" if paper_unit else "fit_s"]["t_f_ci95"] = interval.summary()
     folder.write_results(records, results, config_yaml(cfg.to_dict()), paper_unit)
+    title = f"{strategy_label(spec)}, profile {cfg.profile}, {args.trials} trials"
+    if args.plot:
+        from kilobot_sim.survival_plot import plot_fit
 
-    def line(label, s):
-        flag = " [extrapolated: under half found or lambda beyond T]" if s["extrapolated"] else ""
-        return (f"{label}t_f = {s['t_f']:.1f} (lambda = {s['lambda']:.1f}, k = {s['k']:.3f}){flag}; "
-                f"censored-MLE t_f = {s['mle_t_f']:.1f}; the authors' capped fit "
-                f"(lambda <= 75000 kilo-ticks) t_f = {s['capped_t_f']:.1f} (profile {cfg.profile})")
-
-    print(f"{spec.name} under profile {cfg.profile}: {args.trials} trials x {cfg.robots} robots, "
-          f"found {100 * fit.fraction_found_:.1f}% within {cfg.trial_length_s:g} s")
-    print(line("simulated seconds: ", results["fit_s"]))
-    if paper_unit:
-        print(line("paper unit (kilo-ticks / 32): ", results["fit_paper_s"]))
-    print(f"records: {out / 'records.csv'}  results: {out / 'results.json'}")
+        plot_fit(shown, title, Path(args.plot))
+    if args.json:
+        print(json.dumps(_json_safe({**results, "records": str(out / "records.csv"),
+                                     "results": str(out / "results.json"), "plot": args.plot})))
+        return 0
+    for text in evaluate_lines(strategy_label(spec), cfg, args.trials, shown, interval):
+        print(text)
+    print(f"records: {out / 'records.csv'}  results: {out / 'results.json'}"
+          + (f"  plot: {args.plot}" if args.plot else ""))
     return 0
+
+
+def _json_safe(data):
+    """JSON without NaN or Infinity (which are not JSON): those become null."""
+    import math
+
+    if isinstance(data, dict):
+        return {k: _json_safe(v) for k, v in data.items()}
+    if isinstance(data, list):
+        return [_json_safe(v) for v in data]
+    if isinstance(data, float) and not math.isfinite(data):
+        return None
+    return data
+
+
+def strategy_label(spec) -> str:
+    """'lmcrw(0.75,1.8)' or 'bn(N=20)': the strategy as the studies name it."""
+    if spec.name == "lmcrw":
+        return f"lmcrw({spec.rho:g},{spec.alpha:g})"
+    return f"{spec.name}(N={spec.n_nodes})"
+
+
+#: what "s" means in every printed t_f
+UNIT_NOTE = "s = the paper's unit, Kilobot ticks / 32"
+
+
+def evaluate_lines(name: str, cfg, trials: int, fit, interval) -> list[str]:
+    """evaluate's printed summary: every line with a t_f or a fraction names the profile, and
+    every t_f its unit."""
+    s = fit.summary()
+    profile = f"(profile {cfg.profile})"
+    flag = " [extrapolated: under half found or lambda beyond T]" if s["extrapolated"] else ""
+    ci = (f", 95% interval [{interval.low:.0f}, {interval.high:.0f}] (bootstrap over "
+          f"{interval.trials} trials)" if interval.method != "none" else "")
+    return [
+        f"{name}: {trials} trials x {cfg.robots} robots, {100 * s['fraction_found']:.1f}% found "
+        f"the target within {s['horizon']:.0f} s (profile {cfg.profile}; {UNIT_NOTE})",
+        f"t_f = {s['t_f']:.0f} s{ci}{flag} {profile}",
+        f"Weibull lambda = {s['lambda']:.0f} s, k = {s['k']:.3f} (least squares on the "
+        f"Kaplan-Meier CDF, the paper's method); censored-MLE t_f = {s['mle_t_f']:.0f} s; the "
+        f"authors' capped fit t_f = {s['capped_t_f']:.0f} s {profile}",
+    ]
 
 
 def _load_or_make_network(args):

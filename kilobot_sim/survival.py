@@ -9,6 +9,7 @@ strategy that rarely finds the target instead of extrapolating it.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 
@@ -308,3 +309,73 @@ class PooledFirstPassage:
                 return {}
         lam, k = float(wf.lambda_), float(wf.rho_)
         return {"mle_lambda": lam, "mle_k": k, "mle_t_f": weibull_mean(lam, k)}
+
+
+#: resamples of evaluate's t_f interval, and the random state they start from (fixed, so a
+#: resumed run writes the same results)
+T_F_BOOTSTRAP_RESAMPLES = 500
+T_F_BOOTSTRAP_SEED = 12345
+
+
+@dataclasses.dataclass(frozen=True)
+class TfInterval:
+    """A bootstrap 95% interval of t_f, resampling whole trials (robots of one trial share their
+    contacts, so they are not independent)."""
+    low: float
+    high: float
+    trials: int
+    resamples: int
+    method: str  # "BCa", "percentile", or "none" (fewer than 2 trials, or no finite t_f)
+
+    def summary(self) -> dict:
+        finite = math.isfinite(self.low) and math.isfinite(self.high)
+        return {"low": self.low if finite else None, "high": self.high if finite else None,
+                "trials": self.trials, "resamples": self.resamples, "method": self.method}
+
+
+def bootstrap_t_f(times, found, horizon: float, resamples: int = T_F_BOOTSTRAP_RESAMPLES,
+                  seed: int = T_F_BOOTSTRAP_SEED, at_risk_one_short: bool = False) -> TfInterval:
+    """The least-squares t_f's bootstrap 95% interval over trials; times and found are (trials,
+    robots). BCa (scipy), the percentile interval where BCa is undefined."""
+    from scipy import stats
+
+    times = np.asarray(times, float)
+    found = np.asarray(found, bool)
+    if times.ndim != 2 or times.shape != found.shape:
+        raise ValueError(f"expected times and found of one (trials, robots) shape, got "
+                         f"{times.shape} and {found.shape}")
+    n = times.shape[0]
+    km_t, km_f = kaplan_meier_cdf(np.where(found, times, horizon), found, at_risk_one_short)
+    start = least_squares_weibull(km_t, km_f, int(found.sum()))[:2]
+
+    def t_f(idx, axis=-1):
+        """The least-squares t_f of the trials idx: Levenberg-Marquardt from the whole sample's
+        fit (15x faster than the bounded fit from the Weibull plot, to the same minimum), the
+        bounded fit where that fails."""
+        idx = np.asarray(idx, int)
+        d, f = times[idx], found[idx]
+        kt, kf = kaplan_meier_cdf(np.where(f, d, horizon), f, at_risk_one_short)
+        if all(math.isfinite(v) for v in start) and kt.size >= 2:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                try:
+                    (lam, k), _ = curve_fit(weibull_cdf, kt, kf, p0=start, method="lm")
+                    if lam > 0 and k > 1e-3:
+                        return weibull_mean(lam, k)
+                except (RuntimeError, ValueError):
+                    pass
+        value = least_squares_weibull(kt, kf, int(f.sum()))[2]
+        return value if math.isfinite(value) else np.nan
+
+    if n < 2:
+        return TfInterval(math.nan, math.nan, n, 0, "none")
+    for method in ("BCa", "percentile"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            res = stats.bootstrap((np.arange(n),), t_f, n_resamples=resamples, vectorized=False,
+                                  confidence_level=0.95, method=method,
+                                  rng=np.random.default_rng(seed))
+        low, high = float(res.confidence_interval.low), float(res.confidence_interval.high)
+        if math.isfinite(low) and math.isfinite(high):
+            return TfInterval(low, high, n, resamples, method)
+    return TfInterval(math.nan, math.nan, n, resamples, "none")

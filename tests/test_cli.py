@@ -1,5 +1,6 @@
 """The kilobot-swarm command: results, resume, and one-line errors for bad input."""
 import json
+import re
 import subprocess
 import sys
 
@@ -16,7 +17,7 @@ def test_evaluate_writes_records_and_results(tmp_path, capsys):
     assert main(["evaluate", "--controller", "lmcrw", "--trials", "30", "--seed", "4",
                  "--profile", "argos", "--out", str(out), *QUICK]) == 0
     printed = capsys.readouterr().out
-    assert "t_f" in printed and "paper unit" in printed
+    assert "t_f" in printed and "the paper's unit" in printed
     res = json.loads((out / "results.json").read_text())
     assert res["seed"] == 4 and res["config"]["trial_length_s"] == 60
     assert set(res["fit_s"]) >= {"t_f", "lambda", "k", "fraction_found", "mle_t_f"}
@@ -275,6 +276,8 @@ BAD_INPUTS = [
     ('evaluate --set step_s=0', 'step_s'),
     ('evaluate --set robots=true', 'robots'),
     ('evaluate --out afile --trials 1', 'out'),
+    ('evaluate --plot km.txt --trials 1', 'plot'),
+    ('evaluate --plot afile/km.png --trials 1', 'plot'),
     ('evaluate --controller bn --network list.yaml', 'network'),
     ('evaluate --controller bn --network binary.yaml', 'network'),
     ('chaos --nodes 20 --samples 0', 'samples'),
@@ -407,7 +410,7 @@ def test_network_import_export_and_evaluate_with_the_files_states(tmp_path, caps
     from kilobot_sim.config import load_profile
     from kilobot_sim.engine import simulate
 
-    cfg = load_profile("paper", trial_length_s=60)
+    cfg = load_profile("argos", trial_length_s=60)  # evaluate's default profile
     plain = BNSpec(net.replace(initial_states=None))
     rec = simulate(cfg, plain, 2, 4, initial_states=net.initial_states)
     assert not np.array_equal(rec.final_poses, simulate(cfg, plain, 2, 4).final_poses)
@@ -481,4 +484,39 @@ def test_version_everywhere(module):
 def test_evaluate_prints_the_profile_beside_every_number(tmp_path, capsys):
     assert main(["evaluate", "--trials", "5", "--out", str(tmp_path / "r"), *QUICK]) == 0
     lines = [ln for ln in capsys.readouterr().out.splitlines() if "t_f" in ln or "found" in ln]
-    assert lines and all("profile paper" in ln for ln in lines)
+    assert lines and all("profile argos" in ln for ln in lines)  # the default
+    # every t_f is followed by its unit, and the unit is said once
+    text = "\n".join(lines)
+    assert re.findall(r"t_f = [0-9.]+ s\b", text) and not re.findall(r"t_f = [0-9.]+(?! s)\b", text)
+    assert "s = the paper's unit" in text and "kilo-tick" not in text
+
+
+def test_evaluate_gives_t_f_with_a_bootstrap_interval_around_it(tmp_path, capsys):
+    out = tmp_path / "r"
+    assert main(["evaluate", "--trials", "12", "--seed", "2", "--out", str(out), *QUICK]) == 0
+    printed = capsys.readouterr().out
+    low, high = map(float, re.search(r"95% interval \[([0-9.]+), ([0-9.]+)\]", printed).groups())
+    fit = json.loads((out / "results.json").read_text())["fit_paper_s"]
+    assert low < fit["t_f"] < high
+    assert fit["t_f_ci95"]["low"] == pytest.approx(low, abs=0.5) and fit["t_f_ci95"]["trials"] == 12
+
+
+def test_evaluate_json_prints_only_json_and_plot_writes_the_survival_panel(tmp_path, capsys):
+    plot = tmp_path / "figs" / "km.png"
+    out = tmp_path / "r"
+    assert main(["evaluate", "--trials", "5", "--out", str(out), "--json", "--plot", str(plot),
+                 *QUICK]) == 0
+    captured = capsys.readouterr()
+    data = json.loads(captured.out)  # the whole of stdout is one JSON object
+    assert data["fit_paper_s"]["t_f"] == json.loads((out / "results.json").read_text())["fit_paper_s"]["t_f"]
+    assert data["config"]["profile"] == "argos" and data["plot"] == str(plot)
+    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and list(plot.parent.iterdir()) == [plot]
+
+
+def test_choosing_the_paper_profile_says_what_it_is(tmp_path, capsys):
+    assert main(["evaluate", "--trials", "2", "--profile", "paper", "--out", str(tmp_path / "r"),
+                 *QUICK]) == 0
+    note = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("profile paper")]
+    assert len(note) == 1 and "paper's text" in note[0] and "argos" in note[0]
+    assert main(["evaluate", "--trials", "2", "--out", str(tmp_path / "a"), *QUICK]) == 0
+    assert "profile paper" not in capsys.readouterr().err
