@@ -1,6 +1,7 @@
 """Studies at a tiny scale: their files and shapes, resume after a forced kill, the report, bad
 input, and the headline study through ROS workers."""
 import json
+import re
 import os
 import signal
 import sqlite3
@@ -246,8 +247,9 @@ def test_headline_study_through_ros_workers_exports_what_a_local_run_exports(tmp
               "--no-progress"]
     assert main([*common, "--workers", "2", "--results", str(tmp_path / "ros")]) == 0
     out = capsys.readouterr().out
-    assert "report:" in out
-    counts = json.loads(out.split("units: ")[1].splitlines()[0])
+    assert out.strip().splitlines()[-1].startswith("report: ")
+    counts = StudyRunner(tmp_path / "ros", make_scale("tiny", {}), "tiny", "argos", 1, Local(),
+                         progress=False, overrides={"trial_length_s": 120.0}).store.counts()
     assert counts["baseline"] == 3 and counts["rbn"] == 6 and counts["evolve"] == 3
     # the same study on the batch engine in this process
     assert main([*common, "--results", str(tmp_path / "local")]) == 0
@@ -666,3 +668,64 @@ def test_a_damaged_store_keeps_its_intact_units_and_the_rerun_equals_a_whole_run
             == (tmp_path / "whole" / "units.csv").read_bytes())
     assert main(["study", "repair", "--results", str(tmp_path / "damaged")]) == 0
     assert "is whole" in capsys.readouterr().out
+
+
+def test_the_main_job_ends_with_its_findings_and_one_line_per_step_off_a_terminal(tmp_path, capsys):
+    """Before, a study ended with `units: {"baseline": 5, ...}` and said nothing of what it found;
+    off a terminal its bars were silent for minutes."""
+    assert main(["study", "headline", "--scale", "tiny", "--world", "trial_length_s=120",
+                 "--results", str(tmp_path)]) == 0
+    captured = capsys.readouterr()
+    out = captured.out.strip().splitlines()
+    head = out.index(next(ln for ln in out if ln.startswith("headline at scale tiny, profile argos")))
+    findings = out[head + 1:]
+    assert 3 <= len(findings) <= 5, findings
+    assert findings[0].startswith("baseline lmcrw(0.75,1.8): t_f = ") and "the paper: 988 s" in findings[0]
+    assert re.search(r"t_f = [0-9]+ \[[0-9]+, [0-9]+\] s", findings[0]) or "no interval" in findings[0]
+    assert findings[1].startswith("Table I") and "N = 20: " in findings[1] and "(the paper: 65 / 33 / 2)" in findings[1]
+    assert re.search(r"N = 20: [0-9]+ \[[0-9]+, [0-9]+\] / ", findings[1])
+    assert findings[2].startswith("best EBN ebn(N=20,run=0): post-evaluated t_f = ")
+    assert re.search(r"(better than|similar to|worse than) the baseline|not compared", findings[2])
+    assert findings[-1] == f"report: {tmp_path / 'report' / 'report.html'} (and report.md beside it)"
+    steps = [ln for ln in captured.err.splitlines() if ln.startswith("headline: step ")]
+    assert [s.split(" done")[0] for s in steps] == [
+        "headline: step baseline units", "headline: step rbn", "headline: step evolve",
+        "headline: step behaviour"]
+    ga = [ln for ln in captured.err.splitlines() if ln.startswith("evolve N=20 run 0: generation")]
+    assert ga and all("the best of this generation on S_e = 2 trials each (paper's s" in ln for ln in ga)
+
+
+def test_report_export_and_status_read_the_folders_settings_and_refuse_a_flag_that_disagrees(
+        tmp_path, capsys):
+    """Before, a folder made with --set or --world was refused by report, export and status
+    unless every override was typed again ("it differs in overrides, config")."""
+    results = str(tmp_path / "made")
+    assert main(["study", "rbn", "--scale", "tiny", "--set", "networks=3", "--world",
+                 "trial_length_s=3", "--no-progress", "--results", results]) == 0
+    capsys.readouterr()
+    for study in ("report", "export", "status"):
+        assert main(["study", study, "--results", results]) == 0, capsys.readouterr().err
+    out = capsys.readouterr().out
+    assert "differs" not in out
+    md = (tmp_path / "made" / "report" / "report.md").read_text()
+    assert "scale `tiny`" in md and "trial_length_s" in md  # the folder's scale and override
+    import pandas as pd
+
+    rbn = pd.read_csv(tmp_path / "made" / "units.csv").query("study == 'rbn'")
+    assert rbn.network_index.nunique() == 3  # the folder's --set networks=3
+    # repeating the folder's own settings is fine; another value is refused by name
+    assert main(["study", "export", "--results", results, "--scale", "tiny", "--world",
+                 "trial_length_s=3", "--set", "networks=3", "--profile", "argos"]) == 0
+    capsys.readouterr()
+    for flags, key in ((["--world", "trial_length_s=90"], "world trial_length_s"),
+                       (["--world", "robots=10"], "world robots"),
+                       (["--set", "networks=5"], "set networks"),
+                       (["--profile", "paper"], "profile"), (["--seed", "2"], "seed"),
+                       (["--scale", "quick"], "scale")):
+        before = sorted(p.name for p in (tmp_path / "made").rglob("*"))
+        assert main(["study", "report", "--results", results, *flags]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith(f"kilobot-swarm: error: {key} = "), err
+        assert sorted(p.name for p in (tmp_path / "made").rglob("*")) == before
+    # status may project another scale at the folder's rate
+    assert main(["study", "status", "--results", results, "--scale", "paper"]) == 0

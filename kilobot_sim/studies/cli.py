@@ -28,9 +28,12 @@ def add_study_parser(sub):
     st.add_argument("--results", default=None,
                     help="results folder (SQLite store inside); default runs/study-<scale>, "
                          "docs/reproduction for `reproduction`")
-    st.add_argument("--profile", default="argos", help="world profile (argos, unlike evaluate's "
-                                                        "paper, to set results beside the paper's)")
-    st.add_argument("--seed", type=int, default=1, help="study seed, 0 to 2^63 - 1")
+    st.add_argument("--profile", default=None,
+                    help="world profile: argos (the default, the setup behind the paper's "
+                         "numbers) or paper; report, export and status read the folder's")
+    st.add_argument("--seed", type=int, default=None,
+                    help="study seed, 0 to 2^63 - 1 (default 1; report, export and status read "
+                         "the folder's)")
     st.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a scale key, e.g. --set evaluations=10 --set sizes=[20,22]")
     st.add_argument("--world", action="append", default=[], metavar="KEY=VALUE",
@@ -45,6 +48,54 @@ def add_study_parser(sub):
     st.add_argument("--out", default=None, help="export: the file to write "
                                                 "(default <results>/units.<format>)")
     st.add_argument("--no-progress", action="store_true", help="no progress bar")
+    st.add_argument("--verbose", action="store_true",
+                    help="also show the ROS nodes' log lines here (by default they go to the "
+                         "log folder only)")
+
+
+#: the studies that read a results folder rather than add to it
+READERS = ("report", "export", "status")
+
+
+def _from_folder(args, stored: dict, results: Path):
+    """(scale name, scale, world overrides) of a folder, and args.profile and args.seed set to
+    its own. A flag that disagrees with the folder is refused, naming the key; `status` may
+    name another scale (it projects that scale's work at the folder's measured rate)."""
+    from kilobot_sim.config import parse_overrides
+    from kilobot_sim.studies.runner import make_scale
+
+    def refuse(key, given, kept):
+        raise ConfigError(key, given, f"{kept} as {results} was made (report, export and status "
+                          "read the folder's settings: leave the flag out)")
+
+    def same(a, b) -> bool:
+        return json.loads(json.dumps(a)) == json.loads(json.dumps(b))
+
+    if args.profile is not None and args.profile != stored["profile"]:
+        refuse("profile", args.profile, stored["profile"])
+    if args.seed is not None and args.seed != stored["seed"]:
+        refuse("seed", args.seed, stored["seed"])
+    args.profile, args.seed = stored["profile"], stored["seed"]
+    world = dict(stored.get("overrides") or {})
+    for key, value in parse_overrides(args.world).items():
+        if key not in world or not same(world[key], value):
+            refuse(f"world {key}", value, world[key] if key in world
+                   else "the profile's own value (no override)")
+    name = stored["scale"]
+    sets = parse_overrides(args.set)
+    if args.study == "status" and args.scale is not None and args.scale != name:
+        return args.scale, make_scale(args.scale, sets), world  # a projection of another scale
+    if args.scale is not None and args.scale != name:
+        refuse("scale", args.scale, name)
+    values = stored.get("scale_values") or {}
+    base = make_scale(name, {})
+    folder = {k: v for k, v in values.items()
+              if hasattr(base, k) and not same(getattr(base, k), v)}
+    for key, value in sets.items():
+        kept = values.get(key, getattr(base, key, None))
+        if not same(kept, value):
+            refuse(f"set {key}", value, kept)
+    return name, make_scale(name, folder), world
 
 
 def _baseline(text):
@@ -61,7 +112,7 @@ def _baseline(text):
 
 def run_study(args) -> int:
     from kilobot_sim.config import did_you_mean, parse_overrides
-    from kilobot_sim.studies.runner import StudyRunner, default_results, make_scale
+    from kilobot_sim.studies.runner import StudyRunner, default_results, folder_settings, make_scale
 
     if args.study not in CHOICES:
         raise ConfigError("study", args.study,
@@ -82,8 +133,20 @@ def run_study(args) -> int:
         raise ConfigError("shard", args.shard, "only with a study that runs units "
                           "(lmcrw-sweep, rbn, evolve, behaviour, all, headline)")
     scale_name = args.scale or ("reference" if args.study == "reproduction" else "quick")
-    scale = make_scale(scale_name, parse_overrides(args.set))
-    world = parse_overrides(args.world)
+    results_given = Path(args.results) if args.results else None
+    stored = (folder_settings(results_given or default_results(scale_name))
+              if args.study in READERS else None)
+    if stored is not None:
+        # report, export and status read what the folder was made with; a flag may repeat it
+        scale_name, scale, world = _from_folder(args, stored, results_given or default_results(
+            scale_name))
+    else:
+        from kilobot_sim.config import DEFAULT_PROFILE
+
+        args.profile = args.profile or DEFAULT_PROFILE
+        args.seed = 1 if args.seed is None else args.seed
+        scale = make_scale(scale_name, parse_overrides(args.set))
+        world = parse_overrides(args.world)
     baseline = _baseline(args.baseline)
     discover = args.workers == "discover"
     try:
@@ -153,40 +216,66 @@ def run_study(args) -> int:
 
     # every check (seed, results folder, its settings) before any worker starts
     runner = make(Local(), not args.no_progress)
+    from kilobot_sim.config import profile_note
+
+    if profile_note(runner.profile):
+        print(profile_note(runner.profile), file=sys.stderr)
     if discover:
-        with discovered_workers() as backend:
+        with discovered_workers(args.verbose) as backend:
             runner.backend = backend
-            path = _run(runner, args.study)
+            report = _run(runner, args.study)
     elif args.workers:
-        with ros_workers(args.workers, args.profile) as backend:
+        with ros_workers(args.workers, runner.profile, args.verbose) as backend:
             runner.backend = backend
-            path = _run(runner, args.study)
+            report = _run(runner, args.study)
     else:
-        path = _run(runner, args.study)
-    print(f"{args.study} (profile {args.profile}) done in {time.perf_counter() - t0:.0f} s; units: "
-          f"{json.dumps(runner.store.counts())}")
-    if path is not None:
-        print(f"report: {path}")
+        report = _run(runner, args.study)
+    counts = runner.store.counts()
+    print(f"{args.study} at scale {scale_name}, profile {runner.profile}: done in "
+          f"{_minutes(time.perf_counter() - t0)}; {sum(counts.values())} units stored in "
+          f"{results}")
+    if report is not None:
+        for line in report.findings:
+            print(line)
+        print(f"report: {report.out / 'report.html'} (and report.md beside it)")
     return 0
 
 
-def _run(runner, study):
+def _minutes(seconds: float) -> str:
+    return f"{seconds:.0f} s" if seconds < 120 else f"{seconds / 60:.0f} min"
+
+
+#: the runner's steps of each study
+STEPS = {"lmcrw-sweep": ["lmcrw_sweep"], "rbn": ["rbn"], "evolve": ["evolve"],
+         "behaviour": ["behaviour"], "report": [],
+         "all": ["lmcrw_sweep", "rbn", "evolve", "behaviour"],
+         "headline": ["baseline_units", "rbn", "evolve", "behaviour"],
+         "reproduction": ["lmcrw_sweep", "rbn", "behaviour"]}
+
+
+def _run(runner, study, stream=None):
+    """Run a study's steps, then its report (the Report, or None where a study makes none).
+    Off a terminal, where the bars are silent, one line on stderr says each step is done."""
     from kilobot_sim.studies.report import Report
 
-    steps = {"lmcrw-sweep": ["lmcrw_sweep"], "rbn": ["rbn"], "evolve": ["evolve"],
-             "behaviour": ["behaviour"], "report": [],
-             "all": ["lmcrw_sweep", "rbn", "evolve", "behaviour"],
-             "headline": ["baseline_units", "rbn", "evolve", "behaviour"],
-             "reproduction": ["lmcrw_sweep", "rbn", "behaviour"]}[study]
-    for step in steps:
+    stream = stream or sys.stderr
+    quiet_bars = not stream.isatty()
+    for step in STEPS[study]:
+        t0 = time.perf_counter()
         getattr(runner, step)()
+        if runner.progress and quiet_bars:
+            counts = runner.store.counts()
+            print(f"{study}: step {step.replace('_', ' ')} done in "
+                  f"{_minutes(time.perf_counter() - t0)} ({sum(counts.values())} units stored)",
+                  file=stream, flush=True)
     if study in ("report", "all", "headline", "reproduction") and runner.shard is None:
-        path = Report(runner).write()
+        report = Report(runner)
+        report.write()
         if study == "reproduction":
             from kilobot_sim.studies.export import export
 
             export(runner, "csv", runner.results / "report" / "units.csv")
-        return path
+        return report
     return None
 
 
@@ -226,10 +315,19 @@ def merge(args) -> int:
     return 0
 
 
+def _ros_args(verbose: bool) -> list[str]:
+    """rclpy.init's arguments for this process's node: its log lines go to the ROS log folder
+    (ROS_LOG_DIR) only, not to the terminal, unless verbose."""
+    return [] if verbose else ["--ros-args", "--disable-stdout-logs"]
+
+
 class discovered_workers:
     """A WorkerPool over every evaluate worker on the user's ROS domain (none started here).
     Each unit's request carries its profile and world, so which worker runs it, or how many
     there are, never changes a result."""
+
+    def __init__(self, verbose: bool = False):
+        self.verbose = verbose
 
     def __enter__(self):
         import os
@@ -243,7 +341,7 @@ class discovered_workers:
 
         domain = int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
         self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx, domain_id=domain,
+        rclpy.init(args=_ros_args(self.verbose), context=self.ctx, domain_id=domain,
                    signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node("kilobot_study", context=self.ctx)
         self.executor = SingleThreadedExecutor(context=self.ctx)
@@ -266,8 +364,8 @@ class discovered_workers:
 class ros_workers:
     """Start simulator worker processes and a WorkerPool on a domain of this run's own."""
 
-    def __init__(self, count: int, profile: str):
-        self.count, self.profile = count, profile
+    def __init__(self, count: int, profile: str, verbose: bool = False):
+        self.count, self.profile, self.verbose = count, profile, verbose
 
     def __enter__(self):
         import rclpy
@@ -291,8 +389,13 @@ class ros_workers:
               file=sys.stderr)
         from rclpy.signals import SignalHandlerOptions
 
+        import os
+
+        # this process's own ROS log beside the workers' (read before the first init)
+        os.environ.setdefault("ROS_LOG_DIR", str(self.group.log_dir))
         self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
+        rclpy.init(args=_ros_args(self.verbose), context=self.ctx, domain_id=domain,
+                   signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node("kilobot_study", context=self.ctx)
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)

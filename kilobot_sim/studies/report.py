@@ -86,6 +86,8 @@ class Report:
         self.base_name = runner.baseline_strategy()
         self.flagged: dict[str, str] = {}
         self.survival_targets: dict[str, str] = {}
+        #: what the run found, one line each, beside the paper's (printed at the end of a study)
+        self.findings: list[str] = []
 
     # ---- helpers -------------------------------------------------------------------------------
     def _save(self, fig, name: str) -> str:
@@ -179,6 +181,10 @@ class Report:
                          f"{_signed(S.bootstrap_ci(v, shift=paper))} |")
         chosen = ("the paper's best" if self.runner.baseline() == PAPER["lmcrw_best"]
                   else "named with --baseline")
+        self.findings.append(
+            f"baseline {self.base_name}: t_f = {S.bootstrap_ci(capped).text()} s (the authors' "
+            f"capped fit, mean of {capped.size} evaluations, bootstrap 95%); the paper: "
+            f"{paper:.0f} s")
         self.sections.append(
             f"## Baseline {self.base_name} ({chosen})\n\n" + "\n".join(lines) + "\n\n"
             f"Over {ours.size} evaluations of {int(d.trials.iloc[0])} trials × "
@@ -301,6 +307,23 @@ class Report:
                          f"{flagged} |")
         return lines, ours, capped
 
+    def _class_finding(self, capped: dict, paper_key: str, what: str) -> str:
+        """'N = 20: 65 [41, 85] / 30 [12, 54] / 5 [0, 25] of 20 networks (the paper: 65 / 33 /
+        2)' for every N, joined by '; '."""
+        nodes = dict(zip(self._rows("rbn" if paper_key == "table1" else "evolve").strategy,
+                         self._rows("rbn" if paper_key == "table1" else "evolve").nodes))
+        parts = []
+        for n in sorted({int(nodes[s]) for s in capped}):
+            mine = [c for s, c in capped.items() if int(nodes[s]) == n]
+            cells = []
+            for decision in ("worse", "similar", "better"):
+                k = sum(c.decision == decision for c in mine)
+                low, high = S.percentage_ci(k, len(mine))
+                cells.append(f"{100 * k / len(mine):.0f} [{low:.0f}, {high:.0f}]")
+            parts.append(f"N = {n}: " + " / ".join(cells) + f" of {len(mine)} {what} (the paper: "
+                         f"{_paper_pct(PAPER[paper_key].get(n))})")
+        return "; ".join(parts) if parts else "no network compared"
+
     # ---- Fig. 3 / Table I --------------------------------------------------------------------
     def _box_panels(self, groups: list[tuple[str, dict]], title: str, name: str):
         """Two panels (capped fit, ours) of boxes: groups is [(label, {fit: values})]; non-finite
@@ -347,6 +370,9 @@ class Report:
                    f"paper's), right ours; values without a finite t_f are counted under the box. "
                    f"{self._scale_note()}. Paper: Fig. 3.")
         lines, ours, capped = self._class_table("rbn", "table1", "networks")
+        self.findings.append("Table I (RBNs against the baseline, capped fit, worse / similar / "
+                             "better %, Clopper-Pearson 95%): " + self._class_finding(
+                                 capped, "table1", "networks"))
         means = ["| N | fit | mean of network means [95% CI] | median | paper mean (sd) | "
                  "minus the paper's mean [95% CI] |", "|---|---|---|---|---|---|"]
         nodes_of = dict(zip(d.strategy, d.nodes.astype(int)))
@@ -407,8 +433,6 @@ class Report:
                     color=color, ms=3, label=f"{path.stem}: population best")
             ax.plot(g, [np.nanmedian(p) if np.isfinite(p).any() else np.nan for p in pops], ":",
                     color=color, label=f"{path.stem}: population median")
-            ax.plot(g, [x["best_t_f"] * per if x["best_t_f"] < 1e11 else np.nan for x in gens],
-                    "--", color=color, lw=1, label=f"{path.stem}: best so far (elite)")
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_xlabel("generation")
         ax.set_ylabel(f"t_f on S_e = {self.runner.scale.ga_trials} trials (paper's s)")
@@ -451,6 +475,15 @@ class Report:
         best_text = ""
         if best_name is not None:
             v = d[d.strategy == best_name].capped_t_f_paper_s.to_numpy(float)
+            c = capped.get(best_name)
+            verdict = (f"{c.decision} {'to' if c.decision == 'similar' else 'than'} the "
+                       f"baseline (p = {c.p_value:.2g}, threshold {c.threshold:.2g})" if c
+                       else "not compared (too few evaluations)")
+            self.findings.append(
+                f"best EBN {best_name}: post-evaluated t_f = {S.bootstrap_ci(v).text()} s "
+                f"(capped fit, {v.size} evaluations of {self.runner.scale.post_trials} trials), "
+                f"{verdict}; the paper's best EBN: {PAPER['ebn_t_f']:.0f} s, better than its baseline")
+            v = d[d.strategy == best_name].capped_t_f_paper_s.to_numpy(float)
             best_text = (f"\n\nBest EBN (capped fit): {best_name}, {S.bootstrap_ci(v).text()} s; "
                          f"minus the paper's best (N = 20, {PAPER['ebn_t_f']:.0f} s, sd "
                          f"{PAPER['ebn_sd']}): {_signed(S.bootstrap_ci(v, shift=PAPER['ebn_t_f']))} s.")
@@ -458,8 +491,9 @@ class Report:
         if evo:
             evo_part = self._figure(evo, (
                 f"per generation, the population's best and median t_f on its S_e = "
-                f"{self.runner.scale.ga_trials} trials (a new trial set each generation), and the "
-                f"elite's best so far, dashed; population {self.runner.scale.population}, "
+                f"{self.runner.scale.ga_trials} trials (a new trial set each generation, so the "
+                f"values of two generations are not of the same trials: no best-so-far line); "
+                f"population {self.runner.scale.population}, "
                 f"{self.runner.scale.generations} generations; our fit, paper's unit. "
                 f"{self._scale_note()}. Paper: the GA of Sec. II-D (no published curve).")) + "\n"
         caption = (f"boxes of per-evaluation t_f: the RBNs of that N pooled, and one box per EBN "
@@ -619,7 +653,8 @@ class Report:
     # ---- survival ------------------------------------------------------------------------------
     def survival(self) -> None:
         from kilobot_sim.studies.runner import records_of
-        from kilobot_sim.survival import FirstPassageFit, weibull_cdf
+        from kilobot_sim.survival import FirstPassageFit
+        from kilobot_sim.survival_plot import draw_panel
 
         for s in self.flagged:
             self.survival_targets.setdefault(s, "flagged")
@@ -642,32 +677,10 @@ class Report:
             horizon = (recs[0].n_steps * recs[0].kilo_ticks_per_step[0]
                        // recs[0].kilo_ticks_per_step[1]) / 32.0
             fit = FirstPassageFit(mle=False, kilo_ticks_per_unit=32.0).fit(times, found, horizon)
-            cd = fit.km_.cumulative_density_
-            ci = fit.km_.confidence_interval_cumulative_density_
-            t = cd.index.to_numpy(float)
-            ax.step(t, cd.iloc[:, 0], where="post", color="k", lw=1, label="Kaplan–Meier")
-            ax.fill_between(t, ci.iloc[:, 0], ci.iloc[:, 1], step="post", color="0.8",
-                            label="95% band")
-            ts = np.linspace(0, horizon * 1.5, 200)
-            if math.isfinite(fit.lambda_):
-                ax.plot(ts, weibull_cdf(ts, fit.lambda_, fit.k_), "C0",
-                        label=f"ours t_f={fit.t_f_:.0f}")
-            if math.isfinite(fit.capped_lambda_):
-                ax.plot(ts, weibull_cdf(ts, fit.capped_lambda_, fit.capped_k_), "C1--",
-                        label=f"capped t_f={fit.capped_t_f_:.0f}")
-            ax.axvline(horizon, color="r", lw=0.8, ls=":", label="horizon T")
             paper = PAPER["lmcrw_t_f"] if strategy == "lmcrw(0.75,1.8)" else None
             if strategy.startswith("ebn(N=20") and why.startswith("best"):
                 paper = PAPER["ebn_t_f"]
-            if paper:
-                ax.axvline(paper, color="g", lw=0.8, label=f"paper's t_f {paper:.0f}")
-            ax.set_ylim(0, 1)
-            ax.set_title(f"{strategy} ({why})\nfound {100 * fit.fraction_found_:.0f}%"
-                         + (", extrapolated" if fit.extrapolated_ else ""), fontsize=7)
-            ax.set_xlabel("t (paper's s)", fontsize=7)
-            ax.set_ylabel("fraction found", fontsize=7)
-            ax.tick_params(labelsize=6)
-            ax.legend(fontsize=5, loc="lower right")
+            draw_panel(ax, fit, f"{strategy} ({why})", paper)
         for ax in axes.ravel()[len(shown):]:
             ax.set_visible(False)
         fig.suptitle("Survival: cumulative fraction of robots that found the target")

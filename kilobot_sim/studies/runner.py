@@ -85,6 +85,41 @@ PAPER = {
 }
 
 
+def ga_progress_line(nodes: int, run: int, generation: int, best_t_f_s: float, trials: int,
+                     paper_s_per_s: float, profile: str) -> str:
+    """What the GA's number is: the best of one generation, each genome fitted on its own S_e
+    trials (a new set each generation), in the paper's unit (the fitness is fitted in simulated
+    seconds, paper_s_per_s of the paper's unit each)."""
+    value = (f"{best_t_f_s * paper_s_per_s:.0f} s" if math.isfinite(best_t_f_s)
+             and best_t_f_s < 1e11 else "none found the target")
+    return (f"evolve N={nodes} run {run}: generation {generation}: t_f {value}, the best of this "
+            f"generation on S_e = {trials} trials each (paper's s, profile {profile}; the "
+            f"post-evaluation gives the network's t_f)")
+
+
+def folder_settings(results: Path) -> dict | None:
+    """What a results folder was made with, read without changing it: its stored settings
+    (profile, seed, world overrides, config, scale name) and `scale_values`, the scale of its
+    latest unit (every key, counting keys included); None for a folder without settings."""
+    db = Path(results) / "results.sqlite"
+    if not db.is_file():
+        return None
+    try:
+        con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+        try:
+            row = con.execute("SELECT value FROM meta WHERE key = 'settings'").fetchone()
+            unit = con.execute("SELECT config FROM units ORDER BY finished DESC LIMIT 1").fetchone()
+        finally:
+            con.close()
+    except sqlite3.Error:
+        return None  # a damaged store: StudyRunner says so, naming the repair
+    if row is None:
+        return None
+    settings = json.loads(row[0])
+    settings["scale_values"] = json.loads(unit[0]).get("scale_values") if unit else None
+    return settings
+
+
 def default_results(scale_name: str) -> Path:
     """Each scale its own folder by default, so scales never share a store."""
     return Path("runs") / f"study-{scale_name}"
@@ -525,8 +560,10 @@ class StudyRunner:
                     digests.append(self.evolve_generation(ev)["digest"])
                     ck.save(ev, digests)
                     if self.progress:
-                        print(f"evolve N={n} run {run}: generation {ev.generation - 1} best t_f "
-                              f"{ev.history[-1]['best_t_f']:.1f}", flush=True)
+                        print(ga_progress_line(n, run, ev.generation - 1,
+                                               ev.history[-1]["best_t_f"], s.ga_trials,
+                                               self.cfg.kilo_ticks_per_s / 32.0, self.profile),
+                              file=sys.stderr, flush=True)
                 genome = ev.best_genome.tolist()
                 units = [(f"N={n}/run={run}/e={e}", f"ebn(N={n},run={run})", e,
                           self.job(genome_controller(genome, self.cfg), e, s.post_trials))

@@ -108,6 +108,14 @@ def percentages(comparisons: dict) -> dict[str, float]:
             for d in ("worse", "similar", "better")}
 
 
+def percentage_ci(count: int, n: int) -> tuple[float, float]:
+    """The exact (Clopper-Pearson) 95% interval of a percentage count / n, in percent."""
+    if n <= 0:
+        return math.nan, math.nan
+    ci = stats.binomtest(int(count), int(n)).proportion_ci(0.95, method="exact")
+    return 100.0 * ci.low, 100.0 * ci.high
+
+
 # ---- intervals ----------------------------------------------------------------------------------
 @dataclasses.dataclass(frozen=True)
 class Interval:
