@@ -162,14 +162,19 @@ _kernels_checked = False
 
 
 def kernels_cached() -> bool:
-    """Whether numba's on-disk cache already holds the batch kernel (its index file is there)."""
+    """Whether numba's on-disk cache already holds this checkout's batch kernel. numba keys its
+    cache entries by the source file's path, so another checkout's entries in the same cache
+    folder do not count: the index file numba itself would load for run_pairs is looked for."""
     import glob
     import os
 
-    from kilobot_sim import KERNEL_CACHE_DIR
+    try:
+        return os.path.exists(run_pairs._cache._cache_file._index_path)
+    except AttributeError:  # a numba without these internals: any entry of the cache folder
+        from kilobot_sim import KERNEL_CACHE_DIR
 
-    return bool(glob.glob(os.path.join(KERNEL_CACHE_DIR, "**", "engine.run_pairs-*.nbi"),
-                          recursive=True))
+        return bool(glob.glob(os.path.join(KERNEL_CACHE_DIR, "**", "engine.run_pairs-*.nbi"),
+                              recursive=True))
 
 
 def _announce_compile() -> None:

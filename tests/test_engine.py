@@ -185,3 +185,26 @@ def test_a_multi_strategy_batch_equals_each_unit_alone(profile, threads):
         alone = simulate(cfg, u.spec, u.seed, u.trials, u.evaluation, u.initial_states)
         assert same(rec, alone) and np.array_equal(rec.segments, alone.segments)
         assert np.array_equal(rec.trials, alone.trials)
+
+
+def test_another_checkouts_cached_kernels_do_not_hide_the_compile_notice(tmp_path):
+    """numba keys its cache entries by the source file's path: a kernel cached by another
+    checkout (same sources, same cache folder) is compiled again here, so the notice must show.
+    Before, any engine.run_pairs entry in the cache folder silenced it."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = ("import pathlib\n"
+            "from kilobot_sim import KERNEL_CACHE_DIR, engine\n"
+            "print(engine.kernels_cached())\n"
+            "other = pathlib.Path(KERNEL_CACHE_DIR) / 'kilobot_sim_0123456789abcdef0123'\n"
+            "other.mkdir(parents=True)\n"
+            "(other / 'engine.run_pairs-60.py311.nbi').write_bytes(b'x')\n"
+            "print(engine.kernels_cached())\n")
+    root = Path(__file__).resolve().parent.parent
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                         env={**os.environ, "NUMBA_CACHE_DIR": str(tmp_path), "PYTHONPATH": str(root)})
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == ["False", "False"]
