@@ -61,7 +61,17 @@ def test_every_study_stores_units_of_the_right_shape_and_the_report_has_every_fi
         assert f"]({fig}.png)" in md
         assert (tmp_path / "report" / f"{fig}.svg").read_text().lstrip().startswith("<?xml")
     text = html.read_text()
-    assert text.count("data:image/png;base64,") == md.count("](") == len(figures)
+    assert text.count("data:image/png;base64,") == md.count("](") - md.count("](#") == len(figures)
+    # a table of contents whose every link has its heading; the header is sentences, no JSON
+    import re
+
+    links = re.findall(r"\]\(#([^)]+)\)", md)
+    assert len(links) == md.count("\n## ") >= 5
+    assert all(f'<h2 id="{a}">' in text for a in links)
+    assert md.splitlines()[2].startswith("This report covers ") and "{" not in md.splitlines()[2]
+    # cells never wrap (tables scroll instead); a click on a figure shows it full size
+    assert "white-space:nowrap" in text and "classList.toggle('full')" in text
+    assert "kilo-tick" not in md and "Kilobot ticks (32 per s)" in md
     # rendered by a Markdown library: tables and code spans become HTML, no Markdown is left
     assert "<table>" in text and "<code>" in text and "`" not in text.split("</style>")[1]
     # content a reader needs, not only files: the paper's numbers beside ours, a caption per

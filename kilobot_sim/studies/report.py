@@ -4,9 +4,10 @@ Writes report.md and a self-contained report.html (figures embedded; Markdown re
 markdown-it-py) into the results folder's report/ directory, with every figure as PNG and SVG.
 
 How the numbers are made (the report says it again where they appear):
-- Times are in the paper's unit, kilo-ticks / 32 ("s" in the paper).
+- Times are in the paper's unit, "s" = Kilobot ticks / 32; straight durations (D-bar) in Kilobot
+  ticks (32 per s). The report's header says so once.
 - Three fits per unit: ours (least squares on the Kaplan-Meier CDF, unbounded), the censored MLE,
-  and the authors' capped fit (lambda <= 75 000 kilo-ticks). Comparisons with the paper's numbers
+  and the authors' capped fit (lambda <= 75 000 Kilobot ticks). Comparisons with the paper's numbers
   use the capped fit, as the paper's were made with it; our own conclusions use ours.
 - Tables I and II: Bonferroni within one network size, every strategy counted (a failed fit or no
   finds is "worse" and flagged).
@@ -27,7 +28,7 @@ from kilobot_sim.studies.runner import PAPER, SCALES, network_seed
 
 FITS = {"ours": "t_f_paper_s", "capped": "capped_t_f_paper_s", "mle": "mle_t_f_paper_s"}
 FIT_LABEL = {"ours": "ours (least squares on the KM CDF, unbounded)",
-             "capped": "the authors' capped fit (λ ≤ 75 000 kilo-ticks)",
+             "capped": "the authors' capped fit (λ ≤ 75 000 Kilobot ticks)",
              "mle": "censored MLE"}
 
 
@@ -245,7 +246,7 @@ class Report:
                                        0.84, fill=False, ec="deepskyblue", ls="--", lw=2,
                                        label="the paper's best (0.75, 1.8)"))
         ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2, fontsize=8)
-        fig.colorbar(im, label="mean t_f (paper's s, our fit)")
+        fig.colorbar(im, label="mean t_f (s, our fit)")
         ax.set_title("LMCRW: mean first passage time (cf. paper Fig. 2)")
         name = self._save(fig, "fig2_lmcrw_heatmap")
         best = (rhos[bi], alphas[bj])
@@ -348,7 +349,7 @@ class Report:
             ax.set_title("the authors' capped fit (as the paper)" if fit == "capped"
                          else "our fit (unbounded)", fontsize=9)
             _legend(ax, fontsize=7, loc="best")
-        axes[0].set_ylabel("t_f per evaluation (paper's s)")
+        axes[0].set_ylabel("t_f per evaluation (s)")
         fig.suptitle(title)
         return self._save(fig, name)
 
@@ -435,7 +436,7 @@ class Report:
                     color=color, label=f"{path.stem}: population median")
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_xlabel("generation")
-        ax.set_ylabel(f"t_f on S_e = {self.runner.scale.ga_trials} trials (paper's s)")
+        ax.set_ylabel(f"t_f on S_e = {self.runner.scale.ga_trials} trials (s)")
         _log_y(ax, [y for line in ax.get_lines() for y in np.ravel(line.get_ydata())])
         ax.set_title("Evolution: population best and median per generation")
         ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.01, 1))
@@ -537,7 +538,7 @@ class Report:
         for i, n in enumerate(sizes):
             col = i % cols
             for row, (idx, label) in enumerate(((2, "Δ (sensitivity to a one-bit flip)"),
-                                                (3, "D̄ (kilo-ticks, in the trials)"))):
+                                                (3, "D̄ (Kilobot ticks, in the trials)"))):
                 ax = axes[2 * (i // cols) + row, col]
                 texts, drawn = [], []
                 for kind, marker in (("RBN", "o"), ("EBN", "^")):
@@ -561,7 +562,7 @@ class Report:
                 _log_y(ax, drawn)
                 ax.set_xlabel(label, fontsize=8)
                 if col == 0:
-                    ax.set_ylabel("mean t_f (paper's s, our fit)")
+                    ax.set_ylabel("mean t_f (s, our fit)")
                 ax.set_title("\n".join([f"N = {n}", *texts]), fontsize=7)
                 _legend(ax, fontsize=6, loc="upper right")
         fig.suptitle("t_f against chaos Δ (upper panel of each N) and mean straight duration D̄ "
@@ -664,9 +665,9 @@ class Report:
         plt = _plt()
         limit = 24
         shown = targets[:limit]
-        cols = min(4, len(shown))
+        cols = min(3, len(shown))  # three across stay legible at the page's width
         rows = math.ceil(len(shown) / cols)
-        fig, axes = plt.subplots(rows, cols, figsize=(3.4 * cols, 2.9 * rows), squeeze=False)
+        fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.0 * rows), squeeze=False)
         study_of = dict(zip(self.df.strategy, self.df.study))
         for ax, (strategy, why) in zip(axes.ravel(), shown):
             study = "baseline" if why == "baseline" else study_of[strategy]
@@ -680,7 +681,7 @@ class Report:
             paper = PAPER["lmcrw_t_f"] if strategy == "lmcrw(0.75,1.8)" else None
             if strategy.startswith("ebn(N=20") and why.startswith("best"):
                 paper = PAPER["ebn_t_f"]
-            draw_panel(ax, fit, f"{strategy} ({why})", paper)
+            draw_panel(ax, fit, f"{strategy} ({why})", paper, fontsize=8)
         for ax in axes.ravel()[len(shown):]:
             ax.set_visible(False)
         fig.suptitle("Survival: cumulative fraction of robots that found the target")
@@ -711,18 +712,27 @@ class Report:
                      self.survival, self.flagged_section):
             part()
         r = self.runner
-        unit = (f" (simulated seconds × {r.cfg.kilo_ticks_per_s}/32 under this profile)"
-                if r.cfg.kilo_ticks_per_s != 32 else ", which are simulated seconds here")
-        head = (f"# Kilobot exploration strategies: results\n\nProfile `{r.profile}`, "
-                f"{self._scale_note()}, seed {r.seed}, code {r.version}. Units done: "
-                f"`{json.dumps(r.store.counts())}`. Times are in the paper's unit, kilo-ticks / 32"
-                f"{unit}. Three fits per evaluation: {FIT_LABEL['ours']}; "
-                f"{FIT_LABEL['capped']}, used wherever our numbers stand beside the paper's "
-                f"(its numbers come from it); and the {FIT_LABEL['mle']}. A t_f is "
-                "'extrapolated' when fewer than half the robots found the target or λ lies beyond "
-                "the trial length. Intervals are bootstrap 95% (BCa).\n")
+        counts = r.store.counts()
+        parts = ", ".join(f"{v} {k}" for k, v in counts.items() if v)
+        second = (f"under this profile a simulated second is {r.cfg.kilo_ticks_per_s}/32 of one"
+                  if r.cfg.kilo_ticks_per_s != 32 else "under this profile the same as a simulated "
+                  "second")
+        head = (f"# Kilobot exploration strategies: results\n\n"
+                f"This report covers {sum(counts.values())} units of work ({parts}), run under "
+                f"the `{r.profile}` profile at {self._scale_note()} with seed {r.seed} and code "
+                f"{r.version}.\n\n"
+                f"**Units.** t_f and λ are in s, the paper's unit (Kilobot ticks / 32; {second}); "
+                "straight durations (D̄) are in Kilobot ticks (32 per s).\n\n"
+                f"**Fits.** Three per evaluation: {FIT_LABEL['ours']}; {FIT_LABEL['capped']}, "
+                "used wherever our numbers stand beside the paper's (its numbers come from it); "
+                f"and the {FIT_LABEL['mle']}. A t_f is 'extrapolated' when fewer than half the "
+                "robots found the target or λ lies beyond the trial length. Intervals are "
+                "bootstrap 95% (BCa).\n")
+        toc = "**Contents:** " + " · ".join(
+            f"[{title}](#{slug(title)})" for title in
+            (s.split("\n", 1)[0][3:] for s in self.sections if s.startswith("## "))) + "\n"
         banner = self.banner()
-        md = "\n".join([head, banner, *self.sections])
+        md = "\n".join([head, banner, toc, *self.sections])
         (self.out / "report.md").write_text(md)
         html = md
         for path in self.figures:
@@ -732,13 +742,44 @@ class Report:
         return self.out / "report.html"
 
 
+def slug(title: str) -> str:
+    """A heading's anchor, as GitHub makes it: lower case, punctuation dropped, spaces to '-'."""
+    import re
+
+    return re.sub(r"[^\w\- ]", "", title.strip().lower()).replace(" ", "-")
+
+
+#: the page's style: tables scroll rather than wrap their cells; figures open full size on click
+_STYLE = (
+    "body{font-family:sans-serif;max-width:72em;margin:auto;padding:0 1em;line-height:1.4}"
+    "table{border-collapse:collapse;margin:1em 0;display:block;overflow-x:auto;max-width:100%}"
+    "td,th{border:1px solid #999;padding:2px 6px;white-space:nowrap}"
+    "img{max-width:100%;cursor:zoom-in}"
+    "img.full{position:fixed;inset:0;width:100vw;height:100vh;max-width:none;object-fit:contain;"
+    "background:rgba(255,255,255,.97);z-index:9;cursor:zoom-out}"
+    "blockquote{background:#fff3cd;border-left:4px solid #e0a800;margin:1em 0;padding:.5em 1em}"
+    "code{background:#eee}")
+_ZOOM = ("<script>document.addEventListener('click',function(e){var i=e.target;"
+         "if(i.tagName==='IMG'){i.classList.toggle('full');}});"
+         "document.addEventListener('keydown',function(e){if(e.key==='Escape'){"
+         "document.querySelectorAll('img.full').forEach(function(i){i.classList.remove('full')})}});"
+         "</script>")
+
+
 def markdown_to_html(md: str) -> str:
-    """CommonMark with tables (markdown-it-py), in a small self-contained page."""
+    """CommonMark with tables (markdown-it-py), in a small self-contained page: headings carry
+    the anchors of the Markdown's table of contents, a click on a figure shows it full size."""
     from markdown_it import MarkdownIt
 
-    body = MarkdownIt("commonmark", {"html": False}).enable("table").render(md)
+    parser = MarkdownIt("commonmark", {"html": False}).enable("table")
+    tokens = parser.parse(md)
+    for i, tok in enumerate(tokens):
+        if tok.type == "heading_open":
+            tok.attrSet("id", slug(tokens[i + 1].content))
+        if tok.type == "inline":
+            for child in tok.children or ():
+                if child.type == "image":
+                    child.attrSet("title", "click for full size")
+    body = parser.renderer.render(tokens, parser.options, {})
     return ("<!doctype html><meta charset='utf-8'><title>Kilobot report</title>"
-            "<style>body{font-family:sans-serif;max-width:64em;margin:auto;line-height:1.4}"
-            "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #999;"
-            "padding:2px 6px}img{max-width:100%}blockquote{background:#fff3cd;border-left:4px "
-            "solid #e0a800;margin:1em 0;padding:.5em 1em}code{background:#eee}</style>\n" + body)
+            f"<style>{_STYLE}</style>\n" + body + _ZOOM + "\n")
