@@ -489,7 +489,9 @@ _NEEDS = {
             "merge", "repair")),
     },
 }
-_NEEDS["trajectories"] = _NEEDS["evaluate"]
+_NEEDS["trajectories"] = {**_NEEDS["evaluate"],
+                          "frames": ("--animate", lambda a: a.animate),
+                          "size": ("--animate", lambda a: a.animate)}
 
 
 def check_given(parser, args, argv: list[str]) -> None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -40,8 +41,9 @@ class Trajectory:
 
 
 def record(cfg: WorldConfig, spec, seed: int, trial: int, evaluation: int = 0, every: int = 10,
-           initial_states: np.ndarray | None = None) -> Trajectory:
-    """Run one trial with the engine's kernel, keeping the poses every `every` steps."""
+           initial_states: np.ndarray | None = None, progress=None) -> Trajectory:
+    """Run one trial with the engine's kernel, keeping the poses every `every` steps;
+    progress(steps), if given, is called with the steps run after each frame."""
     from kilobot_controllers.specs import controllers
     from kilobot_sim.rng import STREAM_WORLD, WORLD, stream_seed
 
@@ -60,6 +62,8 @@ def record(cfg: WorldConfig, spec, seed: int, trial: int, evaluation: int = 0, e
         W.advance(wp, wi, rng, tgt, fs, ist, pairs, arb, tc, every, False, ctl)
         frames.append(W.poses_of(fs, n))
         steps.append(int(tc[W.T_STEP]))
+        if progress is not None:
+            progress(steps[-1] - steps[-2])
     return Trajectory(np.array(steps), np.array(frames), tgt.copy(), ist[W.I_FOUND, :n].copy(),
                       cfg.step_s)
 
@@ -128,15 +132,35 @@ def coverage(cfg: WorldConfig, trajs: list[Trajectory], title: str, path: Path,
     return _save(fig, path)
 
 
-def animate(cfg: WorldConfig, traj: Trajectory, title: str, path: Path, fps: int = 20,
-            max_frames: int = 300, tail: int = 30) -> Path:
-    """A GIF (matplotlib's PillowWriter): robots as dots with a short trail."""
-    from matplotlib.animation import FuncAnimation, PillowWriter
+#: the animation's defaults: frames and size (inches, at ANIMATION_DPI) that keep a 3000 s
+#: trial's GIF under 3 MB
+ANIMATION_FRAMES = 150
+ANIMATION_SIZE_IN = 4.0
+ANIMATION_DPI = 80
+
+
+def animate(cfg: WorldConfig, traj: Trajectory, title: str, path: Path, fps: int = 15,
+            max_frames: int = ANIMATION_FRAMES, tail: int = 10, size_in: float = ANIMATION_SIZE_IN,
+            progress: bool = True) -> Path:
+    """A GIF: robots as dots with a short trail; at most max_frames frames of size_in x size_in
+    inches, a progress bar on stderr while they are drawn. Drawn without antialiasing in 32
+    flat colours: antialiased frames took 4 MB for 150 frames of 4 inches, these about 0.4 MB."""
+    import matplotlib
+
+    with matplotlib.rc_context({"lines.antialiased": False, "patch.antialiased": False,
+                                "text.antialiased": False}):
+        return _animate(cfg, traj, title, Path(path), fps, max_frames, tail, size_in, progress)
+
+
+def _animate(cfg, traj, title, path, fps, max_frames, tail, size_in, progress) -> Path:
+    import sys
+
+    from tqdm import tqdm
 
     plt = _plt()
     stride = max(1, math.ceil(len(traj.steps) / max_frames))
     idx = np.arange(0, len(traj.steps), stride)
-    fig, ax = plt.subplots(figsize=(5, 5))
+    fig, ax = plt.subplots(figsize=(size_in, size_in))
     _arena(ax, cfg, traj.target)
     n = traj.poses.shape[1]
     trails = [ax.plot([], [], lw=0.8, color=f"C{r % 10}")[0] for r in range(n)]
@@ -155,11 +179,32 @@ def animate(cfg: WorldConfig, traj: Trajectory, title: str, path: Path, fps: int
                        f"{int(found.sum())} of {n}")
         return [*trails, dots, label]
 
-    anim = FuncAnimation(fig, frame, frames=len(idx), blit=False)
-    path = Path(path).with_suffix(".gif")
-    anim.save(path, writer=PillowWriter(fps=fps))
+    path = path.with_suffix(".gif")
+    images = []
+    fig.set_dpi(ANIMATION_DPI)
+    fig.tight_layout()
+    with tqdm(total=len(idx), unit="frame", desc="animate", file=sys.stderr,
+              disable=None if progress else True) as bar:
+        for i in range(len(idx)):
+            frame(i)
+            fig.canvas.draw()
+            images.append(_gif_frame(fig))
+            bar.update(1)
     plt.close(fig)
+    # flat colours without dithering compress well (matplotlib's PillowWriter, antialiased and
+    # dithered, wrote 6.4 MB for 150 frames of 4 inches)
+    images[0].save(path, save_all=True, append_images=images[1:], duration=round(1000 / fps),
+                   loop=0, optimize=True, disposal=1)
     return path
+
+
+def _gif_frame(fig):
+    """The figure's canvas as a paletted image (32 colours, no dithering)."""
+    from PIL import Image
+
+    rgba = np.asarray(fig.canvas.buffer_rgba())
+    image = Image.fromarray(rgba[..., :3])
+    return image.quantize(colors=32, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
 
 
 def _save(fig, path: Path) -> list[Path]:
@@ -186,7 +231,14 @@ def add_parser(sub, int_type, add_strategy_options):
     tr.add_argument("--coverage-trials", type=int_type, default=0,
                     help="also draw a coverage heatmap over this many trials (0..M-1)")
     tr.add_argument("--animate", action="store_true", help="also write an animated GIF")
-    tr.add_argument("--profile", default=DEFAULT_PROFILE, help="paper, argos or a YAML file")
+    tr.add_argument("--frames", type=int_type, default=ANIMATION_FRAMES,
+                    help="--animate: frames of the GIF (2 to 2000)")
+    tr.add_argument("--size", type=float, default=ANIMATION_SIZE_IN,
+                    help="--animate: the GIF's width and height in inches, at "
+                         f"{ANIMATION_DPI} pixels per inch (1 to 20)")
+    tr.add_argument("--no-progress", action="store_true", help="no progress bars")
+    tr.add_argument("--profile", default=DEFAULT_PROFILE,
+                    help="argos (the setup behind the paper's numbers), paper or a YAML file")
     tr.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a profile key, e.g. --set trial_length_s=600")
     tr.add_argument("--out", default="runs/trajectories", help="folder for the figures")
@@ -203,24 +255,38 @@ def run(args) -> int:
     _check_range("trial", args.trial, 0, 2**63 - 1)
     _check_range("every", args.every, 1, cfg.n_steps)
     _check_range("coverage-trials", args.coverage_trials, 0, 10_000)
+    _check_range("frames", args.frames, 2, 2000)
+    if not 1.0 <= args.size <= 20.0:
+        raise ConfigError("size", args.size, "a width in inches from 1 to 20")
+    from tqdm import tqdm
+
+    from kilobot_sim.config import profile_note
+
+    if profile_note(cfg.profile) and args.profile == cfg.profile:
+        print(profile_note(cfg.profile), file=sys.stderr)
     out = Path(args.out)
     name = spec.name if args.controller != "rbn" else f"rbn{args.nodes}"
     label = (f"LMCRW(ρ={args.rho:g}, α={args.alpha:g})" if args.controller == "lmcrw"
              else f"{args.controller.upper()} N={spec.n_nodes}")
-    traj = record(cfg, spec, args.seed, args.trial, args.evaluation, args.every)
+    with tqdm(total=cfg.n_steps, unit="step", desc=f"trial {args.trial}", file=sys.stderr,
+              disable=True if args.no_progress else None) as bar:
+        traj = record(cfg, spec, args.seed, args.trial, args.evaluation, args.every,
+                      progress=bar.update)
     where = f"seed {args.seed}, evaluation {args.evaluation}"
     written = draw_trial(cfg, traj, f"{label}: trial {args.trial}\n({where}), {cfg.profile} "
                                     f"profile, {cfg.trial_length_s:g} s", out / f"{name}_trial{args.trial}")
     if args.coverage_trials:
         trajs = [record(cfg, spec, args.seed, t, args.evaluation, args.every)
-                 for t in range(args.coverage_trials)]
+                 for t in tqdm(range(args.coverage_trials), unit="trial", desc="coverage",
+                               file=sys.stderr, disable=True if args.no_progress else None)]
         written += coverage(cfg, trajs, f"{label}: coverage over trials 0–{args.coverage_trials - 1}"
                                         f"\n({where}), {cfg.trial_length_s:g} s each, poses "
                                         f"every {args.every} steps",
                             out / f"{name}_coverage")
     if args.animate:
         written.append(animate(cfg, traj, f"{label}: trial {args.trial}",
-                               out / f"{name}_trial{args.trial}"))
+                               out / f"{name}_trial{args.trial}", max_frames=args.frames,
+                               size_in=args.size, progress=not args.no_progress))
     for p in written:
         print(p)
     return 0

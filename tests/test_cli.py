@@ -278,6 +278,8 @@ BAD_INPUTS = [
     ('evaluate --out afile --trials 1', 'out'),
     ('evaluate --plot km.txt --trials 1', 'plot'),
     ('evaluate --plot afile/km.png --trials 1', 'plot'),
+    ('trajectories --animate --frames 1', 'frames'),
+    ('trajectories --animate --size 0.5', 'size'),
     ('evaluate --controller bn --network list.yaml', 'network'),
     ('evaluate --controller bn --network binary.yaml', 'network'),
     ('chaos --nodes 20 --samples 0', 'samples'),
