@@ -703,6 +703,12 @@ def test_the_main_job_ends_with_its_findings_and_one_line_per_step_off_a_termina
         "headline: step behaviour"]
     ga = [ln for ln in captured.err.splitlines() if ln.startswith("evolve N=20 run 0: generation")]
     assert ga and all("the best of this generation on S_e = 2 trials each (paper's s" in ln for ln in ga)
+    # its number is the best genome evaluated in that generation, not a survivor's older fitness
+    gens = [json.loads(x) for x in (tmp_path / "evolve" / "N20_run0.jsonl").read_text().splitlines()[1:]]
+    for line, gen in zip(ga, gens):
+        best = min(gen["t_f"])
+        shown = re.search(r"generation \d+: t_f ([0-9]+) s", line)
+        assert (f"{best * 31 / 32:.0f}" == shown.group(1)) if best < 1e11 else shown is None, line
 
 
 def test_report_export_and_status_read_the_folders_settings_and_refuse_a_flag_that_disagrees(

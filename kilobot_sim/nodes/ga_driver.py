@@ -88,7 +88,7 @@ class GADriverNode(Node):
             self.get_logger().warning(self.checkpoint.note)
         digests = resume(evolution, done)
         for rec in evolution.history:
-            print(f"generation {rec['generation']}: best t_f = {self._paper_s(rec['best_t_f'])} "
+            print(f"generation {rec['generation']}: best t_f = {self._paper_s(min(rec['t_f']))} "
                   f"{self._what} (profile {self.profile}, from checkpoint)", flush=True)
         while evolution.generation < self.generations:
             t0 = time.monotonic()
@@ -98,7 +98,9 @@ class GADriverNode(Node):
             digests.append(batch.digest)
             self.checkpoint.save(evolution, digests)
             feasible = "" if rec["best_feasible"] else " (infeasible: under 20% found)"
-            print(f"generation {rec['generation']}: best t_f = {self._paper_s(rec['best_t_f'])} "
+            # the best genome evaluated in this generation, on its trials (the population's best
+            # may be a survivor fitted on another generation's trials)
+            print(f"generation {rec['generation']}: best t_f = {self._paper_s(min(rec['t_f']))} "
                   f"{self._what} (profile {self.profile}){feasible}, {time.monotonic() - t0:.1f} "
                   f"s wall, {self._pool.alive} workers", flush=True)
         final = {"best_genome": evolution.best_genome.tolist(),

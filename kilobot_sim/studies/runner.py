@@ -495,7 +495,7 @@ class StudyRunner:
             left = eta.stored()
             if left is not None:
                 bar.write(f"{study}: expect about {_duration(left)} more for "
-                          f"{eta.total - eta.done} units")
+                          f"{eta.total - eta.done} units", file=sys.stderr)
 
         try:
             self.backend.run([u[3] for u in todo], store, group=self.store.transaction)
@@ -560,8 +560,10 @@ class StudyRunner:
                     digests.append(self.evolve_generation(ev)["digest"])
                     ck.save(ev, digests)
                     if self.progress:
+                        # the best genome evaluated in this generation, on this generation's
+                        # trials (the population's best may be a survivor fitted on earlier ones)
                         print(ga_progress_line(n, run, ev.generation - 1,
-                                               ev.history[-1]["best_t_f"], s.ga_trials,
+                                               min(ev.history[-1]["t_f"]), s.ga_trials,
                                                self.cfg.kilo_ticks_per_s / 32.0, self.profile),
                               file=sys.stderr, flush=True)
                 genome = ev.best_genome.tolist()
