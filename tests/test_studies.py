@@ -716,8 +716,10 @@ def test_report_export_and_status_read_the_folders_settings_and_refuse_a_flag_th
     """Before, a folder made with --set or --world was refused by report, export and status
     unless every override was typed again ("it differs in overrides, config")."""
     results = str(tmp_path / "made")
-    assert main(["study", "rbn", "--scale", "tiny", "--set", "networks=3", "--world",
-                 "trial_length_s=3", "--no-progress", "--results", results]) == 0
+    made = ["--scale", "tiny", "--set", "networks=3", "--world", "trial_length_s=3",
+            "--no-progress", "--results", results]
+    assert main(["study", "rbn", *made]) == 0
+    assert main(["study", "behaviour", *made]) == 0  # its units, stored last, carry no scale
     capsys.readouterr()
     for study in ("report", "export", "status"):
         assert main(["study", study, "--results", results]) == 0, capsys.readouterr().err
@@ -725,6 +727,7 @@ def test_report_export_and_status_read_the_folders_settings_and_refuse_a_flag_th
     assert "differs" not in out
     md = (tmp_path / "made" / "report" / "report.md").read_text()
     assert "scale `tiny`" in md and "trial_length_s" in md  # the folder's scale and override
+    assert "(3 networks × E = 3)" in md  # and its --set networks=3
     import pandas as pd
 
     rbn = pd.read_csv(tmp_path / "made" / "units.csv").query("study == 'rbn'")

@@ -108,7 +108,8 @@ def folder_settings(results: Path) -> dict | None:
         con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
         try:
             row = con.execute("SELECT value FROM meta WHERE key = 'settings'").fetchone()
-            unit = con.execute("SELECT config FROM units ORDER BY finished DESC LIMIT 1").fetchone()
+            unit = con.execute("SELECT config FROM units WHERE config LIKE '%\"scale_values\"%' "
+                               "ORDER BY finished DESC LIMIT 1").fetchone()  # behaviour rows lack it
         finally:
             con.close()
     except sqlite3.Error:
