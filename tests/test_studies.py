@@ -164,7 +164,7 @@ def test_results_of_another_config_are_refused_and_kept(tmp_path, capsys):
                  "--results", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert "lmcrw-sweep: 6 of 6 units done, 0 left" in out
-    assert "CPU-hours" in out
+    assert "CPU-hours" in out and "measured over 6 units of this store" in out  # which rate
     assert units() == before and len(before) == 6
 
 

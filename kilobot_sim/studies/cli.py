@@ -191,8 +191,9 @@ def run_study(args) -> int:
         else:
             print(f"time left at scale {scale_name}: about {est['cpu_hours']:.1f} CPU-hours, "
                   f"{est['wall_hours']:.1f} h wall on {max(args.workers, 1)} worker(s) like the "
-                  f"ones measured ({est['rate_robot_steps_per_cpu_s']:.3g} robot-steps per "
-                  f"CPU-second over this store's units)")
+                  f"ones measured (the engine's rate, {est['rate_robot_steps_per_cpu_s']:.3g} "
+                  f"robot-steps per CPU-second, measured over {est['rate_units']} units of this "
+                  "store)")
             machines = ", ".join(f"{m} machine{'s' if m > 1 else ''} {h:.1f} h"
                                  for m, h in est["wall_hours_per_machines"].items())
             print(f"wall time with --shard over machines like this one: {machines} (a GA run "

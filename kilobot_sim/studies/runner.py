@@ -675,10 +675,12 @@ class StudyRunner:
         not counted."""
         rows = self.store.db.execute("SELECT result FROM units WHERE study != 'behaviour'")
         work = wall = cpu = 0.0
+        measured = 0
         for (text,) in rows:
             r = json.loads(text)
             if "engine_s" not in r or not r.get("first_passage_steps"):
                 continue
+            measured += 1
             w = len(r["first_passage_steps"]) * len(r["first_passage_steps"][0]) * r["n_steps"]
             work += w
             wall += r["engine_s"]
@@ -713,7 +715,8 @@ class StudyRunner:
                 "wall_hours_per_machines": {m: max(wall_one / m, run_floor) for m in (1, 4, 16)},
                 "longest_ga_run_hours": run_floor,
                 "rate_robot_steps_per_cpu_s": work / cpu,
-                "rate_robot_steps_per_wall_s": wall_rate, "measured_on_units": counts}
+                "rate_robot_steps_per_wall_s": wall_rate, "measured_on_units": counts,
+                "rate_units": measured}
 
 def _differing(old: dict, new: dict) -> list[str]:
     """What a folder's settings and this run's differ in, naming the world keys themselves
