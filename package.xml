@@ -28,6 +28,7 @@
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-pandas</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-pil</exec_depend>  <!-- the trajectories GIF (also a matplotlib dependency) -->
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-lifelines-pip</exec_depend>
   <exec_depend>python3-pymoo-pip</exec_depend>

@@ -84,7 +84,8 @@ def test_no_model_module_imports_ros_even_inside_a_function():
 IMPORT_KEYS = {"numpy": "python3-numpy", "scipy": "python3-scipy", "yaml": "python3-yaml",
                "numba": "python3-numba", "matplotlib": "python3-matplotlib", "tqdm": "python3-tqdm",
                "lifelines": "python3-lifelines-pip", "pymoo": "python3-pymoo-pip",
-               "pandas": "python3-pandas", "markdown_it": "python3-markdown-it"}
+               "pandas": "python3-pandas", "markdown_it": "python3-markdown-it",
+               "PIL": "python3-pil"}
 
 
 def test_package_xml_declares_every_runtime_dependency():
