@@ -108,7 +108,7 @@ def test_records_match_the_engine(tmp_path):
     out = tmp_path / "run"
     assert main(["evaluate", "--trials", "8", "--seed", "2", "--rho", "0.3", "--alpha", "1.2",
                  "--out", str(out), *QUICK]) == 0
-    rec = simulate(load_profile("paper", trial_length_s=60), LMCRWSpec(0.3, 1.2), 2, 8)
+    rec = simulate(load_profile("argos", trial_length_s=60), LMCRWSpec(0.3, 1.2), 2, 8)  # the default
     rows = np.loadtxt(out / "records.csv", delimiter=",", skiprows=1)
     assert np.array_equal(rows[:, 2].astype(bool), rec.found.ravel())
     assert np.allclose(rows[:, 3], rec.first_passage_s().ravel())
