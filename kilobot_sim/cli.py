@@ -111,7 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="override a profile key, e.g. --set trial_length_s=600")
     ev.add_argument("--compat", choices=("original-code",),
                     help="run the authors' original behaviour on purpose (never the default): "
-                         "their BN controller's left-turn abs() defect (README)")
+                         "their BN controller's left-turn abs() defect (docs/model.md)")
     ev.add_argument("--threads", type=_int, help="worker threads (default: all cores)")
     ev.add_argument("--out", help="run folder (default: runs/<controller>-<profile>-seed<seed>)")
     ev.add_argument("--json", action="store_true",

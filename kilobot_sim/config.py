@@ -292,7 +292,7 @@ def _check_consistency(cfg: WorldConfig) -> None:
     f = cfg.kilo_ticks_per_step
     if f.denominator > 1000 or f < Fraction(1, 1000):
         raise ConfigError("step_s", cfg.step_s,
-                          "a step of at least 1/1000 kilo-tick given as a short decimal")
+                          "a step of at least 1/1000 Kilobot tick given as a short decimal")
     steps = cfg.trial_length_s / cfg.step_s
     if abs(steps - round(steps)) > 1e-6 or steps < 1:
         raise ConfigError("trial_length_s", cfg.trial_length_s,
