@@ -161,20 +161,29 @@ _COMPILE_NOTICE = "compiling the simulation kernels, first run only, about 20-70
 _kernels_checked = False
 
 
+def _batch_kernel_index() -> str | None:
+    """The index file numba itself would load for run_pairs from this checkout's sources (None
+    for a numba without these internals)."""
+    try:
+        return run_pairs._cache._cache_file._index_path
+    except AttributeError:
+        return None
+
+
 def kernels_cached() -> bool:
     """Whether numba's on-disk cache already holds this checkout's batch kernel. numba keys its
     cache entries by the source file's path, so another checkout's entries in the same cache
-    folder do not count: the index file numba itself would load for run_pairs is looked for."""
+    folder do not count."""
     import glob
     import os
 
-    try:
-        return os.path.exists(run_pairs._cache._cache_file._index_path)
-    except AttributeError:  # a numba without these internals: any entry of the cache folder
-        from kilobot_sim import KERNEL_CACHE_DIR
+    index = _batch_kernel_index()
+    if index is not None:
+        return os.path.exists(index)
+    from kilobot_sim import KERNEL_CACHE_DIR  # fallback: any entry of the cache folder
 
-        return bool(glob.glob(os.path.join(KERNEL_CACHE_DIR, "**", "engine.run_pairs-*.nbi"),
-                              recursive=True))
+    return bool(glob.glob(os.path.join(KERNEL_CACHE_DIR, "**", "engine.run_pairs-*.nbi"),
+                          recursive=True))
 
 
 def _announce_compile() -> None:

@@ -513,7 +513,9 @@ def test_the_first_compile_is_announced_once_and_never_when_cached(monkeypatch, 
     engine.simulate(cfg, LMCRWSpec(0.75, 1.8), 1, 1)
     assert "compiling" not in capsys.readouterr().err
     monkeypatch.setattr(engine, "_kernels_checked", False)
-    monkeypatch.setattr(kilobot_sim, "KERNEL_CACHE_DIR", str(tmp_path))  # as on a fresh install
+    # as on a fresh install: numba's own index file for this checkout's kernel is not there
+    monkeypatch.setattr(kilobot_sim, "KERNEL_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(engine, "_batch_kernel_index", lambda: str(tmp_path / "run_pairs.nbi"))
     engine.simulate(cfg, LMCRWSpec(0.75, 1.8), 1, 1)
     engine.simulate(cfg, LMCRWSpec(0.5, 1.8), 1, 1)
     err = capsys.readouterr().err
