@@ -20,7 +20,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from kilobot_controllers.kernels import LEFT, STOP, STRAIGHT
-from kilobot_sim.config import load_profile
+from kilobot_sim.config import DEFAULT_PROFILE, load_profile
 from msg_tools import contract as C
 
 STRAIGHT_TICKS = 96
@@ -60,7 +60,7 @@ def main(args=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
                                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     parser.add_argument("--robots", type=int, default=20, help="robots to drive (0 .. N-1)")
-    parser.add_argument("--profile", default="paper", help="the simulator's profile")
+    parser.add_argument("--profile", default=DEFAULT_PROFILE, help="the simulator's profile")
     opts = parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
     rclpy.init(args=argv)
     node = None
