@@ -137,19 +137,28 @@ def test_a_key_is_refused_where_it_has_no_effect(key):
 
 
 def test_the_profile_key_is_the_unit_of_the_report(tmp_path, capsys):
-    """`profile` names the model a run stands for: argos results are also given in the
-    paper's unit (kilo-ticks / 32)."""
+    """`profile` names the model a run stands for: argos results are converted to the paper's
+    unit (Kilobot ticks / 32), which is what evaluate prints; a 32-ticks/s paper profile's
+    simulated seconds already are that unit."""
+    import json
+    import re
+
     from kilobot_sim.cli import main
 
     yaml_file = tmp_path / "mine.yaml"
     import yaml
 
+    def printed_t_f():
+        return float(re.search(r"^t_f = ([0-9.]+) s", capsys.readouterr().out, re.M).group(1))
+
     yaml_file.write_text(yaml.safe_dump({**load_profile("paper").to_dict(), "profile": "argos",
-                                         "trial_length_s": 30.0}))
-    assert main(["evaluate", "--profile", str(yaml_file), "--trials", "2", "--no-progress",
+                                         "trial_length_s": 600.0}))
+    assert main(["evaluate", "--profile", str(yaml_file), "--trials", "4", "--no-progress",
                  "--out", str(tmp_path / "run")]) == 0
-    assert "paper unit" in capsys.readouterr().out
-    yaml_file.write_text(yaml.safe_dump({**load_profile("paper").to_dict(), "trial_length_s": 30.0}))
-    assert main(["evaluate", "--profile", str(yaml_file), "--trials", "2", "--no-progress",
+    res = json.loads((tmp_path / "run" / "results.json").read_text())
+    assert "fit_paper_s" in res and printed_t_f() == pytest.approx(res["fit_paper_s"]["t_f"], abs=0.5)
+    yaml_file.write_text(yaml.safe_dump({**load_profile("paper").to_dict(), "trial_length_s": 600.0}))
+    assert main(["evaluate", "--profile", str(yaml_file), "--trials", "4", "--no-progress",
                  "--out", str(tmp_path / "run2")]) == 0
-    assert "paper unit" not in capsys.readouterr().out
+    res = json.loads((tmp_path / "run2" / "results.json").read_text())
+    assert "fit_paper_s" not in res and printed_t_f() == pytest.approx(res["fit_s"]["t_f"], abs=0.5)
