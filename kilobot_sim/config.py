@@ -19,7 +19,20 @@ import yaml
 from kilobot_controllers.base import ConfigError, did_you_mean  # noqa: F401 - re-exported
 
 PROFILES = ("paper", "argos")
-DEFAULT_PROFILE = "paper"
+#: the setup behind the paper's numbers (the authors' ARGoS experiment): the default of every
+#: command and node. `paper` is the model as the paper's text states it (docs/model.md).
+DEFAULT_PROFILE = "argos"
+#: what a profile other than the default is, said in one line when it is chosen
+PROFILE_NOTES = {
+    "paper": "profile paper: the model as the paper's text states it (32 ticks/s, exact turns, a "
+             "target robots pass over); its t_f is in simulated seconds, about twice the paper's, "
+             "whose numbers come from the setup of the default profile, argos",
+}
+
+
+def profile_note(name: str) -> str | None:
+    """The one line that says what a non-default profile is (None for the default or a file)."""
+    return PROFILE_NOTES.get(name)
 PACKAGE_SHARE_NAME = "kilobot_swarm"
 
 
@@ -231,7 +244,7 @@ def _check_consistency(cfg: WorldConfig) -> None:
     f = cfg.kilo_ticks_per_step
     if f.denominator > 1000 or f < Fraction(1, 1000):
         raise ConfigError("step_s", cfg.step_s,
-                          "a step of at least 1/1000 kilo-tick given as a short decimal")
+                          "a step of at least 1/1000 Kilobot tick given as a short decimal")
     steps = cfg.trial_length_s / cfg.step_s
     if abs(steps - round(steps)) > 1e-6 or steps < 1:
         raise ConfigError("trial_length_s", cfg.trial_length_s,

@@ -4,9 +4,10 @@ Writes report.md and a self-contained report.html (figures embedded; Markdown re
 markdown-it-py) into the results folder's report/ directory, with every figure as PNG and SVG.
 
 How the numbers are made (the report says it again where they appear):
-- Times are in the paper's unit, kilo-ticks / 32 ("s" in the paper).
+- Times are in the paper's unit, "s" = Kilobot ticks / 32; straight durations (D-bar) in Kilobot
+  ticks (32 per s). The report's header says so once.
 - Three fits per unit: ours (least squares on the Kaplan-Meier CDF, unbounded), the censored MLE,
-  and the authors' capped fit (lambda <= 75 000 kilo-ticks). Comparisons with the paper's numbers
+  and the authors' capped fit (lambda <= 75 000 Kilobot ticks). Comparisons with the paper's numbers
   use the capped fit, as the paper's were made with it; our own conclusions use ours.
 - Tables I and II: Bonferroni within one network size, every strategy counted (a failed fit or no
   finds is "worse" and flagged).
@@ -27,7 +28,7 @@ from kilobot_sim.studies.runner import PAPER, SCALES, network_seed
 
 FITS = {"ours": "t_f_paper_s", "capped": "capped_t_f_paper_s", "mle": "mle_t_f_paper_s"}
 FIT_LABEL = {"ours": "ours (least squares on the KM CDF, unbounded)",
-             "capped": "the authors' capped fit (λ ≤ 75 000 kilo-ticks)",
+             "capped": "the authors' capped fit (λ ≤ 75 000 Kilobot ticks)",
              "mle": "censored MLE"}
 
 
@@ -86,6 +87,8 @@ class Report:
         self.base_name = runner.baseline_strategy()
         self.flagged: dict[str, str] = {}
         self.survival_targets: dict[str, str] = {}
+        #: what the run found, one line each, beside the paper's (printed at the end of a study)
+        self.findings: list[str] = []
 
     # ---- helpers -------------------------------------------------------------------------------
     def _save(self, fig, name: str) -> str:
@@ -179,6 +182,10 @@ class Report:
                          f"{_signed(S.bootstrap_ci(v, shift=paper))} |")
         chosen = ("the paper's best" if self.runner.baseline() == PAPER["lmcrw_best"]
                   else "named with --baseline")
+        self.findings.append(
+            f"baseline {self.base_name}: t_f = {S.bootstrap_ci(capped).text()} s (the authors' "
+            f"capped fit, mean of {capped.size} evaluations, bootstrap 95%); the paper: "
+            f"{paper:.0f} s")
         self.sections.append(
             f"## Baseline {self.base_name} ({chosen})\n\n" + "\n".join(lines) + "\n\n"
             f"Over {ours.size} evaluations of {int(d.trials.iloc[0])} trials × "
@@ -239,7 +246,7 @@ class Report:
                                        0.84, fill=False, ec="deepskyblue", ls="--", lw=2,
                                        label="the paper's best (0.75, 1.8)"))
         ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2, fontsize=8)
-        fig.colorbar(im, label="mean t_f (paper's s, our fit)")
+        fig.colorbar(im, label="mean t_f (s, our fit)")
         ax.set_title("LMCRW: mean first passage time (cf. paper Fig. 2)")
         name = self._save(fig, "fig2_lmcrw_heatmap")
         best = (rhos[bi], alphas[bj])
@@ -301,6 +308,23 @@ class Report:
                          f"{flagged} |")
         return lines, ours, capped
 
+    def _class_finding(self, capped: dict, paper_key: str, what: str) -> str:
+        """'N = 20: 65 [41, 85] / 30 [12, 54] / 5 [0, 25] of 20 networks (the paper: 65 / 33 /
+        2)' for every N, joined by '; '."""
+        nodes = dict(zip(self._rows("rbn" if paper_key == "table1" else "evolve").strategy,
+                         self._rows("rbn" if paper_key == "table1" else "evolve").nodes))
+        parts = []
+        for n in sorted({int(nodes[s]) for s in capped}):
+            mine = [c for s, c in capped.items() if int(nodes[s]) == n]
+            cells = []
+            for decision in ("worse", "similar", "better"):
+                k = sum(c.decision == decision for c in mine)
+                low, high = S.percentage_ci(k, len(mine))
+                cells.append(f"{100 * k / len(mine):.0f} [{low:.0f}, {high:.0f}]")
+            parts.append(f"N = {n}: " + " / ".join(cells) + f" of {len(mine)} {what} (the paper: "
+                         f"{_paper_pct(PAPER[paper_key].get(n))})")
+        return "; ".join(parts) if parts else "no network compared"
+
     # ---- Fig. 3 / Table I --------------------------------------------------------------------
     def _box_panels(self, groups: list[tuple[str, dict]], title: str, name: str):
         """Two panels (capped fit, ours) of boxes: groups is [(label, {fit: values})]; non-finite
@@ -325,7 +349,7 @@ class Report:
             ax.set_title("the authors' capped fit (as the paper)" if fit == "capped"
                          else "our fit (unbounded)", fontsize=9)
             _legend(ax, fontsize=7, loc="best")
-        axes[0].set_ylabel("t_f per evaluation (paper's s)")
+        axes[0].set_ylabel("t_f per evaluation (s)")
         fig.suptitle(title)
         return self._save(fig, name)
 
@@ -347,6 +371,9 @@ class Report:
                    f"paper's), right ours; values without a finite t_f are counted under the box. "
                    f"{self._scale_note()}. Paper: Fig. 3.")
         lines, ours, capped = self._class_table("rbn", "table1", "networks")
+        self.findings.append("Table I (RBNs against the baseline, capped fit, worse / similar / "
+                             "better %, Clopper-Pearson 95%): " + self._class_finding(
+                                 capped, "table1", "networks"))
         means = ["| N | fit | mean of network means [95% CI] | median | paper mean (sd) | "
                  "minus the paper's mean [95% CI] |", "|---|---|---|---|---|---|"]
         nodes_of = dict(zip(d.strategy, d.nodes.astype(int)))
@@ -407,11 +434,9 @@ class Report:
                     color=color, ms=3, label=f"{path.stem}: population best")
             ax.plot(g, [np.nanmedian(p) if np.isfinite(p).any() else np.nan for p in pops], ":",
                     color=color, label=f"{path.stem}: population median")
-            ax.plot(g, [x["best_t_f"] * per if x["best_t_f"] < 1e11 else np.nan for x in gens],
-                    "--", color=color, lw=1, label=f"{path.stem}: best so far (elite)")
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_xlabel("generation")
-        ax.set_ylabel(f"t_f on S_e = {self.runner.scale.ga_trials} trials (paper's s)")
+        ax.set_ylabel(f"t_f on S_e = {self.runner.scale.ga_trials} trials (s)")
         _log_y(ax, [y for line in ax.get_lines() for y in np.ravel(line.get_ydata())])
         ax.set_title("Evolution: population best and median per generation")
         ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.01, 1))
@@ -451,6 +476,15 @@ class Report:
         best_text = ""
         if best_name is not None:
             v = d[d.strategy == best_name].capped_t_f_paper_s.to_numpy(float)
+            c = capped.get(best_name)
+            verdict = (f"{c.decision} {'to' if c.decision == 'similar' else 'than'} the "
+                       f"baseline (p = {c.p_value:.2g}, threshold {c.threshold:.2g})" if c
+                       else "not compared (too few evaluations)")
+            self.findings.append(
+                f"best EBN {best_name}: post-evaluated t_f = {S.bootstrap_ci(v).text()} s "
+                f"(capped fit, {v.size} evaluations of {self.runner.scale.post_trials} trials), "
+                f"{verdict}; the paper's best EBN: {PAPER['ebn_t_f']:.0f} s, better than its baseline")
+            v = d[d.strategy == best_name].capped_t_f_paper_s.to_numpy(float)
             best_text = (f"\n\nBest EBN (capped fit): {best_name}, {S.bootstrap_ci(v).text()} s; "
                          f"minus the paper's best (N = 20, {PAPER['ebn_t_f']:.0f} s, sd "
                          f"{PAPER['ebn_sd']}): {_signed(S.bootstrap_ci(v, shift=PAPER['ebn_t_f']))} s.")
@@ -458,8 +492,9 @@ class Report:
         if evo:
             evo_part = self._figure(evo, (
                 f"per generation, the population's best and median t_f on its S_e = "
-                f"{self.runner.scale.ga_trials} trials (a new trial set each generation), and the "
-                f"elite's best so far, dashed; population {self.runner.scale.population}, "
+                f"{self.runner.scale.ga_trials} trials (a new trial set each generation, so the "
+                f"values of two generations are not of the same trials: no best-so-far line); "
+                f"population {self.runner.scale.population}, "
                 f"{self.runner.scale.generations} generations; our fit, paper's unit. "
                 f"{self._scale_note()}. Paper: the GA of Sec. II-D (no published curve).")) + "\n"
         caption = (f"boxes of per-evaluation t_f: the RBNs of that N pooled, and one box per EBN "
@@ -503,7 +538,7 @@ class Report:
         for i, n in enumerate(sizes):
             col = i % cols
             for row, (idx, label) in enumerate(((2, "Δ (sensitivity to a one-bit flip)"),
-                                                (3, "D̄ (kilo-ticks, in the trials)"))):
+                                                (3, "D̄ (Kilobot ticks, in the trials)"))):
                 ax = axes[2 * (i // cols) + row, col]
                 texts, drawn = [], []
                 for kind, marker in (("RBN", "o"), ("EBN", "^")):
@@ -527,7 +562,7 @@ class Report:
                 _log_y(ax, drawn)
                 ax.set_xlabel(label, fontsize=8)
                 if col == 0:
-                    ax.set_ylabel("mean t_f (paper's s, our fit)")
+                    ax.set_ylabel("mean t_f (s, our fit)")
                 ax.set_title("\n".join([f"N = {n}", *texts]), fontsize=7)
                 _legend(ax, fontsize=6, loc="upper right")
         fig.suptitle("t_f against chaos Δ (upper panel of each N) and mean straight duration D̄ "
@@ -619,7 +654,8 @@ class Report:
     # ---- survival ------------------------------------------------------------------------------
     def survival(self) -> None:
         from kilobot_sim.studies.runner import records_of
-        from kilobot_sim.survival import FirstPassageFit, weibull_cdf
+        from kilobot_sim.survival import FirstPassageFit
+        from kilobot_sim.survival_plot import draw_panel
 
         for s in self.flagged:
             self.survival_targets.setdefault(s, "flagged")
@@ -629,9 +665,9 @@ class Report:
         plt = _plt()
         limit = 24
         shown = targets[:limit]
-        cols = min(4, len(shown))
+        cols = min(3, len(shown))  # three across stay legible at the page's width
         rows = math.ceil(len(shown) / cols)
-        fig, axes = plt.subplots(rows, cols, figsize=(3.4 * cols, 2.9 * rows), squeeze=False)
+        fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.0 * rows), squeeze=False)
         study_of = dict(zip(self.df.strategy, self.df.study))
         for ax, (strategy, why) in zip(axes.ravel(), shown):
             study = "baseline" if why == "baseline" else study_of[strategy]
@@ -642,32 +678,10 @@ class Report:
             horizon = (recs[0].n_steps * recs[0].kilo_ticks_per_step[0]
                        // recs[0].kilo_ticks_per_step[1]) / 32.0
             fit = FirstPassageFit(mle=False, kilo_ticks_per_unit=32.0).fit(times, found, horizon)
-            cd = fit.km_.cumulative_density_
-            ci = fit.km_.confidence_interval_cumulative_density_
-            t = cd.index.to_numpy(float)
-            ax.step(t, cd.iloc[:, 0], where="post", color="k", lw=1, label="Kaplan–Meier")
-            ax.fill_between(t, ci.iloc[:, 0], ci.iloc[:, 1], step="post", color="0.8",
-                            label="95% band")
-            ts = np.linspace(0, horizon * 1.5, 200)
-            if math.isfinite(fit.lambda_):
-                ax.plot(ts, weibull_cdf(ts, fit.lambda_, fit.k_), "C0",
-                        label=f"ours t_f={fit.t_f_:.0f}")
-            if math.isfinite(fit.capped_lambda_):
-                ax.plot(ts, weibull_cdf(ts, fit.capped_lambda_, fit.capped_k_), "C1--",
-                        label=f"capped t_f={fit.capped_t_f_:.0f}")
-            ax.axvline(horizon, color="r", lw=0.8, ls=":", label="horizon T")
             paper = PAPER["lmcrw_t_f"] if strategy == "lmcrw(0.75,1.8)" else None
             if strategy.startswith("ebn(N=20") and why.startswith("best"):
                 paper = PAPER["ebn_t_f"]
-            if paper:
-                ax.axvline(paper, color="g", lw=0.8, label=f"paper's t_f {paper:.0f}")
-            ax.set_ylim(0, 1)
-            ax.set_title(f"{strategy} ({why})\nfound {100 * fit.fraction_found_:.0f}%"
-                         + (", extrapolated" if fit.extrapolated_ else ""), fontsize=7)
-            ax.set_xlabel("t (paper's s)", fontsize=7)
-            ax.set_ylabel("fraction found", fontsize=7)
-            ax.tick_params(labelsize=6)
-            ax.legend(fontsize=5, loc="lower right")
+            draw_panel(ax, fit, f"{strategy} ({why})", paper, fontsize=8)
         for ax in axes.ravel()[len(shown):]:
             ax.set_visible(False)
         fig.suptitle("Survival: cumulative fraction of robots that found the target")
@@ -698,18 +712,27 @@ class Report:
                      self.survival, self.flagged_section):
             part()
         r = self.runner
-        unit = (f" (simulated seconds × {r.cfg.kilo_ticks_per_s}/32 under this profile)"
-                if r.cfg.kilo_ticks_per_s != 32 else ", which are simulated seconds here")
-        head = (f"# Kilobot exploration strategies: results\n\nProfile `{r.profile}`, "
-                f"{self._scale_note()}, seed {r.seed}, code {r.version}. Units done: "
-                f"`{json.dumps(r.store.counts())}`. Times are in the paper's unit, kilo-ticks / 32"
-                f"{unit}. Three fits per evaluation: {FIT_LABEL['ours']}; "
-                f"{FIT_LABEL['capped']}, used wherever our numbers stand beside the paper's "
-                f"(its numbers come from it); and the {FIT_LABEL['mle']}. A t_f is "
-                "'extrapolated' when fewer than half the robots found the target or λ lies beyond "
-                "the trial length. Intervals are bootstrap 95% (BCa).\n")
+        counts = r.store.counts()
+        parts = ", ".join(f"{v} {k}" for k, v in counts.items() if v)
+        second = (f"under this profile a simulated second is {r.cfg.kilo_ticks_per_s}/32 of one"
+                  if r.cfg.kilo_ticks_per_s != 32 else "under this profile the same as a simulated "
+                  "second")
+        head = (f"# Kilobot exploration strategies: results\n\n"
+                f"This report covers {sum(counts.values())} units of work ({parts}), run under "
+                f"the `{r.profile}` profile at {self._scale_note()} with seed {r.seed} and code "
+                f"{r.version}.\n\n"
+                f"**Units.** t_f and λ are in s, the paper's unit (Kilobot ticks / 32; {second}); "
+                "straight durations (D̄) are in Kilobot ticks (32 per s).\n\n"
+                f"**Fits.** Three per evaluation: {FIT_LABEL['ours']}; {FIT_LABEL['capped']}, "
+                "used wherever our numbers stand beside the paper's (its numbers come from it); "
+                f"and the {FIT_LABEL['mle']}. A t_f is 'extrapolated' when fewer than half the "
+                "robots found the target or λ lies beyond the trial length. Intervals are "
+                "bootstrap 95% (BCa).\n")
+        toc = "**Contents:** " + " · ".join(
+            f"[{title}](#{slug(title)})" for title in
+            (s.split("\n", 1)[0][3:] for s in self.sections if s.startswith("## "))) + "\n"
         banner = self.banner()
-        md = "\n".join([head, banner, *self.sections])
+        md = "\n".join([head, banner, toc, *self.sections])
         (self.out / "report.md").write_text(md)
         html = md
         for path in self.figures:
@@ -719,13 +742,44 @@ class Report:
         return self.out / "report.html"
 
 
+def slug(title: str) -> str:
+    """A heading's anchor, as GitHub makes it: lower case, punctuation dropped, spaces to '-'."""
+    import re
+
+    return re.sub(r"[^\w\- ]", "", title.strip().lower()).replace(" ", "-")
+
+
+#: the page's style: tables scroll rather than wrap their cells; figures open full size on click
+_STYLE = (
+    "body{font-family:sans-serif;max-width:72em;margin:auto;padding:0 1em;line-height:1.4}"
+    "table{border-collapse:collapse;margin:1em 0;display:block;overflow-x:auto;max-width:100%}"
+    "td,th{border:1px solid #999;padding:2px 6px;white-space:nowrap}"
+    "img{max-width:100%;cursor:zoom-in}"
+    "img.full{position:fixed;inset:0;width:100vw;height:100vh;max-width:none;object-fit:contain;"
+    "background:rgba(255,255,255,.97);z-index:9;cursor:zoom-out}"
+    "blockquote{background:#fff3cd;border-left:4px solid #e0a800;margin:1em 0;padding:.5em 1em}"
+    "code{background:#eee}")
+_ZOOM = ("<script>document.addEventListener('click',function(e){var i=e.target;"
+         "if(i.tagName==='IMG'){i.classList.toggle('full');}});"
+         "document.addEventListener('keydown',function(e){if(e.key==='Escape'){"
+         "document.querySelectorAll('img.full').forEach(function(i){i.classList.remove('full')})}});"
+         "</script>")
+
+
 def markdown_to_html(md: str) -> str:
-    """CommonMark with tables (markdown-it-py), in a small self-contained page."""
+    """CommonMark with tables (markdown-it-py), in a small self-contained page: headings carry
+    the anchors of the Markdown's table of contents, a click on a figure shows it full size."""
     from markdown_it import MarkdownIt
 
-    body = MarkdownIt("commonmark", {"html": False}).enable("table").render(md)
+    parser = MarkdownIt("commonmark", {"html": False}).enable("table")
+    tokens = parser.parse(md)
+    for i, tok in enumerate(tokens):
+        if tok.type == "heading_open":
+            tok.attrSet("id", slug(tokens[i + 1].content))
+        if tok.type == "inline":
+            for child in tok.children or ():
+                if child.type == "image":
+                    child.attrSet("title", "click for full size")
+    body = parser.renderer.render(tokens, parser.options, {})
     return ("<!doctype html><meta charset='utf-8'><title>Kilobot report</title>"
-            "<style>body{font-family:sans-serif;max-width:64em;margin:auto;line-height:1.4}"
-            "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #999;"
-            "padding:2px 6px}img{max-width:100%}blockquote{background:#fff3cd;border-left:4px "
-            "solid #e0a800;margin:1em 0;padding:.5em 1em}code{background:#eee}</style>\n" + body)
+            f"<style>{_STYLE}</style>\n" + body + _ZOOM + "\n")
