@@ -115,7 +115,8 @@ def test_a_study_on_one_host_uses_the_workers_on_two_others(tmp_path):
             study = hosts.start(
                 0, ["-m", "kilobot_sim.cli", "study", "lmcrw-sweep", "--scale", "tiny",
                     "--workers", "discover", "--world", "trial_length_s=120", "--no-progress",
-                    "--results", str(tmp_path / "ros")], env, open(tmp_path / "study.log", "w"))
+                    "--verbose", "--results", str(tmp_path / "ros")],  # verbose: the node's log
+                env, open(tmp_path / "study.log", "w"))
             deadline = time.monotonic() + 600
             while study.poll() is None:  # the process, not DDS: the study ends by itself
                 assert time.monotonic() < deadline, "the study did not end"
