@@ -145,3 +145,24 @@ import kilobot_sim.nodes.protocol, msg_tools.evaluate
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
                           cwd=ROOT)
     assert proc.returncode == 0, proc.stderr[-3000:]
+
+
+def test_no_model_module_imports_the_command_line_or_the_other_wings():
+    """The model at the top of kilobot_sim/ (cli.py aside) imports neither the command line nor
+    the ROS shells nor the studies, even inside a function: trajectories.py and cli.py imported
+    each other before the trajectories command moved into cli.py."""
+    import ast
+
+    wings = ("kilobot_sim.cli", "kilobot_sim.nodes", "kilobot_sim.studies")
+    offenders = []
+    for path in (ROOT / "kilobot_sim").glob("*.py"):
+        if path.name == "cli.py":
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module:
+                names = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+            offenders += [f"{path.name}: {n}" for n in names if n.startswith(wings)]
+    assert offenders == []
