@@ -45,13 +45,26 @@ def model_modules() -> list[str]:
                   for d in MODEL_DIRS for p in d.glob("*.py"))
 
 
-def test_the_model_imports_without_ros_available():
-    """Import every model module while rclpy, the message packages and msg_tools cannot be found."""
-    modules = model_modules()
-    assert {"kilobot_sim.engine", "kilobot_sim.world", "kilobot_controllers.specs"} <= set(modules)
+def imported_names(path: Path, absolute_only: bool = False) -> list[str]:
+    """Every module a file imports, at its top or inside a function (`from a import b` gives a
+    and a.b: b may be a module)."""
+    import ast
+
+    names = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names += [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and not (absolute_only and node.level):
+            names += [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+    return names
+
+
+def import_blocked(modules: list[str], blocked: tuple) -> subprocess.CompletedProcess:
+    """Import modules in a fresh interpreter where the top-level packages `blocked` cannot be
+    found; it prints which of them got imported anyway (none, or the import fails)."""
     code = f"""
 import importlib, importlib.abc, sys
-BLOCKED = {ROS_PACKAGES!r}
+BLOCKED = {blocked!r}
 class Block(importlib.abc.MetaPathFinder):
     def find_spec(self, name, path=None, target=None):
         if name.split(".")[0] in BLOCKED:
@@ -61,25 +74,22 @@ for m in {modules!r}:
     importlib.import_module(m)
 print(sorted(m for m in sys.modules if m.split(".")[0] in BLOCKED))
 """
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
-                          cwd=ROOT)
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=300, cwd=ROOT)
+
+
+def test_the_model_imports_without_ros_available():
+    """Import every model module while rclpy, the message packages and msg_tools cannot be found."""
+    modules = model_modules()
+    assert {"kilobot_sim.engine", "kilobot_sim.world", "kilobot_controllers.specs"} <= set(modules)
+    proc = import_blocked(modules, ROS_PACKAGES)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert proc.stdout.strip() == "[]"
 
 
 def test_no_model_module_imports_ros_even_inside_a_function():
-    import ast
-
-    offenders = []
-    for d in MODEL_DIRS:
-        for path in d.glob("*.py"):
-            for node in ast.walk(ast.parse(path.read_text())):
-                names = []
-                if isinstance(node, ast.Import):
-                    names = [a.name for a in node.names]
-                elif isinstance(node, ast.ImportFrom) and node.module:
-                    names = [node.module]
-                offenders += [f"{path.name}: {n}" for n in names if n.split(".")[0] in ROS_PACKAGES]
+    offenders = [f"{path.name}: {n}" for d in MODEL_DIRS for path in d.glob("*.py")
+                 for n in imported_names(path) if n.split(".")[0] in ROS_PACKAGES]
     assert offenders == []
 
 
@@ -94,7 +104,6 @@ IMPORT_KEYS = {"numpy": "python3-numpy", "scipy": "python3-scipy", "yaml": "pyth
 def test_package_xml_declares_every_runtime_dependency():
     """Every module the package or its launch files import is the standard library, the package
     itself, or an exec_depend of package.xml (ROS packages by name, Python libraries by key)."""
-    import ast
     import xml.etree.ElementTree as ET
 
     declared = {e.text for e in ET.parse(ROOT / "package.xml").getroot().iter("exec_depend")}
@@ -102,18 +111,12 @@ def test_package_xml_declares_every_runtime_dependency():
     missing = set()
     files = [p for d in own for p in (ROOT / d).rglob("*.py")] + list((ROOT / "launch").glob("*.py"))
     for path in files:
-        for node in ast.walk(ast.parse(path.read_text())):
-            names = []
-            if isinstance(node, ast.Import):
-                names = [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-                names = [node.module]
-            for name in names:
-                top = name.split(".")[0]
-                if top in sys.stdlib_module_names or top in own:
-                    continue
-                if IMPORT_KEYS.get(top, top) not in declared:
-                    missing.add(f"{path.relative_to(ROOT)}: {top}")
+        for name in imported_names(path, absolute_only=True):
+            top = name.split(".")[0]
+            if top in sys.stdlib_module_names or top in own:
+                continue
+            if IMPORT_KEYS.get(top, top) not in declared:
+                missing.add(f"{path.relative_to(ROOT)}: {top}")
     assert missing == set()
 
 
@@ -133,36 +136,16 @@ def test_the_protocol_core_and_its_payloads_import_without_rclpy():
     """The evaluate protocol's state machines and payloads are tested without DDS: they must not
     need rclpy or a message package (msg_tools.evaluate did, for two schema names)."""
     blocked = tuple(p for p in ROS_PACKAGES if p != "msg_tools")
-    code = f"""
-import importlib, importlib.abc, sys
-class Block(importlib.abc.MetaPathFinder):
-    def find_spec(self, name, path=None, target=None):
-        if name.split(".")[0] in {blocked!r}:
-            raise ImportError("blocked for this test: " + name)
-sys.meta_path.insert(0, Block())
-import kilobot_sim.nodes.protocol, msg_tools.evaluate
-"""
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
-                          cwd=ROOT)
+    proc = import_blocked(["kilobot_sim.nodes.protocol", "msg_tools.evaluate"], blocked)
     assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.stdout.strip() == "[]"
 
 
 def test_no_model_module_imports_the_command_line_or_the_other_wings():
     """The model at the top of kilobot_sim/ (cli.py aside) imports neither the command line nor
     the ROS shells nor the studies, even inside a function: trajectories.py and cli.py imported
     each other before the trajectories command moved into cli.py."""
-    import ast
-
     wings = ("kilobot_sim.cli", "kilobot_sim.nodes", "kilobot_sim.studies")
-    offenders = []
-    for path in (ROOT / "kilobot_sim").glob("*.py"):
-        if path.name == "cli.py":
-            continue
-        for node in ast.walk(ast.parse(path.read_text())):
-            names = []
-            if isinstance(node, ast.Import):
-                names = [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom) and node.module:
-                names = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
-            offenders += [f"{path.name}: {n}" for n in names if n.startswith(wings)]
+    offenders = [f"{path.name}: {n}" for path in (ROOT / "kilobot_sim").glob("*.py")
+                 if path.name != "cli.py" for n in imported_names(path) if n.startswith(wings)]
     assert offenders == []
