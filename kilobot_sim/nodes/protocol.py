@@ -124,18 +124,22 @@ class EvaluateServer:
         return self.cancel_running or self.stopping
 
     def progress(self, job, done: int) -> None:
+        """Trials done of the running goal (a reply unless it is the last chunk: the result
+        says that)."""
         self.trials_done = done
         if done < job.trials.size:
-            self.send(E.reply_text(job.id, "progress", job.sha256, trials_done=done,
-                                   trials=int(job.trials.size)))
+            self._send_progress(job)
 
     def heartbeat(self) -> None:
         """A progress reply for the running goal: clients time out on silence, not on a long
         engine call."""
         job = self.running
         if job is not None:
-            self.send(E.reply_text(job.id, "progress", job.sha256, trials_done=self.trials_done,
-                                   trials=int(job.trials.size)))
+            self._send_progress(job)
+
+    def _send_progress(self, job) -> None:
+        self.send(E.reply_text(job.id, "progress", job.sha256, trials_done=self.trials_done,
+                               trials=int(job.trials.size)))
 
     def job_ended(self, job, text: str) -> None:
         with self.cond:
