@@ -81,6 +81,9 @@ def _key(check: tuple[Callable[[Any], Any], str], when: tuple[str, tuple] | None
     return dataclasses.field(metadata={"check": check, "when": when})
 
 
+#: the paper's time unit: its t_f "s" are Kilobot ticks / PAPER_TICKS_PER_S
+PAPER_TICKS_PER_S = 32
+
 #: the most robots a world may hold (the world kernels lay per-robot state out in rows of this
 #: fixed length)
 MAX_ROBOTS = 200
@@ -155,6 +158,11 @@ class WorldConfig:
     @property
     def n_steps(self) -> int:
         return int(round(self.trial_length_s / self.step_s))
+
+    @property
+    def paper_s_per_s(self) -> float:
+        """The paper's seconds (Kilobot ticks / 32) in one simulated second."""
+        return self.kilo_ticks_per_s / PAPER_TICKS_PER_S
 
     @property
     def turn_rate_rad_per_s(self) -> float:

@@ -62,7 +62,7 @@ class GADriverNode(Node):
     def _paper_s(self, t_f_s: float) -> str:
         if not t_f_s < 1e11:
             return "none (no robot found the target)"
-        return f"{t_f_s * self.cfg.kilo_ticks_per_s / 32:.1f} s"
+        return f"{t_f_s * self.cfg.paper_s_per_s:.1f} s"
 
     def evaluate(self, executor, batch):
         requests = [request_text(f"g{batch.generation}-i{i}", genome_controller(g, self.cfg),

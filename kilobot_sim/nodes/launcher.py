@@ -531,7 +531,7 @@ def run_swarm(args) -> int:
             print(json.dumps({**s, "profile": args.profile}))
         else:
             print("evaluator: " + summary_sentence(s, args.robots, cfg.trial_length_s,
-                                                    args.profile, cfg.kilo_ticks_per_s / 32))
+                                                    args.profile, cfg.paper_s_per_s))
         sim_rc = sim.wait(30)
         failed = [e for e in ends if e["status"] != "completed"]
         for e in failed:

@@ -420,7 +420,7 @@ class Report:
         if not paths:
             return None
         plt = _plt()
-        per = self.runner.cfg.kilo_ticks_per_s / 32.0
+        per = self.runner.cfg.paper_s_per_s
         fig, ax = plt.subplots(figsize=(7, 4.2))
         for k, path in enumerate(paths):
             gens = [json.loads(x) for x in path.read_text().splitlines()[1:]]

@@ -565,7 +565,7 @@ class StudyRunner:
                         # trials (the population's best may be a survivor fitted on earlier ones)
                         print(ga_progress_line(n, run, ev.generation - 1,
                                                min(ev.history[-1]["t_f"]), s.ga_trials,
-                                               self.cfg.kilo_ticks_per_s / 32.0, self.profile),
+                                               self.cfg.paper_s_per_s, self.profile),
                               file=sys.stderr, flush=True)
                 genome = ev.best_genome.tolist()
                 units = [(f"N={n}/run={run}/e={e}", f"ebn(N={n},run={run})", e,
