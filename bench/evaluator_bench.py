@@ -17,6 +17,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from kilobot_sim import nodes as N  # noqa: E402
 from kilobot_sim.nodes.launcher import ProcessGroup, _params  # noqa: E402
+from kilobot_sim.nodes.processes import dds_environment  # noqa: E402
 from msg_tools import contract as C  # noqa: E402
 
 
@@ -32,7 +33,7 @@ def burst(events: int, robots: int, domain: int, timeout: float) -> dict:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
-    env = C.dds_environment(os.environ)
+    env = dds_environment(os.environ)
     env["ROS_DOMAIN_ID"] = str(domain)
     scratch = Path(tempfile.mkdtemp(prefix="kilobot-bench-"))
     atexit.register(shutil.rmtree, scratch, ignore_errors=True)

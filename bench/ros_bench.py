@@ -19,11 +19,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from kilobot_sim.nodes.launcher import ProcessGroup, _params  # noqa: E402
 from kilobot_sim import nodes as N  # noqa: E402
+from kilobot_sim.nodes.processes import clean_fastdds_shm, dds_environment, fastdds_shm_files  # noqa: E402
 from msg_tools import contract as C  # noqa: E402
 
 
 def group(domain):
-    env = C.dds_environment(os.environ)
+    env = dds_environment(os.environ)
     env["ROS_DOMAIN_ID"] = str(domain)
     logs = Path(tempfile.mkdtemp(prefix="kilobot-bench-"))
     atexit.register(shutil.rmtree, logs, ignore_errors=True)  # the nodes' logs are scratch
@@ -121,7 +122,7 @@ def main():
     p.add_argument("--seconds", type=float, default=60.0, help="simulated seconds of the lockstep trial")
     p.add_argument("--generations", type=int, default=3)
     args = p.parse_args()
-    before = C.fastdds_shm_files()
+    before = fastdds_shm_files()
     out = {"benchmark": "ros", "cpus": os.cpu_count()}
     domain = 150 + os.getpid() % 50
     try:
@@ -134,7 +135,7 @@ def main():
             elif what == "ga":
                 out["ga"] = ga(2, args.generations, domain + 6)
     finally:
-        C.clean_fastdds_shm(before)
+        clean_fastdds_shm(before)
     print(json.dumps(out, indent=1))
 
 

@@ -120,66 +120,6 @@ QUEUE_DEPTH = 1000
 EVENT_DEPTH = 10_000
 
 
-def dds_environment(env: dict, domain: int | None = None) -> dict:
-    """Environment for node processes: discovery kept on this host and a domain of the run's
-    own, each unless the user already set it."""
-    env = dict(env)
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    if domain is not None:
-        env.setdefault("ROS_DOMAIN_ID", str(domain))
-    return env
-
-
-SHM_DIR = "/dev/shm"
-
-
-def fastdds_shm_files() -> set[str]:
-    """Fast DDS shared-memory segments and their locks (localhost discovery uses them)."""
-    import os
-
-    try:
-        return {f for f in os.listdir(SHM_DIR) if f.startswith(("fastrtps_", "sem.fastrtps_"))}
-    except OSError:
-        return set()
-
-
-def _mapped_shm_files() -> set[str]:
-    import os
-
-    used = set()
-    for pid in os.listdir("/proc"):
-        if not pid.isdigit():
-            continue
-        try:
-            with open(f"/proc/{pid}/maps") as fh:
-                for line in fh:
-                    if SHM_DIR in line:
-                        used.add(line.rsplit("/", 1)[-1].strip())
-        except OSError:
-            continue
-    return used
-
-
-def clean_fastdds_shm(before: set[str]) -> list[str]:
-    """Remove the Fast DDS segments that appeared since `before` and no live process maps
-    (what a killed participant leaves behind); return their names."""
-    import os
-
-    used = _mapped_shm_files()
-    removed = []
-    for name in sorted(fastdds_shm_files() - before):
-        base = name[4:] if name.startswith("sem.") else name
-        base = base[:-len("_mutex")] if base.endswith("_mutex") else base
-        if name in used or base in used or base.removesuffix("_el") in used:
-            continue
-        try:
-            os.unlink(os.path.join(SHM_DIR, name))
-            removed.append(name)
-        except OSError:
-            pass
-    return removed
-
-
 def robot_name(robot: int) -> str:
     return f"kilobot_{robot}"
 

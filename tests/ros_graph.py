@@ -17,7 +17,7 @@ def fresh_domain() -> int:
 
 
 def ros_env(domain: int) -> dict:
-    from msg_tools.contract import dds_environment
+    from kilobot_sim.nodes.processes import dds_environment
 
     env = dds_environment(os.environ)
     env["ROS_DOMAIN_ID"] = str(domain)  # always the test's own domain
@@ -53,7 +53,7 @@ class NodeProcesses:
 
 @contextmanager
 def node_processes(tmp_path):
-    from msg_tools.contract import clean_fastdds_shm, fastdds_shm_files
+    from kilobot_sim.nodes.processes import clean_fastdds_shm, fastdds_shm_files
 
     domain = fresh_domain()
     group = NodeProcesses(domain, tmp_path)

@@ -98,7 +98,7 @@ def test_a_study_on_one_host_uses_the_workers_on_two_others(tmp_path):
         pytest.skip("making network namespaces needs root")
     if shutil.which("ip") is None:
         pytest.skip("making network namespaces needs iproute2 (the `ip` command)")
-    from msg_tools.contract import clean_fastdds_shm, fastdds_shm_files
+    from kilobot_sim.nodes.processes import clean_fastdds_shm, fastdds_shm_files
     from tests.ros_graph import fresh_domain
 
     env = dict(os.environ, ROS_DOMAIN_ID=str(fresh_domain()), PYTHONUNBUFFERED="1",

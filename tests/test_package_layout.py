@@ -141,6 +141,18 @@ def test_the_protocol_core_and_its_payloads_import_without_rclpy():
     assert proc.stdout.strip() == "[]"
 
 
+def test_process_hygiene_lives_outside_the_contract_and_imports_no_ros():
+    """The DDS environment and the Fast DDS segment cleanup moved from msg_tools.contract (which
+    keeps names, QoS, payloads and conversions) to kilobot_sim.nodes.processes: it and the
+    launcher that uses it import without rclpy, a message package or msg_tools."""
+    proc = import_blocked(["kilobot_sim.nodes.processes", "kilobot_sim.nodes.launcher"],
+                          ROS_PACKAGES)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.stdout.strip() == "[]"
+    contract = (ROOT / "msg_tools" / "contract.py").read_text()
+    assert "shm" not in contract and "dds_environment" not in contract
+
+
 def test_no_model_module_imports_the_command_line_or_the_other_wings():
     """The model at the top of kilobot_sim/ (cli.py aside) imports neither the command line nor
     the ROS shells nor the studies, even inside a function: trajectories.py and cli.py imported

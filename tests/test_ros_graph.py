@@ -431,7 +431,7 @@ def test_launch_workers_serves_goals_until_sighup_and_keeps_logs_only_on_request
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
 def test_interrupted_launch_leaves_no_process_and_no_shared_memory(tmp_path, sig):
-    from msg_tools.contract import fastdds_shm_files
+    from kilobot_sim.nodes.processes import fastdds_shm_files
     from tests.ros_graph import fresh_domain, ros_env
 
     before = fastdds_shm_files()
@@ -487,7 +487,7 @@ def test_sighup_stops_a_node_cleanly_and_leaves_no_shared_memory(tmp_path):
     """Before, SIGHUP's default action ended a node without rclpy's shutdown: its Fast DDS
     shared memory stayed behind."""
     from msg_tools import contract as C
-    from msg_tools.contract import fastdds_shm_files
+    from kilobot_sim.nodes.processes import fastdds_shm_files
 
     before = fastdds_shm_files()
     with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
@@ -532,7 +532,7 @@ def test_a_busy_worker_stops_on_a_signal_without_waiting_for_its_engine_call(tmp
 def _leaked_shm(before: set) -> set:
     """Fast DDS segments that appeared since `before` and that no live process maps (other runs
     on the machine have segments of their own, in use)."""
-    from msg_tools.contract import _mapped_shm_files, fastdds_shm_files
+    from kilobot_sim.nodes.processes import _mapped_shm_files, fastdds_shm_files
 
     used = _mapped_shm_files()
 
@@ -687,7 +687,7 @@ def _wait_for_children(launch, modules, timeout=120):
 @pytest.mark.parametrize("group", ["swarm", "swarm with a stopped controller", "evolve"])
 def test_a_sigkilled_launcher_leaves_no_child_after_5_s(tmp_path, group):
     """A stopped (SIGSTOP) controller too: before, it kept its SIGTERM pending and lived on."""
-    from msg_tools.contract import clean_fastdds_shm, fastdds_shm_files
+    from kilobot_sim.nodes.processes import clean_fastdds_shm, fastdds_shm_files
 
     before = fastdds_shm_files()
     if group.startswith("swarm"):

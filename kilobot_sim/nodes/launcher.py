@@ -30,6 +30,7 @@ from pathlib import Path
 
 from kilobot_sim.config import DEFAULT_PROFILE, PROFILES, ConfigError, config_dirs
 from kilobot_sim import nodes as N
+from kilobot_sim.nodes.processes import clean_fastdds_shm, dds_environment, fastdds_shm_files
 
 PACKAGE = "kilobot_swarm"
 
@@ -392,13 +393,11 @@ def _interrupt_on_sigterm() -> None:
 def new_group(prefix: str):
     """(domain, ProcessGroup, Fast DDS segments already present) for a run's node processes:
     the user's ROS_DOMAIN_ID, or one derived from this process, and localhost discovery."""
-    from msg_tools import contract as C
-
     _interrupt_on_sigterm()
     domain = int(os.environ.get("ROS_DOMAIN_ID", 1 + os.getpid() % 100))
-    env = C.dds_environment(os.environ, domain)
+    env = dds_environment(os.environ, domain)
     env["PYTHONUNBUFFERED"] = "1"
-    return domain, ProcessGroup(env, Path(tempfile.mkdtemp(prefix=prefix))), C.fastdds_shm_files()
+    return domain, ProcessGroup(env, Path(tempfile.mkdtemp(prefix=prefix))), fastdds_shm_files()
 
 
 def _params(params_file: str | None = None, **params) -> list[str]:
@@ -560,7 +559,7 @@ def run_swarm(args) -> int:
             node.destroy_node()
             if rclpy.ok():
                 rclpy.shutdown()
-            C.clean_fastdds_shm(shm_before)
+            clean_fastdds_shm(shm_before)
     _logs_done(group, rc, args.keep_logs)
     return rc
 
@@ -582,8 +581,6 @@ def _logs_done(group, rc: int, keep: bool) -> None:
 def run_workers(args) -> int:
     """Batch workers (worker_<first>..) until Ctrl-C, SIGTERM or SIGHUP: 0 on a stop, 1 if a
     worker dies (naming it)."""
-    from msg_tools import contract as C
-
     o = {a.name: getattr(args, a.name) for a in WORKERS_ARGS}
     if not 0 <= o["first_worker"] <= 10**6:
         raise ConfigError("first-worker", o["first_worker"], "an integer from 0 to 10^6")
@@ -607,14 +604,12 @@ def run_workers(args) -> int:
         rc = 0
     finally:
         group.stop()
-        C.clean_fastdds_shm(shm_before)
+        clean_fastdds_shm(shm_before)
     _logs_done(group, rc, args.keep_logs)
     return rc
 
 
 def run_evolve(args) -> int:
-    from msg_tools import contract as C
-
     o = {a.name: getattr(args, a.name) for a in EVOLVE_ARGS}
     *workers, driver_plan = evolve_nodes(o)  # validates before anything starts
     _say_profile(args.profile)
@@ -647,7 +642,7 @@ def run_evolve(args) -> int:
         rc = 130
     finally:
         group.stop()
-        C.clean_fastdds_shm(shm_before)
+        clean_fastdds_shm(shm_before)
     _logs_done(group, rc, args.keep_logs)
     return rc
 

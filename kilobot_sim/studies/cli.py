@@ -405,7 +405,7 @@ class ros_workers:
     def __exit__(self, *exc):
         import rclpy
 
-        from msg_tools import contract as C
+        from kilobot_sim.nodes.processes import clean_fastdds_shm
 
         try:
             self.group.stop()
@@ -414,5 +414,5 @@ class ros_workers:
             self.node.destroy_node()
             if self.ctx.ok():
                 rclpy.shutdown(context=self.ctx)
-            C.clean_fastdds_shm(self.shm_before)
+            clean_fastdds_shm(self.shm_before)
         return False
