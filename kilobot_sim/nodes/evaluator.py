@@ -31,8 +31,6 @@ SYNC_S = 0.2
 SUMMARY_S = 0.2
 #: a refit may take at most this share of the node's time (the rest logs events)
 FIT_SHARE = 0.2
-#: events taken from the reader in one callback, without a round of the executor each
-DRAIN_BATCH = 500
 
 
 class EvaluationLog:
@@ -127,23 +125,35 @@ class EvaluatorNode(Node):
 
     def on_event(self, msg):
         self._take_event(msg)
-        # a burst: take what else waits in the reader here, without an executor round each
-        self.drain(DRAIN_BATCH)
 
-    def drain(self, limit: int | None = None) -> int:
-        """Log up to `limit` events waiting in the reader (all of them for None)."""
-        taken = 0
-        while limit is None or taken < limit:
-            try:
-                with self.events_sub.handle:
-                    got = self.events_sub.handle.take_message(C.EventMsg, False)
-            except Exception:  # noqa: BLE001 - the context is going down
-                break
-            if got is None:
-                break
-            self._take_event(got[0])
-            taken += 1
-        return taken
+    def drain(self) -> int:
+        """Run every callback already waiting, without waiting for more: the events the reader
+        still holds are logged (and any hit, tick or summary request handled) as if the node had
+        kept spinning. Public rclpy API only: the node's executor (or one of its own, once the
+        spin loop's is gone) hands over its ready callbacks until none is left. Returns how many
+        ran."""
+        from rclpy.executors import (ExternalShutdownException, ShutdownException,
+                                     SingleThreadedExecutor, TimeoutException)
+
+        executor = self.executor
+        own = executor is None
+        if own:
+            executor = SingleThreadedExecutor(context=self.context)
+            executor.add_node(self)
+        ran = 0
+        try:
+            while True:
+                handler, _, _ = executor.wait_for_ready_callbacks(timeout_sec=0.0)
+                handler()
+                handler.result()  # a callback's exception, as spin_once raises it
+                ran += 1
+        except (TimeoutException, ShutdownException, ExternalShutdownException):
+            pass  # nothing left waiting, or the context is going down
+        finally:
+            if own:
+                executor.remove_node(self)
+                executor.shutdown(timeout_sec=0)
+        return ran
 
     def _take_event(self, msg):
         try:
@@ -203,9 +213,11 @@ class EvaluatorNode(Node):
 
     def destroy_node(self):
         # events the reader holds but the executor never handed over are logged, not lost
-        self.drain()
-        self.log.close()
-        super().destroy_node()
+        try:
+            self.drain()
+        finally:
+            self.log.close()
+            super().destroy_node()
 
 
 def main(args=None):
