@@ -9,18 +9,18 @@ import numpy as np
 
 from kilobot_controllers.kernels import bn_decode, bn_step
 from kilobot_controllers.base import kernel
-from kilobot_controllers.base import ConfigError
+from kilobot_controllers.base import ConfigError, check_int
 
 MAX_NODES = 60  # the straight duration 2^(N/2) - 1 must fit an int64 with room to spare
 FORMAT = "kilobot-boolean-network/1"
 
 
 def check_nodes(n_nodes, key: str = "nodes") -> int:
-    if isinstance(n_nodes, bool) or not isinstance(n_nodes, (int, np.integer)):
-        raise ConfigError(key, n_nodes, f"an even integer between 2 and {MAX_NODES}")
-    if n_nodes < 2 or n_nodes > MAX_NODES or n_nodes % 2:
-        raise ConfigError(key, int(n_nodes), f"an even integer between 2 and {MAX_NODES}")
-    return int(n_nodes)
+    allowed = f"an even integer between 2 and {MAX_NODES}"
+    n = check_int(key, n_nodes, 2, MAX_NODES, allowed)
+    if n % 2:
+        raise ConfigError(key, n, allowed)
+    return n
 
 
 def genome_length(n_nodes: int) -> int:

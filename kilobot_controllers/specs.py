@@ -8,7 +8,7 @@ import numpy as np
 
 from kilobot_controllers import kernels as K
 from kilobot_controllers.boolean_network import BooleanNetwork
-from kilobot_controllers.base import ConfigError
+from kilobot_controllers.base import SEED_MAX, ConfigError, check_int, check_number
 
 
 
@@ -39,13 +39,8 @@ class LMCRWSpec:
     kind: ClassVar[int] = K.KIND_LMCRW
 
     def __post_init__(self):
-        rho, alpha = self.rho, self.alpha
-        if isinstance(rho, bool) or not isinstance(rho, (int, float)) or not (0.0 <= rho < 1.0):
-            raise ConfigError("rho", rho, "a number with 0 <= rho < 1")
-        if isinstance(alpha, bool) or not isinstance(alpha, (int, float)) or not (0.0 < alpha <= 2.0):
-            raise ConfigError("alpha", alpha, "a number with 0 < alpha <= 2")
-        object.__setattr__(self, "rho", float(rho))
-        object.__setattr__(self, "alpha", float(alpha))
+        object.__setattr__(self, "rho", check_number("rho", self.rho, 0, 1, hi_open=True))
+        object.__setattr__(self, "alpha", check_number("alpha", self.alpha, 0, 2, lo_open=True))
 
     n_nodes = 0
     initial_states = None
@@ -124,10 +119,8 @@ def spec_from_dict(controller) -> "LMCRWSpec | BNSpec":
                                                  hankel=decoding == "hankel"),
                       source="genome" if decoding == "row-major" else "genome (hankel decoding)")
     if name == "rbn":
-        seed = controller.get("network_seed", 0)
-        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**63:
-            raise ConfigError("network_seed", seed, "an integer from 0 to 2^63 - 1")
-        return rbn_spec(controller.get("nodes"), int(seed), fold == "left")
+        seed = check_int("network_seed", controller.get("network_seed", 0), 0, SEED_MAX)
+        return rbn_spec(controller.get("nodes"), seed, fold == "left")
     raise ConfigError("controller.name", name, "lmcrw, bn or rbn")
 
 

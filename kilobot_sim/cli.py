@@ -14,8 +14,8 @@ import time
 from pathlib import Path
 
 from kilobot_sim._version import VERSION
-from kilobot_sim.config import (DEFAULT_PROFILE, ConfigError, did_you_mean, parse_overrides,
-                                profile_note)
+from kilobot_sim.config import (DEFAULT_PROFILE, SEED_MAX, ConfigError, check_int, check_number,
+                                did_you_mean, parse_overrides, profile_note)
 
 PROG = "kilobot-swarm"
 
@@ -162,11 +162,6 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _check_range(key, value, lo, hi):
-    if value is None or not lo <= value <= hi:
-        raise ConfigError(key, value, f"an integer from {lo} to {hi}")
-
-
 def make_spec(args):
     from kilobot_controllers.specs import network_file_spec, spec_from_dict
 
@@ -198,11 +193,11 @@ def cmd_evaluate(args) -> int:
     if spec.initial_states is not None and spec.initial_states.shape[0] != cfg.robots:
         raise ConfigError("network", args.network, f"fixed initial states for {cfg.robots} robots "
                           f"(the file has {spec.initial_states.shape[0]})")
-    _check_range("trials", args.trials, 1, MAX_TRIALS)
-    _check_range("seed", args.seed, 0, 2**63 - 1)
-    _check_range("evaluation", args.evaluation, 0, 2**63 - 1)
+    check_int("trials", args.trials, 1, MAX_TRIALS)
+    check_int("seed", args.seed, 0, SEED_MAX)
+    check_int("evaluation", args.evaluation, 0, SEED_MAX)
     if args.threads is not None:
-        _check_range("threads", args.threads, 1, numba.config.NUMBA_NUM_THREADS)
+        check_int("threads", args.threads, 1, numba.config.NUMBA_NUM_THREADS)
         numba.set_num_threads(args.threads)
     profile_name = Path(args.profile).stem if args.profile.endswith((".yaml", ".yml")) else args.profile
     out = Path(args.out or f"runs/{spec.name if args.controller != 'rbn' else 'rbn'}-{profile_name}-seed{args.seed}")
@@ -334,7 +329,7 @@ def _load_or_make_network(args):
         return BooleanNetwork.load(args.network, None if args.fold is None else args.fold == "left")
     if args.nodes is None:
         raise ConfigError("network", None, "a network JSON file (--network) or a size (--nodes)")
-    _check_range("network-seed", args.network_seed, 0, 2**63 - 1)
+    check_int("network-seed", args.network_seed, 0, SEED_MAX)
     return BooleanNetwork.random(args.nodes, args.network_seed, args.fold == "left")
 
 
@@ -342,9 +337,9 @@ def cmd_chaos(args) -> int:
     from kilobot_controllers.boolean_network import chaos_measure
 
     net = _load_or_make_network(args)
-    _check_range("samples", args.samples, 1, 100_000)
-    _check_range("steps", args.steps, 1, 10_000_000)
-    _check_range("seed", args.seed, 0, 2**63 - 1)
+    check_int("samples", args.samples, 1, 100_000)
+    check_int("steps", args.steps, 1, 10_000_000)
+    check_int("seed", args.seed, 0, SEED_MAX)
     m = chaos_measure(net, seed=args.seed, samples=args.samples, steps=args.steps)
     regime = "chaotic or edge of chaos" if m.delta > 0 else "ordered"
     print(json.dumps({"nodes": net.n_nodes, "delta": m.delta, "hamming": m.hamming,
@@ -368,7 +363,7 @@ def cmd_network(args) -> int:
             text = path.read_text()
         except UnicodeDecodeError:
             raise ConfigError("import", str(path), "a text file of digits") from None
-        _check_range("robots", args.robots, 1, 200)
+        check_int("robots", args.robots, 1, 200)
         net = BooleanNetwork.from_authors_text(text, source=path.name, min_robots=args.robots,
                                                left_fold=bool(left))
         what = f"the authors' network {path.name} ({net.initial_states.shape[0]} initial states)"
@@ -376,12 +371,12 @@ def cmd_network(args) -> int:
         net = BooleanNetwork.load(args.network, left)
         what = f"the network {args.network}"
     else:
-        _check_range("network-seed", args.network_seed, 0, 2**63 - 1)
+        check_int("network-seed", args.network_seed, 0, SEED_MAX)
         net = BooleanNetwork.random(args.nodes, args.network_seed, bool(left))
         what = f"an RBN of {net.n_nodes} nodes (seed {args.network_seed})"
     if args.fixed_states is not None:
-        _check_range("fixed-states", args.fixed_states, 1, 200)
-        _check_range("states-seed", args.states_seed, 0, 2**63 - 1)
+        check_int("fixed-states", args.fixed_states, 1, 200)
+        check_int("states-seed", args.states_seed, 0, SEED_MAX)
         rng = np.random.default_rng(args.states_seed)
         net = net.replace(initial_states=rng.integers(0, 2, (args.fixed_states, net.n_nodes)))
     if not args.out and not args.export_authors:
@@ -450,14 +445,13 @@ def _run_trajectories(args) -> int:
 
     cfg = load_profile(args.profile, **parse_overrides(args.set))
     spec = make_spec(args)
-    _check_range("seed", args.seed, 0, 2**63 - 1)
-    _check_range("evaluation", args.evaluation, 0, 2**63 - 1)
-    _check_range("trial", args.trial, 0, 2**63 - 1)
-    _check_range("every", args.every, 1, cfg.n_steps)
-    _check_range("coverage-trials", args.coverage_trials, 0, 10_000)
-    _check_range("frames", args.frames, 2, 2000)
-    if not 1.0 <= args.size <= 20.0:
-        raise ConfigError("size", args.size, "a width in inches from 1 to 20")
+    check_int("seed", args.seed, 0, SEED_MAX)
+    check_int("evaluation", args.evaluation, 0, SEED_MAX)
+    check_int("trial", args.trial, 0, SEED_MAX)
+    check_int("every", args.every, 1, cfg.n_steps)
+    check_int("coverage-trials", args.coverage_trials, 0, 10_000)
+    check_int("frames", args.frames, 2, 2000)
+    check_number("size", args.size, 1, 20, allowed="a width in inches from 1 to 20")
     from tqdm import tqdm
 
     from kilobot_sim.config import profile_note

@@ -16,7 +16,8 @@ from typing import Any, Callable, Mapping
 
 import yaml
 
-from kilobot_controllers.base import ConfigError, did_you_mean  # noqa: F401 - re-exported
+from kilobot_controllers.base import (  # noqa: F401 - re-exported
+    SEED_MAX, ConfigError, check_int, check_number, did_you_mean, range_text)
 
 PROFILES = ("paper", "argos")
 #: the setup behind the paper's numbers (the authors' ARGoS experiment): the default of every
@@ -37,28 +38,18 @@ PACKAGE_SHARE_NAME = "kilobot_swarm"
 
 
 def _number(lo: float | None, hi: float | None, lo_open=False, hi_open=False, integer=False):
-    parts = []
-    if lo is not None:
-        parts.append(f"{'>' if lo_open else '>='} {lo:g}")
-    if hi is not None:
-        parts.append(f"{'<' if hi_open else '<='} {hi:g}")
-    text = ("an integer" if integer else "a number") + (" " + " and ".join(parts) if parts else "")
-
+    """A number key's check (check_number's range; an integer key takes a whole float too, as
+    YAML may write it) and its allowed values in words."""
     def check(value):
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
+        try:
+            v = check_number("", value, lo, hi, lo_open, hi_open)
+        except ConfigError:
             return None
-        if integer and (not float(value).is_integer()):
-            return None
-        v = float(value)
-        if not math.isfinite(v):
-            return None
-        if lo is not None and (v <= lo if lo_open else v < lo):
-            return None
-        if hi is not None and (v >= hi if hi_open else v > hi):
+        if integer and not v.is_integer():
             return None
         return int(v) if integer else v
 
-    return check, text
+    return check, range_text(lo, hi, lo_open, hi_open, integer)
 
 
 def _choice(*options):

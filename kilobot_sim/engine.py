@@ -17,7 +17,7 @@ from numba import prange
 from kilobot_controllers import kernels as K
 from kilobot_sim import kernel
 from kilobot_sim import world as W
-from kilobot_sim.config import ConfigError, WorldConfig
+from kilobot_sim.config import SEED_MAX, ConfigError, WorldConfig, check_int
 from kilobot_controllers.rng import STREAM_WORLD, WORLD, stream_seed
 
 MAX_TRIALS = 1_000_000
@@ -128,12 +128,6 @@ class TrialRecords:
             else np.concatenate([p.segments for p in parts]))
 
 
-def _check_int(key: str, value, lo: int, hi: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not lo <= value <= hi:
-        raise ConfigError(key, value, f"an integer from {lo} to {hi}")
-    return int(value)
-
-
 @dataclasses.dataclass
 class Unit:
     """One evaluation to run in a multi-strategy batch: a spec on trials of (seed, evaluation)."""
@@ -149,7 +143,7 @@ def _checked_trials(trials) -> np.ndarray:
     if isinstance(trials, bool):
         raise ConfigError("trials", trials, f"a trial count from 1 to {MAX_TRIALS} or trial indices")
     if isinstance(trials, (int, np.integer)):
-        _check_int("trials", trials, 1, MAX_TRIALS)
+        check_int("trials", trials, 1, MAX_TRIALS)
         return np.arange(int(trials), dtype=np.int64)
     trials = np.asarray(list(trials) if not isinstance(trials, np.ndarray) else trials, np.int64)
     if trials.ndim != 1 or trials.size == 0 or (trials < 0).any():
@@ -214,8 +208,8 @@ def simulate_many(cfg: WorldConfig, units: list[Unit], early_end: bool = True) -
     n_robots = cfg.robots
     prepared = []
     for u in units:
-        seed = _check_int("seed", u.seed, 0, 2**63 - 1)
-        evaluation = _check_int("evaluation", u.evaluation, 0, 2**63 - 1)
+        seed = check_int("seed", u.seed, 0, SEED_MAX)
+        evaluation = check_int("evaluation", u.evaluation, 0, SEED_MAX)
         trials = _checked_trials(u.trials)
         n_nodes = u.spec.n_nodes
         states = u.initial_states

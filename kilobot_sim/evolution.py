@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from kilobot_controllers.boolean_network import check_nodes, genome_length
-from kilobot_sim.config import ConfigError
+from kilobot_sim.config import ConfigError, check_int, check_number
 from kilobot_sim.runs import atomic_write_text
 from kilobot_controllers.rng import new_stream, uniform
 
@@ -52,11 +52,8 @@ class EvolutionSettings:
         # population of 10^5 asked for 75 GB), and the engine's own ranges
         for key, lo, hi in (("population", 2, 2000), ("trials_per_individual", 1, 10**5),
                             ("robots", 1, 1000)):
-            value = getattr(self, key)
-            if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-                raise ConfigError(key, value, f"an integer from {lo} to {hi}")
-        if not 0 <= self.min_found_fraction <= 1:
-            raise ConfigError("min_found_fraction", self.min_found_fraction, "a number in [0, 1]")
+            check_int(key, getattr(self, key), lo, hi)
+        check_number("min_found_fraction", self.min_found_fraction, 0, 1)
 
 
 @dataclasses.dataclass

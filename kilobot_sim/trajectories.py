@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from kilobot_sim import world as W
-from kilobot_sim.config import ConfigError, WorldConfig
+from kilobot_sim.config import WorldConfig, check_int
 
 
 @dataclasses.dataclass
@@ -47,8 +47,7 @@ def record(cfg: WorldConfig, spec, seed: int, trial: int, evaluation: int = 0, e
     from kilobot_controllers.specs import controllers
     from kilobot_controllers.rng import STREAM_WORLD, WORLD, stream_seed
 
-    if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
-        raise ConfigError("every", every, "an integer number of steps >= 1")
+    check_int("every", every, 1, allowed="an integer number of steps >= 1")
     n = cfg.robots
     wp, wi = W.pack_world(cfg)
     rng, tgt, fs, ist, pairs, arb, tc = W.new_trial_arrays(n)

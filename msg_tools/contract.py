@@ -186,20 +186,21 @@ def declare_read_only(node, name: str, default, description: str, lo=None, hi=No
     from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
     from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 
-    from kilobot_sim.config import ConfigError
+    from kilobot_sim.config import ConfigError, range_text
 
     desc = ParameterDescriptor(description=description, read_only=True)
     if choices:
         desc.additional_constraints = "one of " + ", ".join(map(str, choices))
-    if lo is not None and hi is not None and not isinstance(default, bool):
+    ranged = lo is not None and hi is not None and not isinstance(default, bool)
+    if ranged:
         if isinstance(default, int):
             desc.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
         elif isinstance(default, float):
             desc.floating_point_range = [FloatingPointRange(from_value=float(lo),
                                                             to_value=float(hi), step=0.0)]
-    kind = type(default).__name__
     allowed = ("one of " + ", ".join(map(str, choices)) if choices else
-               f"a {kind}" + (f" from {lo} to {hi}" if lo is not None and hi is not None else ""))
+               range_text(lo, hi, integer=isinstance(default, int)) if ranged else
+               f"a {type(default).__name__}")
     if isinstance(default, float) and not choices:
         allowed += ", written with a decimal point (e.g. 60.0: ROS refuses an integer here)"
     try:

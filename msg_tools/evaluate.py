@@ -49,6 +49,8 @@ import json
 
 import numpy as np
 
+from kilobot_controllers.base import SEED_MAX, check_int
+
 SCHEMA_EVALUATE_REQUEST = "kilobot-evaluate-request/2"
 SCHEMA_EVALUATE_REPLY = "kilobot-evaluate-reply/1"
 
@@ -107,10 +109,9 @@ def text_sha256(text: str) -> str:
 
 def _int_field(data, key, lo, hi, default=None):
     value = data.get(key, default)
-    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-        shown = value if not isinstance(value, int) or abs(value) < 10**30 else "a huge integer"
-        raise ValueError(f"{key} = {shown!r} is not allowed: an integer from {lo} to {hi}")
-    return value
+    if isinstance(value, int) and abs(value) >= 10**30:
+        value = "a huge integer"  # refused, and named in a short line
+    return check_int(key, value, lo, hi)
 
 
 def read_envelope(text) -> tuple[str, str, dict]:
@@ -183,8 +184,8 @@ def _parse_job(data, id, sha256, max_robot_ticks) -> EvaluateJob:
             if any(isinstance(g, int) and not 0 <= g <= 2 for g in controller["genome"]):
                 raise ValueError("genome is not allowed: a list of integers 0, 1 or 2")
         spec = spec_from_dict(controller)
-        seed = _int_field(data, "seed", 0, 2**63 - 1)
-        evaluation = _int_field(data, "evaluation", 0, 2**63 - 1, 0)
+        seed = _int_field(data, "seed", 0, SEED_MAX)
+        evaluation = _int_field(data, "evaluation", 0, SEED_MAX, 0)
         if "trial_indices" in data:
             idx = data["trial_indices"]
             if (not isinstance(idx, list) or not idx or len(idx) > MAX_REQUEST_TRIALS

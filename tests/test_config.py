@@ -162,3 +162,59 @@ def test_the_profile_key_is_the_unit_of_the_report(tmp_path, capsys):
                  "--out", str(tmp_path / "run2")]) == 0
     res = json.loads((tmp_path / "run2" / "results.json").read_text())
     assert "fit_paper_s" not in res and printed_t_f() == pytest.approx(res["fit_s"]["t_f"], abs=0.5)
+
+
+# ---- the shared range checks (kilobot_controllers.base, re-exported here) --------------------
+from kilobot_sim.config import SEED_MAX, check_int, check_number  # noqa: E402
+
+
+@pytest.mark.parametrize("value", [0, 7, SEED_MAX, np.int64(5), np.uint8(3)])
+def test_check_int_takes_integers_in_range_inclusive(value):
+    got = check_int("seed", value, 0, SEED_MAX)
+    assert got == value and type(got) is int
+
+
+@pytest.mark.parametrize("value", [-1, SEED_MAX + 1, True, False, 2.0, "3", None, [1]])
+def test_check_int_refuses_bools_floats_and_out_of_range(value):
+    with pytest.raises(ConfigError) as err:
+        check_int("seed", value, 0, SEED_MAX)
+    assert str(err.value) == f"seed = {value!r} is not allowed: an integer from 0 to 2^63 - 1"
+
+
+def test_check_int_with_one_bound_or_its_own_words():
+    assert check_int("every", 10**30, 1) == 10**30
+    with pytest.raises(ConfigError, match=r"^every = 0 is not allowed: an integer >= 1$"):
+        check_int("every", 0, 1)
+    with pytest.raises(ConfigError, match=r"^n = 3 is not allowed: an even number$"):
+        check_int("n", 3, 0, 2, allowed="an even number")
+
+
+@pytest.mark.parametrize("lo_open, hi_open, inside, outside", [
+    (False, False, [0, 1, 0.5], [-1e-9, 1.000001]),
+    (True, False, [1e-12, 1], [0, -0.0]),
+    (False, True, [0, 0.999], [1, 1.0]),
+])
+def test_check_number_bounds(lo_open, hi_open, inside, outside):
+    for v in inside:
+        assert check_number("rho", v, 0, 1, lo_open, hi_open) == v
+    for v in outside:
+        with pytest.raises(ConfigError):
+            check_number("rho", v, 0, 1, lo_open, hi_open)
+
+
+@pytest.mark.parametrize("value", [float("nan"), float("inf"), -float("inf"), 10**400, True,
+                                   "0.5", None])
+def test_check_number_refuses_non_finite_bools_and_text(value):
+    with pytest.raises(ConfigError) as err:
+        check_number("rho", value)  # no bounds: only a finite real number passes
+    assert str(err.value).count("\n") == 0 and str(err.value).startswith("rho = ")
+
+
+def test_check_number_says_the_range_in_one_line():
+    with pytest.raises(ConfigError) as err:
+        check_number("alpha", 2.5, 0, 2, lo_open=True)
+    assert str(err.value) == "alpha = 2.5 is not allowed: a number > 0 and <= 2"
+    with pytest.raises(ConfigError) as err:
+        check_number("size", 0.5, 1, 20)
+    assert str(err.value) == "size = 0.5 is not allowed: a number from 1 to 20"
+    assert type(check_number("size", 3, 1, 20)) is float

@@ -18,7 +18,8 @@ from rclpy.node import Node
 
 from kilobot_controllers.kernels import STOP
 from kilobot_controllers.specs import RobotController, network_file_spec, spec_from_dict
-from kilobot_sim.config import DEFAULT_PROFILE, PROFILES, ConfigError, load_profile
+from kilobot_sim.config import (DEFAULT_PROFILE, PROFILES, SEED_MAX, ConfigError, check_int,
+                                load_profile)
 from kilobot_sim.nodes.lockstep import TickAnswers, TickError
 from msg_tools import contract as C
 
@@ -37,7 +38,7 @@ def spec_from_parameters(node: Node):
                   "alpha": p("alpha", 1.8, "LMCRW stability index, 0 < alpha <= 2", 0.0, 2.0),
                   "genome": list(p("genome", [0], "BN genome (controller bn, no network_file)")),
                   "nodes": p("nodes", 20, "RBN size N (controller rbn)", 2, 60),
-                  "network_seed": p("network_seed", 0, "RBN generator seed", 0, 2**63 - 1)}
+                  "network_seed": p("network_seed", 0, "RBN generator seed", 0, SEED_MAX)}
     network_file = p("network_file", "", "network JSON file (controller bn)")
     if controller["name"] == "bn" and network_file:
         return network_file_spec(network_file, fold)
@@ -55,8 +56,7 @@ class ControllerNode(Node):
         declared = C.declare_read_only(self, "robot_id", -1 if robot_id is None else robot_id,
                                        "this robot's index (kilobot_<i>)")
         self.robot = robot_id if robot_id is not None else declared
-        if self.robot < 0:
-            raise ConfigError("robot_id", self.robot, "an integer >= 0 (set -p robot_id:=N)")
+        check_int("robot_id", self.robot, 0, allowed="an integer >= 0 (set -p robot_id:=N)")
         profile = C.declare_read_only(self, "profile", DEFAULT_PROFILE, "world profile",
                                       choices=PROFILES)
         self.cfg = load_profile(profile)

@@ -17,7 +17,8 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
-from kilobot_sim.config import DEFAULT_PROFILE, PROFILE_NOTES as NOTES, PROFILES, load_profile
+from kilobot_sim.config import (DEFAULT_PROFILE, PROFILE_NOTES as NOTES, PROFILES, SEED_MAX,
+                                load_profile)
 from kilobot_sim.evolution import (Checkpoint, Evolution, EvolutionSettings, fitness_from_steps,
                                    genome_controller, resume)
 from kilobot_sim.nodes.worker_pool import WorkerPool
@@ -36,7 +37,7 @@ class GADriverNode(Node):
             population=p("population", 40, "GA population P", 2, 100_000),
             trials_per_individual=p("trials_per_individual", 8, "trials S_e per individual",
                                     1, 100_000),
-            seed=p("seed", 1, "GA seed", 0, 2**63 - 1),
+            seed=p("seed", 1, "GA seed", 0, SEED_MAX),
             new_trials_each_generation=not p("fixed_trials", False, "one set of trials for the "
                                              "whole run (default: new trials each generation)"))
         self.generations = p("generations", 700, "generations to run", 1, 10**7)

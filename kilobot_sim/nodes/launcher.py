@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import os
 import signal
 import subprocess
@@ -28,7 +27,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from kilobot_sim.config import DEFAULT_PROFILE, PROFILES, ConfigError, config_dirs
+from kilobot_sim.config import (DEFAULT_PROFILE, PROFILES, SEED_MAX, ConfigError, check_int,
+                                check_number, config_dirs)
 from kilobot_sim import nodes as N
 from kilobot_sim.nodes.processes import clean_fastdds_shm, dds_environment, fastdds_shm_files
 
@@ -133,11 +133,9 @@ def params_file() -> str:
 
 
 def _check_common(o: dict) -> None:
-    if not 0 <= o["seed"] < 2**63:
-        raise ConfigError("seed", o["seed"], "an integer from 0 to 2^63 - 1")
-    if not (math.isfinite(o["trial_length_s"]) and 0 <= o["trial_length_s"] <= 1e6):
-        raise ConfigError("trial-length-s", o["trial_length_s"],
-                          "a number from 0 (the profile's) to 10^6 seconds")
+    check_int("seed", o["seed"], 0, SEED_MAX)
+    check_number("trial-length-s", o["trial_length_s"], 0, 1e6,
+                 allowed="a number from 0 (the profile's) to 10^6 seconds")
 
 
 def _check_controller(o: dict) -> None:
@@ -157,20 +155,15 @@ def swarm_nodes(o: dict) -> list[NodePlan]:
     from kilobot_sim.config import load_profile
 
     robots = o["robots"]
-    if o["processes"] < 1 or o["processes"] > robots:
-        raise ConfigError("processes", o["processes"], f"an integer from 1 to robots ({robots})")
-    if not 1 <= robots <= 1000:  # the simulator's own range
-        raise ConfigError("robots", robots, "an integer from 1 to 1000")
-    if not 1 <= o["trials"] <= 10**6:
-        raise ConfigError("trials", o["trials"], "an integer from 1 to 10^6")
+    check_int("processes", o["processes"], 1, robots, f"an integer from 1 to robots ({robots})")
+    check_int("robots", robots, 1, 1000)  # the simulator's own range
+    check_int("trials", o["trials"], 1, 10**6)
     if o["controller"] == "bn" and not (o["network"] and Path(o["network"]).is_file()):
         raise ConfigError("network", o["network"] or None,
                           "an existing network JSON file for controller bn")
     _check_common(o)
-    if not 0 <= o["network_seed"] < 2**63:
-        raise ConfigError("network-seed", o["network_seed"], "an integer from 0 to 2^63 - 1")
-    if not 0.01 <= o["reply_timeout_s"] <= 3600:
-        raise ConfigError("reply-timeout-s", o["reply_timeout_s"], "a number from 0.01 to 3600")
+    check_int("network-seed", o["network_seed"], 0, SEED_MAX)
+    check_number("reply-timeout-s", o["reply_timeout_s"], 0.01, 3600)
     overrides = {"robots": robots}
     if o["trial_length_s"] > 0:
         overrides["trial_length_s"] = o["trial_length_s"]
@@ -198,8 +191,7 @@ def swarm_nodes(o: dict) -> list[NodePlan]:
 
 
 def worker_nodes(o: dict) -> list[NodePlan]:
-    if o["workers"] < 1 or o["workers"] > 64:
-        raise ConfigError("workers", o["workers"], "an integer from 1 to 64")
+    check_int("workers", o["workers"], 1, 64)
     first = o.get("first_worker", 0)
     return [NodePlan(f"worker_{k}", "simulator", N.SIMULATOR, name=f"worker_{k}",
                      parameters={"lockstep": False, "profile": o["profile"]})
@@ -214,10 +206,8 @@ def evolve_nodes(o: dict) -> list[NodePlan]:
     settings = EvolutionSettings(nodes=o["nodes"], population=o["population"],
                                  trials_per_individual=o["trials_per_individual"], seed=o["seed"])
     _check_common(o)
-    if o["generations"] < 1 or o["generations"] > 10**7:
-        raise ConfigError("generations", o["generations"], "an integer from 1 to 10^7")
-    if not (math.isfinite(o["job_timeout_s"]) and 0.1 <= o["job_timeout_s"] <= 1e6):
-        raise ConfigError("job-timeout-s", o["job_timeout_s"], "a number from 0.1 to 10^6")
+    check_int("generations", o["generations"], 1, 10**7)
+    check_number("job-timeout-s", o["job_timeout_s"], 0.1, 1e6)
     overrides = {"trial_length_s": o["trial_length_s"]} if o["trial_length_s"] > 0 else {}
     cfg = load_profile(o["profile"], **overrides)
     checkpoint = Path(o["checkpoint"])
@@ -582,8 +572,7 @@ def run_workers(args) -> int:
     """Batch workers (worker_<first>..) until Ctrl-C, SIGTERM or SIGHUP: 0 on a stop, 1 if a
     worker dies (naming it)."""
     o = {a.name: getattr(args, a.name) for a in WORKERS_ARGS}
-    if not 0 <= o["first_worker"] <= 10**6:
-        raise ConfigError("first-worker", o["first_worker"], "an integer from 0 to 10^6")
+    check_int("first-worker", o["first_worker"], 0, 10**6)
     plans = worker_nodes(o)  # validates before anything starts
     domain, group, shm_before = new_group("kilobot-launch-")
     print(f"domain {domain}, logs in {group.log_dir}", file=sys.stderr)

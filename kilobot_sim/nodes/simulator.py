@@ -24,7 +24,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from kilobot_controllers.kernels import STOP
-from kilobot_sim.config import DEFAULT_PROFILE, PROFILES, load_profile, profile_note
+from kilobot_sim.config import DEFAULT_PROFILE, PROFILES, SEED_MAX, load_profile, profile_note
 from kilobot_sim.nodes.command_gate import command_gate
 from kilobot_sim.nodes.lockstep import ReplyClock
 from kilobot_sim.nodes.protocol import EvaluateServer
@@ -40,7 +40,7 @@ class SimulatorNode(Node):
         def p(name, default, description, lo=None, hi=None, choices=None):
             return C.declare_read_only(self, name, default, description, lo, hi, choices)
 
-        big = 2**63 - 1
+        big = SEED_MAX  # the largest int64, as a ROS integer parameter holds it
         self.profile = p("profile", DEFAULT_PROFILE, "world profile of lockstep trials",
                          choices=PROFILES)
         self.trial_length_s = p("trial_length_s", 0.0, "trial length in simulated seconds "

@@ -6,7 +6,7 @@ import sys
 import time
 from pathlib import Path
 
-from kilobot_sim.config import ConfigError
+from kilobot_sim.config import SEED_MAX, ConfigError, check_int
 
 CHOICES = ("lmcrw-sweep", "rbn", "evolve", "behaviour", "report", "all", "headline", "status",
            "export", "reproduction", "merge", "repair")
@@ -153,10 +153,8 @@ def run_study(args) -> int:
         args.workers = 1 if discover else int(args.workers)
     except ValueError:
         raise ConfigError("workers", args.workers, "an integer from 0 to 64, or discover") from None
-    if args.workers < 0 or args.workers > 64:
-        raise ConfigError("workers", args.workers, "an integer from 0 to 64, or discover")
-    if not 0 <= args.seed < 2**63:
-        raise ConfigError("seed", args.seed, "an integer from 0 to 2^63 - 1")
+    check_int("workers", args.workers, 0, 64, "an integer from 0 to 64, or discover")
+    check_int("seed", args.seed, 0, SEED_MAX)
     if args.format not in ("csv", "parquet"):
         raise ConfigError("format", args.format, "csv or parquet")
     results = Path(args.results) if args.results else (

@@ -23,7 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from kilobot_sim.config import ConfigError, did_you_mean, load_profile
+from kilobot_sim.config import (SEED_MAX, ConfigError, check_int, check_number, did_you_mean,
+                                load_profile)
 from kilobot_sim.runs import code_version
 from kilobot_sim.studies.store import ResultsStore, repair_store, store_is_sound
 
@@ -194,31 +195,19 @@ def make_scale(name: str, overrides: dict) -> Scale:
                                          for k, v in overrides.items()})
     for key in ("evaluations", "trials", "networks", "ga_runs", "generations", "population",
                 "ga_trials", "post_trials", "chaos_samples", "chaos_steps"):
-        value = getattr(scale, key)
-        low = 0 if key == "ga_runs" else 1  # ga_runs = 0: no evolution at this scale
-        if isinstance(value, bool) or not isinstance(value, int) or value < low:
-            raise ConfigError(key, value, f"an integer >= {low}")
-    if scale.population < 2:
-        raise ConfigError("population", scale.population, "an integer >= 2")
-    for key in ("evaluations", "trials", "networks", "ga_runs", "population", "ga_trials",
-                "post_trials", "chaos_samples"):
-        if getattr(scale, key) > 100_000:
-            raise ConfigError(key, getattr(scale, key), "an integer from 0 to 100000"
-                              if key == "ga_runs" else "an integer from 1 to 100000")
-    if scale.generations > 10**7 or scale.chaos_steps > 10**7:
-        key = "generations" if scale.generations > 10**7 else "chaos_steps"
-        raise ConfigError(key, getattr(scale, key), "an integer from 1 to 10^7")
+        low = 0 if key == "ga_runs" else 2 if key == "population" else 1  # ga_runs = 0: no GA
+        check_int(key, getattr(scale, key), low,
+                  10**7 if key in ("generations", "chaos_steps") else 100_000)
     if scale.evaluations < 3:
         raise ConfigError("evaluations", scale.evaluations, "at least 3 (the comparisons need them)")
     for rho in scale.rho:
-        if isinstance(rho, bool) or not isinstance(rho, (int, float)) or not 0 <= rho < 1:
-            raise ConfigError("rho", rho, "grid values with 0 <= rho < 1")
+        check_number("rho", rho, 0, 1, hi_open=True, allowed="grid values with 0 <= rho < 1")
     for alpha in scale.alpha:
-        if isinstance(alpha, bool) or not isinstance(alpha, (int, float)) or not 0 < alpha <= 2:
-            raise ConfigError("alpha", alpha, "grid values with 0 < alpha <= 2")
+        check_number("alpha", alpha, 0, 2, lo_open=True, allowed="grid values with 0 < alpha <= 2")
+    from kilobot_controllers.boolean_network import check_nodes
+
     for n in scale.sizes:
-        if isinstance(n, bool) or not isinstance(n, int) or n < 2 or n % 2 or n > 60:
-            raise ConfigError("sizes", n, "even network sizes from 2 to 60")
+        check_nodes(n, key="sizes")
     return scale
 
 
@@ -400,8 +389,7 @@ class StudyRunner:
         self.cfg = load_profile(profile, **self.overrides)
         self.backend = backend
         self.progress = progress
-        if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**63:
-            raise ConfigError("seed", seed, "an integer from 0 to 2^63 - 1")
+        check_int("seed", seed, 0, SEED_MAX)
         self.baseline_choice = tuple(baseline) if baseline is not None else PAPER["lmcrw_best"]
         from kilobot_sim.runs import check_creatable
 
