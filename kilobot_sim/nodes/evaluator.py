@@ -140,15 +140,20 @@ class EvaluatorNode(Node):
         if own:
             executor = SingleThreadedExecutor(context=self.context)
             executor.add_node(self)
-        ran = 0
+        ran, rounds = 0, None
         try:
-            while True:
-                handler, _, _ = executor.wait_for_ready_callbacks(timeout_sec=0.0)
-                handler()
-                handler.result()  # a callback's exception, as spin_once raises it
-                ran += 1
-        except (TimeoutException, ShutdownException, ExternalShutdownException):
-            pass  # nothing left waiting, or the context is going down
+            while ran != rounds:  # a round of waiting that finds nothing ready ends it
+                rounds = ran
+                try:  # one wait's ready callbacks; a wait of timeout 0 then raises Timeout
+                    while True:
+                        handler, _, _ = executor.wait_for_ready_callbacks(timeout_sec=0.0)
+                        handler()
+                        handler.result()  # a callback's exception, as spin_once raises it
+                        ran += 1
+                except TimeoutException:
+                    pass
+        except (ShutdownException, ExternalShutdownException):
+            pass  # the context is going down
         finally:
             if own:
                 executor.remove_node(self)
