@@ -123,9 +123,6 @@ class EvaluatorNode(Node):
         self.hits.setdefault(hit["trial"], {})[hit["robot"]] = hit["time_s"]
         self.log.append({"type": "hit", **hit})
 
-    def on_event(self, msg):
-        self._take_event(msg)
-
     def drain(self) -> int:
         """Run every callback already waiting, without waiting for more: the events the reader
         still holds are logged (and any hit, tick or summary request handled) as if the node had
@@ -160,7 +157,7 @@ class EvaluatorNode(Node):
                 executor.shutdown(timeout_sec=0)
         return ran
 
-    def _take_event(self, msg):
+    def on_event(self, msg):
         try:
             event = C.parse_json(msg.data, C.SCHEMA_TRIAL_EVENT)
             self._on_event(event)
