@@ -721,24 +721,32 @@ def test_every_option_of_every_command_has_help_and_shows_its_default():
     (["evaluate", "--set", "trial_lenght_s=60"], "did you mean trial_length_s?"),
     (["study", "rbn", "--set", "netwroks=3"], "did you mean networks?"),
 ])
-def test_a_mistyped_command_option_or_key_gets_a_suggestion(argv, hint, tmp_path):
-    out = subprocess.run([sys.executable, "-m", "kilobot_sim.cli", *argv, "--no-progress"],
-                         capture_output=True, text=True, timeout=120, cwd=tmp_path,
-                         env={**__import__("os").environ,
-                              "PYTHONPATH": str(__import__("pathlib").Path(__file__).parent.parent)})
-    assert out.returncode == 2 and hint in out.stderr and len(out.stderr.strip().splitlines()) == 1
-    assert "Traceback" not in out.stderr and not any(tmp_path.iterdir())
+def test_a_mistyped_command_option_or_key_gets_a_suggestion(argv, hint, tmp_path, monkeypatch,
+                                                            capsys):
+    # in this process: the console script's exit code and stderr are test_console_script_...'s
+    monkeypatch.chdir(tmp_path)
+    try:
+        rc = main([*argv, "--no-progress"])
+    except SystemExit as exc:  # argparse's own errors
+        rc = exc.code
+    err = capsys.readouterr().err
+    assert rc == 2 and hint in err and len(err.strip().splitlines()) == 1
+    assert "Traceback" not in err and not any(tmp_path.iterdir())
 
 
 @pytest.mark.parametrize("module", ["kilobot_sim.cli", "kilobot_sim.nodes.simulator",
                                     "kilobot_sim.nodes.controller", "kilobot_sim.nodes.evaluator",
                                     "kilobot_sim.nodes.ga_driver"])
-def test_version_everywhere(module):
+def test_version_everywhere(module, capsys):
+    """Each executable's main() (in this process: the ROS layer starts the nodes as processes)."""
+    import importlib
+
     from kilobot_sim._version import VERSION
 
-    out = subprocess.run([sys.executable, "-m", module, "--version"], capture_output=True,
-                         text=True, timeout=120)
-    assert out.returncode == 0 and out.stdout.strip().endswith(VERSION)
+    entry = importlib.import_module(module).main
+    with pytest.raises(SystemExit) as exc:
+        entry(["--version"] if module == "kilobot_sim.cli" else [module, "--version"])
+    assert exc.value.code in (0, None) and capsys.readouterr().out.strip().endswith(VERSION)
 
 
 def test_evaluate_prints_the_profile_beside_every_number(tmp_path, capsys):
