@@ -652,32 +652,45 @@ def _damage(path, how):
         path.write_bytes(data[:at] + bytes(range(256)) * 16 + data[at + 4096:])
 
 
+DAMAGE_ARGS = ["--scale", "tiny", "--set", "networks=3", "--world", "trial_length_s=120",
+               "--no-progress"]
+
+
+@pytest.fixture(scope="module")
+def whole_rbn_store(tmp_path_factory):
+    """One whole rbn run and its export, shared by the damaged-store tests: each damages a copy
+    of it (the run is deterministic, so a copy is what a second run would store)."""
+    whole = tmp_path_factory.mktemp("whole")
+    assert main(["study", "rbn", *DAMAGE_ARGS, "--results", str(whole)]) == 0
+    assert main(["study", "export", *DAMAGE_ARGS, "--results", str(whole)]) == 0
+    return whole
+
+
 @pytest.mark.parametrize("how", ["truncated", "garbage at an offset"])
 @pytest.mark.parametrize("repair", [False, True])
 def test_a_damaged_store_keeps_its_intact_units_and_the_rerun_equals_a_whole_run(
-        tmp_path, capsys, how, repair):
+        tmp_path, capsys, how, repair, whole_rbn_store):
     """Before, a damaged results.sqlite was refused and every unit had to be computed again."""
-    args = ["--scale", "tiny", "--set", "networks=3", "--world", "trial_length_s=120",
-            "--no-progress"]
-    for where in ("whole", "damaged"):
-        assert main(["study", "rbn", *args, "--results", str(tmp_path / where)]) == 0
-    _damage(tmp_path / "damaged" / "results.sqlite", how)
+    import shutil
+
+    args = DAMAGE_ARGS
+    damaged = tmp_path / "damaged"
+    shutil.copytree(whole_rbn_store, damaged, ignore=shutil.ignore_patterns("units.csv"))
+    _damage(damaged / "results.sqlite", how)
     capsys.readouterr()
     if repair:
-        assert main(["study", "repair", "--results", str(tmp_path / "damaged")]) == 0
+        assert main(["study", "repair", "--results", str(damaged)]) == 0
         line = capsys.readouterr().out
     else:
-        assert main(["study", "rbn", *args, "--results", str(tmp_path / "damaged")]) == 0
+        assert main(["study", "rbn", *args, "--results", str(damaged)]) == 0
         line = capsys.readouterr().err
     kept = int(line.split("kept its ")[1].split()[0])
-    assert 0 < kept < 12 and (tmp_path / "damaged" / "results.sqlite.damaged").is_file()
+    assert 0 < kept < 12 and (damaged / "results.sqlite.damaged").is_file()
     if repair:
-        assert main(["study", "rbn", *args, "--results", str(tmp_path / "damaged")]) == 0
-    for where in ("whole", "damaged"):
-        assert main(["study", "export", *args, "--results", str(tmp_path / where)]) == 0
-    assert ((tmp_path / "damaged" / "units.csv").read_bytes()
-            == (tmp_path / "whole" / "units.csv").read_bytes())
-    assert main(["study", "repair", "--results", str(tmp_path / "damaged")]) == 0
+        assert main(["study", "rbn", *args, "--results", str(damaged)]) == 0
+    assert main(["study", "export", *args, "--results", str(damaged)]) == 0
+    assert (damaged / "units.csv").read_bytes() == (whole_rbn_store / "units.csv").read_bytes()
+    assert main(["study", "repair", "--results", str(damaged)]) == 0
     assert "is whole" in capsys.readouterr().out
 
 
