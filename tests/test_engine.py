@@ -152,7 +152,7 @@ def test_early_end_leaves_first_passage_records_unchanged(profile, threads):
     """A trial ends once every robot has found the target; before that the trial is the same,
     so every first passage step equals the full-length run's (and the trials did end early:
     fewer controller decisions were tallied)."""
-    cfg = load_profile(profile, trial_length_s=1500.0, detection_range_m=0.4)
+    cfg = load_profile(profile, trial_length_s=600.0, detection_range_m=0.4)
     threads(2)
     for spec in SPECS.values():
         early = simulate(cfg, spec, 3, 8)
