@@ -64,20 +64,30 @@ def test_trajectories_command_writes_the_figures(tmp_path, capsys):
     assert main(["trajectories", "--every", "0", "--out", str(out)]) == 2
 
 
-def test_the_animation_keeps_to_its_frames_and_size_and_a_default_gif_stays_small(tmp_path, capsys):
-    """Before, the GIF of one trial took 16 MB (antialiased, dithered, up to 300 frames)."""
+ANIMATE = ["trajectories", "--every", "3", "--animate", "--no-progress"]
+
+
+def test_the_animation_keeps_to_its_frames_and_size(tmp_path, capsys):
     from PIL import Image
 
     out = tmp_path / "t"
-    base = ["trajectories", "--set", "trial_length_s=900", "--every", "3", "--animate",
-            "--no-progress", "--out", str(out)]
-    assert main([*base, "--frames", "40", "--size", "3"]) == 0
+    assert main([*ANIMATE, "--set", "trial_length_s=300", "--frames", "40", "--size", "3",
+                 "--out", str(out)]) == 0  # 1000 steps, 334 records: more than 40 frames' worth
     gif = Image.open(out / "lmcrw_trial0.gif")
     assert gif.size == (240, 240) and 20 < gif.n_frames <= 40
-    assert main(base) == 0  # the defaults: 150 frames of 4 inches
-    gif = Image.open(out / "lmcrw_trial0.gif")
-    assert gif.size == (320, 320) and 140 <= gif.n_frames <= 150
-    assert (out / "lmcrw_trial0.gif").stat().st_size < 3e6
     capsys.readouterr()
     assert main(["trajectories", "--frames", "40", "--out", str(out)]) == 2  # without --animate
     assert "frames" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_a_default_gif_stays_small(tmp_path):
+    """Before, the GIF of one trial took 16 MB (antialiased, dithered, up to 300 frames).
+    (Slow: it draws the default's 150 frames.)"""
+    from PIL import Image
+
+    out = tmp_path / "t"
+    assert main([*ANIMATE, "--set", "trial_length_s=900", "--out", str(out)]) == 0
+    gif = Image.open(out / "lmcrw_trial0.gif")  # the defaults: 150 frames of 4 inches
+    assert gif.size == (320, 320) and 140 <= gif.n_frames <= 150
+    assert (out / "lmcrw_trial0.gif").stat().st_size < 3e6
