@@ -427,15 +427,21 @@ def _units_of(path):
             in rows}
 
 
-def test_shards_merged_equal_a_whole_run(tmp_path, capsys):
+@pytest.mark.parametrize("studies", [
+    ("rbn",),
+    pytest.param(("lmcrw-sweep", "rbn", "evolve"), marks=pytest.mark.slow, id="every-study")])
+def test_shards_merged_equal_a_whole_run(tmp_path, capsys, studies):
     """--shard i/n runs a deterministic part of the strategies (every unit in exactly one
     shard, a strategy's units together), each into its own folder; merging them gives the
-    whole run's units and GA checkpoints, and the merged folder reports."""
+    whole run's units and GA checkpoints, and the merged folder reports. The fast case shards
+    the rbn study alone (the baseline and 3 networks over 3 shards) and makes no report; the
+    slow one every study with the GA, and the report (each unit's MLE fit is most of the
+    cost, twice over: whole and sharded)."""
     common = ["--scale", "tiny", "--world", "trial_length_s=60", "--no-progress", "--set",
               "networks=3"]
     whole, merged = tmp_path / "whole", tmp_path / "merged"
     shards = [tmp_path / f"s{i}" for i in range(3)]
-    for study in ("lmcrw-sweep", "rbn", "evolve"):
+    for study in studies:
         assert main(["study", study, *common, "--results", str(whole)]) == 0
         for i, path in enumerate(shards):
             assert main(["study", study, *common, "--shard", f"{i}/3", "--results",
@@ -451,14 +457,17 @@ def test_shards_merged_equal_a_whole_run(tmp_path, capsys):
     assert "shard" in capsys.readouterr().err
     assert main(["study", "merge", *map(str, shards), "--into", str(merged)]) == 0
     assert _units_of(merged) == _units_of(whole)
-    for ck in (whole / "evolve").glob("*.jsonl"):
+    checkpoints = list((whole / "evolve").glob("*.jsonl"))
+    assert len(checkpoints) == ("evolve" in studies)  # tiny: one GA run
+    for ck in checkpoints:
         assert (merged / "evolve" / ck.name).read_text() == ck.read_text()
-    assert main(["study", "report", *common, "--results", str(merged)]) == 0
+    if "evolve" in studies:
+        assert main(["study", "report", *common, "--results", str(merged)]) == 0
     # merging again adds nothing; stores of other settings are refused, naming the key
     assert main(["study", "merge", str(shards[0]), "--into", str(merged)]) == 0
-    other = tmp_path / "other"
-    assert main(["study", "lmcrw-sweep", "--scale", "tiny", "--world", "trial_length_s=30",
-                 "--no-progress", "--results", str(other)]) == 0
+    other = tmp_path / "other"  # a store with its settings and no unit yet
+    StudyRunner(other, make_scale("tiny", {}), "tiny", "argos", 1, Local(), progress=False,
+                overrides={"trial_length_s": 30.0})
     capsys.readouterr()
     assert main(["study", "merge", str(shards[0]), str(other), "--into",
                  str(tmp_path / "m2")]) == 2
