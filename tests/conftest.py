@@ -91,3 +91,26 @@ def colcon_workspace(tmp_path_factory, ros2_kit):
     from tests.ros_cli import build_workspace
 
     return build_workspace(tmp_path_factory.mktemp("colcon"), ros2_kit)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def each_mle_fit_once():
+    """lifelines' Weibull MLE (Nelder-Mead through autograd, about a second a fit on this
+    machine) is most of a study test's time, and the tests fit the same first passages again
+    and again: a unit in its whole and its sharded run, again in the report, in a rerun of a
+    damaged store. The fit is a pure function of its durations and events, so within a test
+    session each distinct input is fitted once and its result handed to the later fits."""
+    from kilobot_sim.survival import FirstPassageFit
+
+    fit_mle, fitted = FirstPassageFit._fit_mle, {}
+
+    def once(self, durations, found):
+        key = (durations.dtype.str, durations.tobytes(), found.dtype.str, found.tobytes())
+        if key not in fitted:
+            fit_mle(self, durations, found)
+            fitted[key] = (self.mle_lambda_, self.mle_k_, self.mle_t_f_)
+        self.mle_lambda_, self.mle_k_, self.mle_t_f_ = fitted[key]
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(FirstPassageFit, "_fit_mle", once)
+        yield
