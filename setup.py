@@ -92,8 +92,8 @@ if editable_wheel is not None:
 setup(
     name=PACKAGE,
     version=VERSION,
-    packages=["kilobot_sim", "kilobot_sim.nodes", "kilobot_sim.studies", "kilobot_controllers",
-              "msg_tools"],
+    packages=["kilobot_sim", "kilobot_sim.commands", "kilobot_sim.nodes", "kilobot_sim.studies",
+              "kilobot_controllers", "msg_tools"],
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
@@ -111,7 +111,7 @@ setup(
     python_requires=">=3.10",
     entry_points={
         "console_scripts": [
-            "kilobot-swarm = kilobot_sim.cli:main",
+            "kilobot-swarm = kilobot_sim.commands.main:main",
             "kilobot-simulator = kilobot_sim.nodes.simulator:main",
             "kilobot-controller = kilobot_sim.nodes.controller:main",
             "kilobot-evaluator = kilobot_sim.nodes.evaluator:main",

@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from kilobot_sim.cli import main
+from kilobot_sim.commands.main import main
 
 QUICK = ["--set", "trial_length_s=60", "--no-progress"]
 
@@ -82,7 +82,7 @@ def test_bad_genome_file(tmp_path, capsys):
 
 
 def test_console_script_exit_code_and_single_line():
-    proc = subprocess.run([sys.executable, "-m", "kilobot_sim.cli", "evaluate", "--rho", "-3"],
+    proc = subprocess.run([sys.executable, "-m", "kilobot_sim.commands", "evaluate", "--rho", "-3"],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0 and "rho" in proc.stderr
@@ -205,7 +205,7 @@ BAD_INPUTS = [
     ('study report --format parquet', 'format'),
     ('study rbn --out x.csv', 'out'),
     ('study status --workers 2', 'workers'),
-    ('study merge a b --baseline 0.75,1.8', 'baseline'),
+    ('study merge a b --into m --baseline 0.75,1.8', 'baseline'),
     ('study rbn --scale tiny --set rho=[0.45,0.45]', 'rho'),
     ('study rbn --scale tiny --set sizes=[20,22,20]', 'sizes'),
     ('study rbn --scale tiny --set alpha=[1.8,1.80]', 'alpha'),
@@ -596,7 +596,7 @@ def test_the_table_covers_every_subcommand():
              for a, _ in BAD_INPUTS}
     assert heads >= {"evaluate", "chaos", "network", "trajectories", "launch swarm",
                      "launch evolve", "launch workers", "study"}
-    from kilobot_sim.studies.cli import CHOICES
+    from kilobot_sim.commands.study import CHOICES
 
     studies = {a.split()[1] for a, _ in BAD_INPUTS if a.startswith("study ")}
     assert studies >= set(CHOICES), set(CHOICES) - studies
@@ -699,7 +699,7 @@ def _all_parsers(parser):
 
 
 def test_every_option_of_every_command_has_help_and_shows_its_default():
-    from kilobot_sim.cli import build_parser
+    from kilobot_sim.commands.main import build_parser
 
     parsers = list(_all_parsers(build_parser()))
     assert {p.prog for p in parsers} >= {"kilobot-swarm evaluate", "kilobot-swarm launch swarm",
@@ -722,7 +722,7 @@ def test_every_option_of_every_command_has_help_and_shows_its_default():
     (["study", "rbn", "--set", "netwroks=3"], "did you mean networks?"),
 ])
 def test_a_mistyped_command_option_or_key_gets_a_suggestion(argv, hint, tmp_path):
-    out = subprocess.run([sys.executable, "-m", "kilobot_sim.cli", *argv, "--no-progress"],
+    out = subprocess.run([sys.executable, "-m", "kilobot_sim.commands", *argv, "--no-progress"],
                          capture_output=True, text=True, timeout=120, cwd=tmp_path,
                          env={**__import__("os").environ,
                               "PYTHONPATH": str(__import__("pathlib").Path(__file__).parent.parent)})
@@ -730,7 +730,7 @@ def test_a_mistyped_command_option_or_key_gets_a_suggestion(argv, hint, tmp_path
     assert "Traceback" not in out.stderr and not any(tmp_path.iterdir())
 
 
-@pytest.mark.parametrize("module", ["kilobot_sim.cli", "kilobot_sim.nodes.simulator",
+@pytest.mark.parametrize("module", ["kilobot_sim.commands", "kilobot_sim.nodes.simulator",
                                     "kilobot_sim.nodes.controller", "kilobot_sim.nodes.evaluator",
                                     "kilobot_sim.nodes.ga_driver"])
 def test_version_everywhere(module):

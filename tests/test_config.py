@@ -143,7 +143,7 @@ def test_the_profile_key_is_the_unit_of_the_report(tmp_path, capsys):
     import json
     import re
 
-    from kilobot_sim.cli import main
+    from kilobot_sim.commands.main import main
 
     yaml_file = tmp_path / "mine.yaml"
     import yaml

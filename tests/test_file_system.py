@@ -7,7 +7,7 @@ import subprocess
 
 import pytest
 
-from kilobot_sim.cli import main
+from kilobot_sim.commands.main import main
 
 WORLD = ["--world", "trial_length_s=10"]
 

@@ -113,7 +113,7 @@ def test_a_study_on_one_host_uses_the_workers_on_two_others(tmp_path):
                                 "lockstep:=false", "-r", f"__node:=host{k}_worker"], env,
                             open(tmp_path / f"host{k}.log", "w"))
             study = hosts.start(
-                0, ["-m", "kilobot_sim.cli", "study", "lmcrw-sweep", "--scale", "tiny",
+                0, ["-m", "kilobot_sim.commands", "study", "lmcrw-sweep", "--scale", "tiny",
                     "--workers", "discover", "--world", "trial_length_s=120", "--no-progress",
                     "--verbose", "--results", str(tmp_path / "ros")],  # verbose: the node's log
                 env, open(tmp_path / "study.log", "w"))

@@ -29,8 +29,8 @@ def test_install_into_a_prefix_gives_the_ros2_run_layout(tmp_path):
         assert (prefix / "lib/kilobot_swarm" / exe).is_file(), exe
     assert not (prefix / "bin").exists()
     site = next((prefix / "lib").glob("python3*/site-packages"))
-    for pkg in ("kilobot_sim", "kilobot_sim/nodes", "kilobot_sim/studies", "kilobot_controllers",
-                "msg_tools"):
+    for pkg in ("kilobot_sim", "kilobot_sim/commands", "kilobot_sim/nodes", "kilobot_sim/studies",
+                "kilobot_controllers", "msg_tools"):
         assert (site / pkg / "__init__.py").is_file()
 
 
@@ -142,10 +142,91 @@ def test_the_protocol_core_and_its_payloads_import_without_rclpy():
 
 
 def test_no_model_module_imports_the_command_line_or_the_other_wings():
-    """The model at the top of kilobot_sim/ (cli.py aside) imports neither the command line nor
-    the ROS shells nor the studies, even inside a function: trajectories.py and cli.py imported
-    each other before the trajectories command moved into cli.py."""
-    wings = ("kilobot_sim.cli", "kilobot_sim.nodes", "kilobot_sim.studies")
+    """The model at the top of kilobot_sim/ imports neither the command line nor the ROS shells
+    nor the studies, even inside a function: trajectories.py and the command line imported each
+    other before the trajectories command moved out of the model."""
+    wings = ("kilobot_sim.commands", "kilobot_sim.nodes", "kilobot_sim.studies")
     offenders = [f"{path.name}: {n}" for path in (ROOT / "kilobot_sim").glob("*.py")
-                 if path.name != "cli.py" for n in imported_names(path) if n.startswith(wings)]
+                 for n in imported_names(path) if n.startswith(wings)]
+    assert offenders == []
+
+
+def project_modules() -> dict[str, Path]:
+    """{dotted name: file} of every module and package of the project."""
+    out = {}
+    for top in ("kilobot_sim", "kilobot_controllers", "msg_tools"):
+        for path in (ROOT / top).rglob("*.py"):
+            parts = path.relative_to(ROOT).with_suffix("").parts
+            out[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+    return out
+
+
+def import_graph() -> dict[str, set[str]]:
+    """{module: the project's modules it imports, at its top or inside a function}."""
+    modules = project_modules()
+    return {m: {n for n in imported_names(path) if n in modules and n != m}
+            for m, path in modules.items()}
+
+
+def package_of(module: str) -> str:
+    """The package a module belongs to: kilobot_sim's wings (commands, nodes, studies) are
+    packages of their own, apart from the model at the top of kilobot_sim/."""
+    parts = module.split(".")
+    return ".".join(parts[:2]) if parts[0] == "kilobot_sim" and len(parts) > 1 and (
+        parts[1] in ("commands", "nodes", "studies")) else parts[0]
+
+
+def cycles(graph: dict[str, set[str]]) -> set[frozenset]:
+    """The import cycles of a graph: each strongly connected set of two or more nodes."""
+    order, low, stack, found, counter = {}, {}, [], set(), iter(range(10**9))
+
+    def visit(v):
+        order[v] = low[v] = next(counter)
+        stack.append(v)
+        for w in graph.get(v, ()):
+            if w not in order:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], order[w])
+        if low[v] == order[v]:
+            part = set()
+            while not part or v not in part:
+                part.add(stack.pop())
+            if len(part) > 1:
+                found.add(frozenset(part))
+
+    for v in list(graph):
+        if v not in order:
+            visit(v)
+    return found
+
+
+def test_cycles_finds_a_loop_and_only_a_loop():
+    assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == {frozenset("abc")}
+    assert cycles({"a": {"b"}, "b": set()}) == set()
+
+
+#: the one file cycle left, in the studies' files: store.merge_stores names what two stores'
+#: settings differ in with runner._differing (runner imports store). Empty it once it is broken.
+KNOWN_FILE_CYCLES = {frozenset({"kilobot_sim.studies.runner", "kilobot_sim.studies.store"})}
+
+
+def test_no_import_cycle_between_files_or_packages():
+    graph = import_graph()
+    assert {"kilobot_sim.commands.main", "kilobot_sim.studies.runner"} <= set(graph)
+    assert cycles(graph) == KNOWN_FILE_CYCLES
+    packages = {}
+    for module, names in graph.items():
+        packages.setdefault(package_of(module), set()).update(
+            package_of(n) for n in names if package_of(n) != package_of(module))
+    assert cycles(packages) == set(), packages
+
+
+def test_only_the_command_line_imports_the_command_line():
+    """The application wing sits on top: the model, the ROS shells, the studies, the
+    controllers and the contract never import it, even inside a function."""
+    offenders = [f"{m}: {n}" for m, names in import_graph().items()
+                 if not m.startswith("kilobot_sim.commands")
+                 for n in names if n.startswith("kilobot_sim.commands")]
     assert offenders == []

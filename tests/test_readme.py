@@ -33,8 +33,8 @@ def test_every_relative_link_in_the_readme_and_docs_exists():
 def test_every_command_and_study_is_in_the_readmes_table():
     import argparse
 
-    from kilobot_sim.cli import build_parser
-    from kilobot_sim.studies.cli import CHOICES
+    from kilobot_sim.commands.main import build_parser
+    from kilobot_sim.commands.study import CHOICES
 
     table = README.split("## Commands", 1)[1].split("\n## ", 1)[0]
     sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))

@@ -400,7 +400,7 @@ def test_launch_workers_serves_goals_until_sighup_and_keeps_logs_only_on_request
     from tests.ros_graph import EvaluateClient, fresh_domain, ros_env
 
     domain = fresh_domain()
-    launch = subprocess.Popen([sys.executable, "-m", "kilobot_sim.cli", "launch", "workers",
+    launch = subprocess.Popen([sys.executable, "-m", "kilobot_sim.commands", "launch", "workers",
                                "--workers", "1", "--first-worker", "3", "--keep-logs"],
                               env=ros_env(domain), stdout=subprocess.PIPE,
                               stderr=subprocess.STDOUT, text=True)
@@ -435,7 +435,7 @@ def test_interrupted_launch_leaves_no_process_and_no_shared_memory(tmp_path, sig
     from tests.ros_graph import fresh_domain, ros_env
 
     before = fastdds_shm_files()
-    launch = subprocess.Popen([sys.executable, "-m", "kilobot_sim.cli", "launch", "swarm",
+    launch = subprocess.Popen([sys.executable, "-m", "kilobot_sim.commands", "launch", "swarm",
                                "--robots", "20", "--processes", "2", "--no-progress",
                                "--log", str(tmp_path / "log.jsonl")],
                               env=ros_env(fresh_domain()), stdout=subprocess.PIPE,
@@ -455,7 +455,7 @@ def test_interrupted_launch_leaves_no_process_and_no_shared_memory(tmp_path, sig
     assert _leaked_shm(before) == set()
 
 
-@pytest.mark.parametrize("module", [SIM, "kilobot_sim.cli"])
+@pytest.mark.parametrize("module", [SIM, "kilobot_sim.commands"])
 def test_ctrl_c_while_still_importing_is_one_line(tmp_path, module):
     """Before, Ctrl-C during the seconds of imports gave a KeyboardInterrupt traceback."""
     from tests.ros_graph import fresh_domain, ros_env
@@ -667,7 +667,7 @@ def _start_launch(tmp_path, *args):
     from tests.ros_graph import fresh_domain, ros_env
 
     err = open(tmp_path / "launch.err", "w")
-    return subprocess.Popen([sys.executable, "-m", "kilobot_sim.cli", "launch", *args],
+    return subprocess.Popen([sys.executable, "-m", "kilobot_sim.commands", "launch", *args],
                             env=ros_env(fresh_domain()), stdout=subprocess.DEVNULL, stderr=err,
                             text=True, start_new_session=True)
 

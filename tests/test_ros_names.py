@@ -216,7 +216,7 @@ def test_a_controller_of_ones_own_drives_a_lockstep_trial(tmp_path):
 def test_launch_swarm_prints_a_sentence_and_only_json_on_request(tmp_path):
     from tests.ros_graph import ros_env
 
-    cmd = [sys.executable, "-m", "kilobot_sim.cli", "launch", "swarm", "--trial-length-s", "20",
+    cmd = [sys.executable, "-m", "kilobot_sim.commands", "launch", "swarm", "--trial-length-s", "20",
            "--reply-timeout-s", "30",
            "--processes", "1", "--no-progress", "--log", str(tmp_path / "log.jsonl")]
     out = subprocess.run(cmd, env=ros_env(fresh_domain()), capture_output=True, text=True,

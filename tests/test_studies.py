@@ -12,7 +12,7 @@ import time
 import numpy as np
 import pytest
 
-from kilobot_sim.cli import main
+from kilobot_sim.commands.main import main
 from kilobot_sim.studies.export import frame
 from kilobot_sim.studies.runner import Local, StudyRunner, make_scale
 
@@ -106,7 +106,7 @@ def test_resume_after_a_forced_kill_gives_identical_results(tmp_path):
             "trial_length_s=600", "--no-progress"]
     whole, broken = tmp_path / "whole", tmp_path / "broken"
     assert main([*args, "--results", str(whole)]) == 0
-    proc = subprocess.Popen([sys.executable, "-m", "kilobot_sim.cli", *args, "--results",
+    proc = subprocess.Popen([sys.executable, "-m", "kilobot_sim.commands", *args, "--results",
                              str(broken)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     db = broken / "results.sqlite"
     deadline = time.monotonic() + 120
@@ -300,7 +300,7 @@ def test_two_studies_on_one_ros_domain_store_their_own_units(tmp_path):
     env = ros_env(fresh_domain())
     args = ["study", "rbn", "--scale", "tiny", "--workers", "1", "--world", "trial_length_s=120",
             "--no-progress"]
-    procs = {seed: subprocess.Popen([sys.executable, "-m", "kilobot_sim.cli", *args, "--seed",
+    procs = {seed: subprocess.Popen([sys.executable, "-m", "kilobot_sim.commands", *args, "--seed",
                                      str(seed), "--results", str(tmp_path / f"s{seed}")],
                                     env=env, stdout=subprocess.DEVNULL,
                                     stderr=open(tmp_path / f"s{seed}.err", "w"))
@@ -332,7 +332,7 @@ def test_a_study_whose_worker_is_killed_goes_on_with_the_other(tmp_path):
 
     args = ["study", "rbn", "--scale", "tiny", "--set", "networks=3", "--workers", "2",
             "--world", "trial_length_s=600", "--no-progress", "--results", str(tmp_path / "ros")]
-    study = subprocess.Popen([sys.executable, "-m", "kilobot_sim.cli", *args],
+    study = subprocess.Popen([sys.executable, "-m", "kilobot_sim.commands", *args],
                              env=ros_env(fresh_domain()), stdout=subprocess.DEVNULL,
                              stderr=open(tmp_path / "study.err", "w"))
     db = tmp_path / "ros" / "results.sqlite"
@@ -552,7 +552,7 @@ def test_workers_discover_uses_every_worker_on_the_domain(tmp_path):
             group.start(name, N.SIMULATOR, "--ros-args", "-p", "lockstep:=false", "-r",
                         f"__node:={name}")
         study = subprocess.run(
-            [sys.executable, "-m", "kilobot_sim.cli", "study", "lmcrw-sweep", "--scale", "tiny",
+            [sys.executable, "-m", "kilobot_sim.commands", "study", "lmcrw-sweep", "--scale", "tiny",
              "--workers", "discover", "--world", "trial_length_s=120", "--no-progress",
              "--results", str(tmp_path / "ros")], env=ros_env(group.domain),
             capture_output=True, text=True, timeout=600)

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from kilobot_controllers.specs import LMCRWSpec, rbn_spec
-from kilobot_sim.cli import main
+from kilobot_sim.commands.main import main
 from kilobot_sim.config import ConfigError, load_profile
 from kilobot_sim.engine import simulate
 from kilobot_sim.trajectories import record

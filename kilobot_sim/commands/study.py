@@ -1,4 +1,7 @@
-"""`kilobot-swarm study ...`: run the paper's studies, resumably, locally or on ROS workers."""
+"""`kilobot-swarm study <kind>`: run the paper's studies, resumably, locally or on ROS workers.
+
+Each kind is a subcommand that lists only the options it uses, so argparse refuses the others
+(`study report --workers 2`, `study rbn --into x`) with its one-line usage error."""
 from __future__ import annotations
 
 import json
@@ -6,51 +9,94 @@ import sys
 import time
 from pathlib import Path
 
+from kilobot_sim.commands.options import _Parser
 from kilobot_sim.config import ConfigError
 
-CHOICES = ("lmcrw-sweep", "rbn", "evolve", "behaviour", "report", "all", "headline", "status",
-           "export", "reproduction", "merge", "repair")
+#: every option of a study kind: {name: (flags, add_argument's keywords)}
+OPTIONS = {
+    "sources": (("sources",), dict(nargs="+", metavar="FOLDER",
+                                   help="the results folders to merge (shards of one study)")),
+    "into": (("--into",), dict(required=True, help="the folder to merge them into")),
+    "shard": (("--shard",), dict(
+        default=None, metavar="I/N",
+        help="run only shard I of N (0 <= I < N) of the study's strategies, into its own folder "
+             "(default runs/study-<scale>-shard-I-of-N); `study merge` joins them")),
+    "scale": (("--scale",), dict(
+        default=None, help="quick (the default), paper, tiny, or reference (the default of "
+                           "`reproduction`: the docs/reproduction run)")),
+    "results": (("--results",), dict(
+        default=None, help="results folder (SQLite store inside); default runs/study-<scale>, "
+                           "docs/reproduction for `reproduction`")),
+    "profile": (("--profile",), dict(
+        default=None, help="world profile: argos (the default, the setup behind the paper's "
+                           "numbers) or paper; report, export and status read the folder's")),
+    "seed": (("--seed",), dict(
+        type=int, default=None, help="study seed, 0 to 2^63 - 1 (default 1; report, export and "
+                                     "status read the folder's)")),
+    "set": (("--set",), dict(
+        action="append", default=[], metavar="KEY=VALUE",
+        help="override a scale key, e.g. --set evaluations=10 --set sizes=[20,22]")),
+    "world": (("--world",), dict(
+        action="append", default=[], metavar="KEY=VALUE",
+        help="override a profile key, e.g. --world trial_length_s=600")),
+    "workers": (("--workers",), dict(
+        default="0", help="run units on this many ROS simulator workers started here (0: in this "
+                          "process), or `discover`: on every evaluate worker already running on "
+                          "the ROS domain (ROS_DOMAIN_ID), on any machine it reaches")),
+    "baseline": (("--baseline",), dict(
+        default=None, metavar="RHO,ALPHA",
+        help="the LMCRW baseline (default the paper's 0.75,1.8)")),
+    "format": (("--format",), dict(default="csv", help="csv or parquet")),
+    "out": (("--out",), dict(default=None, help="the file to write "
+                                                "(default <results>/units.<format>)")),
+    "no_progress": (("--no-progress",), dict(action="store_true", help="no progress bar")),
+    "verbose": (("--verbose",), dict(
+        action="store_true", help="also show the ROS nodes' log lines here (by default they go "
+                                  "to the log folder only)")),
+}
+
+#: what a folder's kinds share: those that read a folder, those that add units to one
+_READ = ("scale", "results", "profile", "seed", "set", "world", "baseline")
+_RUN = (*_READ, "workers", "no_progress", "verbose")
+
+#: each kind of study: (its help, its options)
+KINDS = {
+    "lmcrw-sweep": ("Fig. 2: the LMCRW (rho, alpha) sweep", (*_RUN, "shard")),
+    "rbn": ("Fig. 3 and Table I: random networks against the LMCRW baseline", (*_RUN, "shard")),
+    "evolve": ("Table II and Fig. 4: evolved Boolean networks", (*_RUN, "shard")),
+    "behaviour": ("Delta, D-bar, Figs. 5 and 6: the strategies' behaviour", (*_RUN, "shard")),
+    "report": ("report.md and report.html of a results folder", (*_READ, "no_progress")),
+    "all": ("every study (lmcrw-sweep, rbn, evolve, behaviour), then the report",
+            (*_RUN, "shard")),
+    "headline": ("the main job: the baseline, rbn, evolve and behaviour at N = 20, then the "
+                 "report", (*_RUN, "shard")),
+    "status": ("units done and left, and the time left (at the folder's or another scale)",
+               _READ),
+    "export": ("one tidy row per unit (csv or parquet)", (*_READ, "format", "out", "no_progress")),
+    "reproduction": ("the docs/reproduction run: its studies, report and units.csv", _RUN),
+    "merge": ("join the results folders of a study's shards into one", ("sources", "into")),
+    "repair": ("rebuild a damaged results store from its intact units", ("results",)),
+}
+CHOICES = tuple(KINDS)
+
+#: what the shared code reads of an option a kind does not take
+_ABSENT = {"shard": None, "workers": "0", "format": "csv", "out": None, "no_progress": False,
+           "verbose": False}
+
+NEEDS = {}  # every kind lists only its own options: argparse refuses the rest
 
 
-def add_study_parser(sub):
+def add_parser(sub):
     st = sub.add_parser("study", help="run one of the paper's studies (resumable)")
-    st.add_argument("study", help="one of: " + ", ".join(CHOICES))
-    st.add_argument("sources", nargs="*", metavar="FOLDER",
-                    help="merge: the results folders to merge (shards of one study)")
-    st.add_argument("--into", default=None, help="merge: the folder to merge them into")
-    st.add_argument("--shard", default=None, metavar="I/N",
-                    help="run only shard I of N (0 <= I < N) of the study's strategies, into its "
-                         "own folder (default runs/study-<scale>-shard-I-of-N); "
-                         "`study merge` joins them")
-    st.add_argument("--scale", default=None,
-                    help="quick (the default), paper, tiny, or reference (the default of "
-                         "`reproduction`: the docs/reproduction run)")
-    st.add_argument("--results", default=None,
-                    help="results folder (SQLite store inside); default runs/study-<scale>, "
-                         "docs/reproduction for `reproduction`")
-    st.add_argument("--profile", default=None,
-                    help="world profile: argos (the default, the setup behind the paper's "
-                         "numbers) or paper; report, export and status read the folder's")
-    st.add_argument("--seed", type=int, default=None,
-                    help="study seed, 0 to 2^63 - 1 (default 1; report, export and status read "
-                         "the folder's)")
-    st.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="override a scale key, e.g. --set evaluations=10 --set sizes=[20,22]")
-    st.add_argument("--world", action="append", default=[], metavar="KEY=VALUE",
-                    help="override a profile key, e.g. --world trial_length_s=600")
-    st.add_argument("--workers", default="0",
-                    help="run units on this many ROS simulator workers started here (0: in this "
-                         "process), or `discover`: on every evaluate worker already running on "
-                         "the ROS domain (ROS_DOMAIN_ID), on any machine it reaches")
-    st.add_argument("--baseline", default=None, metavar="RHO,ALPHA",
-                    help="the LMCRW baseline (default the paper's 0.75,1.8)")
-    st.add_argument("--format", default="csv", help="export: csv or parquet")
-    st.add_argument("--out", default=None, help="export: the file to write "
-                                                "(default <results>/units.<format>)")
-    st.add_argument("--no-progress", action="store_true", help="no progress bar")
-    st.add_argument("--verbose", action="store_true",
-                    help="also show the ROS nodes' log lines here (by default they go to the "
-                         "log folder only)")
+    kinds = st.add_subparsers(dest="study", required=True, parser_class=_Parser,
+                              help="the study (each has its own --help)")
+    for kind, (text, names) in KINDS.items():
+        p = kinds.add_parser(kind, help=text, description=text)
+        for name in names:
+            flags, keywords = OPTIONS[name]
+            p.add_argument(*flags, **keywords)
+        p.set_defaults(**{k: v for k, v in _ABSENT.items() if k not in names})
+    return st
 
 
 #: the studies that read a results folder rather than add to it
@@ -110,28 +156,17 @@ def _baseline(text):
     return rho, alpha
 
 
-def run_study(args) -> int:
-    from kilobot_sim.config import did_you_mean, parse_overrides
+def run(args) -> int:
+    from kilobot_sim.config import parse_overrides
     from kilobot_sim.studies.runner import StudyRunner, default_results, folder_settings, make_scale
 
-    if args.study not in CHOICES:
-        raise ConfigError("study", args.study,
-                          "one of " + ", ".join(CHOICES) + did_you_mean(args.study, CHOICES))
     if args.study == "merge":
         return merge(args)
     if args.study == "repair":
         return repair(args)
-    if args.sources:
-        raise ConfigError("study", " ".join([args.study, *args.sources]),
-                          "one study name (only `merge` takes folders)")
-    if args.into is not None:
-        raise ConfigError("into", args.into, "only with `study merge`")
     from kilobot_sim.studies.runner import parse_shard
 
     shard = parse_shard(args.shard)
-    if shard is not None and args.study in ("status", "report", "export", "reproduction"):
-        raise ConfigError("shard", args.shard, "only with a study that runs units "
-                          "(lmcrw-sweep, rbn, evolve, behaviour, all, headline)")
     scale_name = args.scale or ("reference" if args.study == "reproduction" else "quick")
     results_given = Path(args.results) if args.results else None
     stored = (folder_settings(results_given or default_results(scale_name))
@@ -284,9 +319,6 @@ def repair(args) -> int:
     from kilobot_sim.studies.runner import intact_unit
     from kilobot_sim.studies.store import repair_store, store_is_sound
 
-    if args.sources:
-        raise ConfigError("study", " ".join([args.study, *args.sources]),
-                          "one study name (only `merge` takes folders; repair takes --results)")
     if not args.results:
         raise ConfigError("results", None, "the folder to repair: --results DIR")
     db = Path(args.results) / "results.sqlite"
@@ -304,10 +336,6 @@ def repair(args) -> int:
 def merge(args) -> int:
     from kilobot_sim.studies.store import merge_stores
 
-    if len(args.sources) < 1:
-        raise ConfigError("merge", "", "one or more results folders: study merge A B ... --into C")
-    if not args.into:
-        raise ConfigError("into", None, "the folder to merge into: --into C")
     added = merge_stores([Path(s) for s in args.sources], Path(args.into))
     print(f"merged {len(args.sources)} folder(s) into {args.into}: units added "
           f"{json.dumps(added, sort_keys=True)}; report with: kilobot-swarm study report "
