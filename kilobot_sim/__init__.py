@@ -1,6 +1,7 @@
 """The model: config, world kernels, batch engine, random streams, survival analysis, run folders
 and the GA core, at the top of this package; it imports numpy, numba and scipy, never rclpy or
-msg_tools. The ROS shells live in `nodes/`, the studies in `studies/`; `cli` dispatches to them.
+msg_tools. The ROS shells live in `nodes/`, the studies in `studies/`; the command line,
+`commands/`, sits on top of them all.
 """
 import os
 import signal

@@ -688,20 +688,11 @@ def test_network_import_export_and_evaluate_with_the_files_states(tmp_path, caps
     assert "--fixed-states" in capsys.readouterr().err
 
 
-def _all_parsers(parser):
-    import argparse
-
-    yield parser
-    for action in parser._actions:
-        if isinstance(action, argparse._SubParsersAction):
-            for sub in action.choices.values():
-                yield from _all_parsers(sub)
-
-
 def test_every_option_of_every_command_has_help_and_shows_its_default():
     from kilobot_sim.commands.main import build_parser
+    from kilobot_sim.commands.options import every_parser
 
-    parsers = list(_all_parsers(build_parser()))
+    parsers = list(every_parser(build_parser()))
     assert {p.prog for p in parsers} >= {"kilobot-swarm evaluate", "kilobot-swarm launch swarm",
                                          "kilobot-swarm launch evolve", "kilobot-swarm study"}
     for p in parsers:
@@ -712,6 +703,31 @@ def test_every_option_of_every_command_has_help_and_shows_its_default():
             if action.option_strings and action.default not in (None, False, "", "==SUPPRESS=="):
                 assert f"(default: {action.default})" in " ".join(text.split()), \
                     f"{p.prog} {action.option_strings}"
+
+
+@pytest.mark.parametrize("kind, own, other, takers", [
+    ("merge", "--into", "--workers", "study rbn"),
+    ("status", "--results", "--shard", "study headline"),
+    ("export", "--format", "--verbose", "study all"),
+    ("reproduction", "--workers", "--shard", "study lmcrw-sweep"),
+    ("repair", "--results", "--scale", "study report"),
+])
+def test_each_study_kind_lists_only_its_own_options_and_refuses_another_kinds(
+        capsys, kind, own, other, takers):
+    """`study <kind>` is a subcommand: its --help lists what it uses, and an option of another
+    kind is refused in one line that names the kinds that take it."""
+    from kilobot_sim.commands.main import build_parser
+    from kilobot_sim.commands.options import every_parser
+
+    parser = next(p for p in every_parser(build_parser()) if p.prog == f"kilobot-swarm study {kind}")
+    text = parser.format_help()
+    assert own in text and other not in text
+    with pytest.raises(SystemExit) as exc:
+        main(["study", kind, own, "x", other, "1"])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and err.count("\n") == 1, err
+    assert f"unrecognized arguments: {other}" in err and f"({other} is an option of " in err
+    assert takers in err and f"study {kind}," not in err and f"study {kind} only" not in err
 
 
 @pytest.mark.parametrize("argv, hint", [

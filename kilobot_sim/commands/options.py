@@ -31,7 +31,7 @@ def suggest(message: str, parser: argparse.ArgumentParser) -> str:
     unknown = re.search(r"unrecognized arguments: (\S+)", message)
     if unknown:
         flag = unknown.group(1).split("=")[0]
-        owners = [p.prog.removeprefix(f"{PROG} ") for p in _parsers(parser)
+        owners = [p.prog.removeprefix(f"{PROG} ") for p in every_parser(parser)
                   if any(flag in a.option_strings for a in p._actions)]
         if owners:
             return message + f" ({flag} is an option of {', '.join(owners)} only)"
@@ -39,18 +39,18 @@ def suggest(message: str, parser: argparse.ArgumentParser) -> str:
     return message
 
 
-def _parsers(parser):
+def every_parser(parser):
     """A parser and every subcommand's parser under it."""
     yield parser
     for action in parser._actions:
         if isinstance(action, argparse._SubParsersAction):
             for sub in action.choices.values():
-                yield from _parsers(sub)
+                yield from every_parser(sub)
 
 
 def _flags(parser) -> set[str]:
     """Every option string of a parser and of its subcommands."""
-    return {s for p in _parsers(parser) for a in p._actions for s in a.option_strings}
+    return {s for p in every_parser(parser) for a in p._actions for s in a.option_strings}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -134,7 +134,7 @@ def make_spec(args):
 
 def given_options(parser, argv: list[str]) -> dict[str, str]:
     """{dest: the option as typed} of every option on the command line (a subcommand's too)."""
-    actions = {s: a for p in _parsers(parser) for a in p._actions for s in a.option_strings}
+    actions = {s: a for p in every_parser(parser) for a in p._actions for s in a.option_strings}
     out = {}
     for token in argv:
         if token == "--":

@@ -349,7 +349,37 @@ def _ros_args(verbose: bool) -> list[str]:
     return [] if verbose else ["--ros-args", "--disable-stdout-logs"]
 
 
-class discovered_workers:
+class _study_node:
+    """This study's own ROS node and executor on a domain, with a WorkerPool over them."""
+
+    def _pool(self, domain: int, **pool_options):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
+
+        from kilobot_sim.nodes.worker_pool import WorkerPool
+        from kilobot_sim.studies.runner import OverRos
+
+        self.ctx = rclpy.Context()
+        rclpy.init(args=_ros_args(self.verbose), context=self.ctx, domain_id=domain,
+                   signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node("kilobot_study", context=self.ctx)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        return OverRos(WorkerPool(self.node, self.executor, job_timeout_s=120.0, **pool_options))
+
+    def _end_node(self):
+        import rclpy
+
+        try:
+            self.executor.shutdown()
+            self.node.destroy_node()
+        finally:
+            if self.ctx.ok():
+                rclpy.shutdown(context=self.ctx)
+
+
+class discovered_workers(_study_node):
     """A WorkerPool over every evaluate worker on the user's ROS domain (none started here).
     Each unit's request carries its profile and world, so which worker runs it, or how many
     there are, never changes a result."""
@@ -360,51 +390,27 @@ class discovered_workers:
     def __enter__(self):
         import os
 
-        import rclpy
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.signals import SignalHandlerOptions
-
-        from kilobot_sim.nodes.worker_pool import WorkerPool
-        from kilobot_sim.studies.runner import OverRos
-
         domain = int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
-        self.ctx = rclpy.Context()
-        rclpy.init(args=_ros_args(self.verbose), context=self.ctx, domain_id=domain,
-                   signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node("kilobot_study", context=self.ctx)
-        self.executor = SingleThreadedExecutor(context=self.ctx)
-        self.executor.add_node(self.node)
         print(f"using every evaluate worker discovered on ROS domain {domain}", file=sys.stderr)
-        return OverRos(WorkerPool(self.node, self.executor, job_timeout_s=120.0))
+        return self._pool(domain)
 
     def __exit__(self, *exc):
-        import rclpy
-
-        try:
-            self.executor.shutdown()
-            self.node.destroy_node()
-        finally:
-            if self.ctx.ok():
-                rclpy.shutdown(context=self.ctx)
+        self._end_node()
         return False
 
 
-class ros_workers:
+class ros_workers(_study_node):
     """Start simulator worker processes and a WorkerPool on a domain of this run's own."""
 
     def __init__(self, count: int, profile: str, verbose: bool = False):
         self.count, self.profile, self.verbose = count, profile, verbose
 
     def __enter__(self):
-        import rclpy
-        from rclpy.executors import SingleThreadedExecutor
-
-        from kilobot_sim.nodes.launcher import _params, new_group
-        from kilobot_sim import nodes as N
-        from kilobot_sim.studies.runner import OverRos
-        from kilobot_sim.nodes.worker_pool import WorkerPool
-
+        import os
         import uuid
+
+        from kilobot_sim import nodes as N
+        from kilobot_sim.nodes.launcher import _params, new_group
 
         domain, self.group, self.shm_before = new_group("kilobot-study-")
         # names of this run's own: two studies on one domain never share a worker
@@ -415,32 +421,18 @@ class ros_workers:
                               f"__node:={prefix}_{w}"])
         print(f"{self.count} ROS simulator workers on domain {domain}, logs in {self.group.log_dir}",
               file=sys.stderr)
-        from rclpy.signals import SignalHandlerOptions
-
-        import os
-
         # this process's own ROS log beside the workers' (read before the first init)
         os.environ.setdefault("ROS_LOG_DIR", str(self.group.log_dir))
-        self.ctx = rclpy.Context()
-        rclpy.init(args=_ros_args(self.verbose), context=self.ctx, domain_id=domain,
-                   signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node("kilobot_study", context=self.ctx)
-        self.executor = SingleThreadedExecutor(context=self.ctx)
-        self.executor.add_node(self.node)
-        return OverRos(WorkerPool(self.node, self.executor, job_timeout_s=120.0,
-                                  prefix=f"/{prefix}_"))
+        return self._pool(domain, prefix=f"/{prefix}_")
 
     def __exit__(self, *exc):
-        import rclpy
-
         from msg_tools import contract as C
 
         try:
             self.group.stop()
         finally:
-            self.executor.shutdown()
-            self.node.destroy_node()
-            if self.ctx.ok():
-                rclpy.shutdown(context=self.ctx)
-            C.clean_fastdds_shm(self.shm_before)
+            try:
+                self._end_node()
+            finally:
+                C.clean_fastdds_shm(self.shm_before)
         return False

@@ -1,4 +1,5 @@
 """The paper's studies: units of work in a results store (runner, store), their statistics, the
-tidy export, the report and the `kilobot-swarm study` command. Built on the model; only the ROS backend (worker
-processes and the worker pool, imported when --workers is given) touches ROS.
+tidy export and the report, behind the `kilobot-swarm study` command (kilobot_sim.commands.study,
+which also starts the ROS workers and the worker pool for --workers). Built on the model; the
+runner's ROS backend (OverRos) only writes and reads the evaluate payloads of the pool it is given.
 """
