@@ -130,6 +130,15 @@ def test_resume_after_a_forced_kill_gives_identical_results(tmp_path):
     assert units(broken) == units(whole)
 
 
+def exit_code(argv: list[str]) -> int:
+    """main's return code, or argparse's exit code for a usage error (a kind of study that
+    does not exist, an option the kind does not take)."""
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return exc.code
+
+
 @pytest.mark.parametrize("args, key", [
     (["study", "sweeps"], "study"),
     (["study", "lmcrw-sweep", "--set", "rho=[0.5, 1.5]"], "rho"),
@@ -138,7 +147,7 @@ def test_resume_after_a_forced_kill_gives_identical_results(tmp_path):
     (["study", "rbn", "--set", "networks=0"], "networks"),
 ])
 def test_bad_study_input(tmp_path, capsys, args, key):
-    assert main([*args, "--results", str(tmp_path / "r")]) == 2
+    assert exit_code([*args, "--results", str(tmp_path / "r")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and key in err
     assert not (tmp_path / "r").exists()
@@ -471,10 +480,10 @@ def test_shards_merged_equal_a_whole_run(tmp_path, capsys):
     ("study rbn --shard 3/3", "shard"), ("study rbn --shard x", "shard"),
     ("study rbn --shard 0/0", "shard"), ("study status --shard 0/2", "shard"),
     ("study merge", "merge"), ("study merge nowhere --into x", "merge"),
-    ("study rbn extra", "study"), ("study rbn --into x", "into")])
+    ("study rbn extra", "extra"), ("study rbn --into x", "into")])
 def test_bad_shard_and_merge_input(tmp_path, capsys, args, key, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    assert main(args.split()) == 2
+    assert exit_code(args.split()) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and key in err[0]
     assert not any(tmp_path.iterdir())
