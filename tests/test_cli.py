@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from kilobot_sim.cli import main
+from kilobot_sim.commands.main import main
 
 QUICK = ["--set", "trial_length_s=60", "--no-progress"]
 
@@ -82,7 +82,7 @@ def test_bad_genome_file(tmp_path, capsys):
 
 
 def test_console_script_exit_code_and_single_line():
-    proc = subprocess.run([sys.executable, "-m", "kilobot_sim.cli", "evaluate", "--rho", "-3"],
+    proc = subprocess.run([sys.executable, "-m", "kilobot_sim.commands", "evaluate", "--rho", "-3"],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0 and "rho" in proc.stderr
@@ -205,7 +205,7 @@ BAD_INPUTS = [
     ('study report --format parquet', 'format'),
     ('study rbn --out x.csv', 'out'),
     ('study status --workers 2', 'workers'),
-    ('study merge a b --baseline 0.75,1.8', 'baseline'),
+    ('study merge a b --into m --baseline 0.75,1.8', 'baseline'),
     ('study rbn --scale tiny --set rho=[0.45,0.45]', 'rho'),
     ('study rbn --scale tiny --set sizes=[20,22,20]', 'sizes'),
     ('study rbn --scale tiny --set alpha=[1.8,1.80]', 'alpha'),
@@ -596,7 +596,7 @@ def test_the_table_covers_every_subcommand():
              for a, _ in BAD_INPUTS}
     assert heads >= {"evaluate", "chaos", "network", "trajectories", "launch swarm",
                      "launch evolve", "launch workers", "study"}
-    from kilobot_sim.studies.cli import CHOICES
+    from kilobot_sim.commands.study import CHOICES
 
     studies = {a.split()[1] for a, _ in BAD_INPUTS if a.startswith("study ")}
     assert studies >= set(CHOICES), set(CHOICES) - studies
@@ -688,20 +688,11 @@ def test_network_import_export_and_evaluate_with_the_files_states(tmp_path, caps
     assert "--fixed-states" in capsys.readouterr().err
 
 
-def _all_parsers(parser):
-    import argparse
-
-    yield parser
-    for action in parser._actions:
-        if isinstance(action, argparse._SubParsersAction):
-            for sub in action.choices.values():
-                yield from _all_parsers(sub)
-
-
 def test_every_option_of_every_command_has_help_and_shows_its_default():
-    from kilobot_sim.cli import build_parser
+    from kilobot_sim.commands.main import build_parser
+    from kilobot_sim.commands.options import every_parser
 
-    parsers = list(_all_parsers(build_parser()))
+    parsers = list(every_parser(build_parser()))
     assert {p.prog for p in parsers} >= {"kilobot-swarm evaluate", "kilobot-swarm launch swarm",
                                          "kilobot-swarm launch evolve", "kilobot-swarm study"}
     for p in parsers:
@@ -712,6 +703,31 @@ def test_every_option_of_every_command_has_help_and_shows_its_default():
             if action.option_strings and action.default not in (None, False, "", "==SUPPRESS=="):
                 assert f"(default: {action.default})" in " ".join(text.split()), \
                     f"{p.prog} {action.option_strings}"
+
+
+@pytest.mark.parametrize("kind, own, other, takers", [
+    ("merge", "--into", "--workers", "study rbn"),
+    ("status", "--results", "--shard", "study headline"),
+    ("export", "--format", "--verbose", "study all"),
+    ("reproduction", "--workers", "--shard", "study lmcrw-sweep"),
+    ("repair", "--results", "--scale", "study report"),
+])
+def test_each_study_kind_lists_only_its_own_options_and_refuses_another_kinds(
+        capsys, kind, own, other, takers):
+    """`study <kind>` is a subcommand: its --help lists what it uses, and an option of another
+    kind is refused in one line that names the kinds that take it."""
+    from kilobot_sim.commands.main import build_parser
+    from kilobot_sim.commands.options import every_parser
+
+    parser = next(p for p in every_parser(build_parser()) if p.prog == f"kilobot-swarm study {kind}")
+    text = parser.format_help()
+    assert own in text and other not in text
+    with pytest.raises(SystemExit) as exc:
+        main(["study", kind, own, "x", other, "1"])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and err.count("\n") == 1, err
+    assert f"unrecognized arguments: {other}" in err and f"({other} is an option of " in err
+    assert takers in err and f"study {kind}," not in err and f"study {kind} only" not in err
 
 
 @pytest.mark.parametrize("argv, hint", [
@@ -734,7 +750,7 @@ def test_a_mistyped_command_option_or_key_gets_a_suggestion(argv, hint, tmp_path
     assert "Traceback" not in err and not any(tmp_path.iterdir())
 
 
-@pytest.mark.parametrize("module", ["kilobot_sim.cli", "kilobot_sim.nodes.simulator",
+@pytest.mark.parametrize("module", ["kilobot_sim.commands.main", "kilobot_sim.nodes.simulator",
                                     "kilobot_sim.nodes.controller", "kilobot_sim.nodes.evaluator",
                                     "kilobot_sim.nodes.ga_driver"])
 def test_version_everywhere(module, capsys):
@@ -745,7 +761,7 @@ def test_version_everywhere(module, capsys):
 
     entry = importlib.import_module(module).main
     with pytest.raises(SystemExit) as exc:
-        entry(["--version"] if module == "kilobot_sim.cli" else [module, "--version"])
+        entry(["--version"] if module == "kilobot_sim.commands.main" else [module, "--version"])
     assert exc.value.code in (0, None) and capsys.readouterr().out.strip().endswith(VERSION)
 
 
