@@ -30,6 +30,17 @@ from kilobot_controllers.rng import new_stream, uniform
 
 INIT_STATE_PURPOSE = 7  # the random stream of the run's fixed initial network states
 
+#: the fitness (simulated seconds) the GA is told for a genome whose robots never found the
+#: target; the checkpoints store it, and readers test for it with never_found
+NEVER_FOUND_S = 1e12
+
+
+def never_found(t_f_s):
+    """Whether a GA fitness (simulated seconds, a number or an array) stands for "never found":
+    not finite, or the NEVER_FOUND_S the GA was told instead."""
+    t = np.asarray(t_f_s, float)
+    return ~np.isfinite(t) | (t >= NEVER_FOUND_S)
+
 
 @dataclasses.dataclass(frozen=True)
 class EvolutionSettings:
@@ -126,7 +137,7 @@ class Evolution:
         found = np.asarray(found_fraction, float).reshape(-1, 1)
         if t_f.shape[0] != len(pop) or found.shape != t_f.shape:
             raise ValueError(f"expected {len(pop)} fitness values, got {t_f.shape[0]}")
-        t_f = np.where(np.isfinite(t_f), t_f, 1e12)  # a network that never finds the target
+        t_f = np.where(np.isfinite(t_f), t_f, NEVER_FOUND_S)  # a network that never finds the target
         G = self.settings.min_found_fraction - found
         Evaluator().eval(StaticProblem(self.problem, F=t_f, G=G), pop)
         self.algorithm.tell(infills=pop)
@@ -147,9 +158,11 @@ class Evolution:
 class Checkpoint:
     """JSON lines, one per finished generation; written atomically each generation. The head
     line records the GA settings and the world config the run is evaluated under: a checkpoint
-    of other settings or another world is refused, never resumed."""
+    of other settings or another world is refused, never resumed. Without settings (or world)
+    it only reads: `generations()`, `done()`, `best_genome()` take the file as it is."""
 
-    def __init__(self, path: Path, settings: EvolutionSettings, world: dict | None = None):
+    def __init__(self, path: Path, settings: EvolutionSettings | None = None,
+                 world: dict | None = None):
         self.path = Path(path)
         self.settings = settings
         self.world = None if world is None else json.loads(json.dumps(world))  # as stored
@@ -170,7 +183,8 @@ class Checkpoint:
         except (OSError, UnicodeDecodeError, json.JSONDecodeError):
             raise ConfigError("checkpoint", str(self.path),
                               "a readable checkpoint (or a new path)") from None
-        if not isinstance(head, dict) or head.get("settings") != dataclasses.asdict(self.settings):
+        if not isinstance(head, dict) or (self.settings is not None and head.get("settings")
+                                          != dataclasses.asdict(self.settings)):
             raise ConfigError("checkpoint", str(self.path),
                               "a checkpoint of a run with these same settings (or a new path)")
         if self.world is not None and head.get("world") != self.world:
@@ -196,6 +210,21 @@ class Checkpoint:
                 break
             body.append(rec)
         return body
+
+    def generations(self) -> list[dict]:
+        """The whole generations recorded, each as the GA's record of it (its population's t_f
+        and found fractions, the best so far and its genome, the batch's digest)."""
+        return self.load()
+
+    def done(self) -> int:
+        """How many whole generations are recorded (0 for no file)."""
+        return len(self.load())
+
+    def best_genome(self) -> list[int] | None:
+        """The best genome after the last whole generation (what the run's post-evaluation
+        evaluates); None before the first generation."""
+        gens = self.load()
+        return gens[-1]["best_genome"] if gens else None
 
     def save(self, evolution: Evolution, digests: list[str]) -> None:
         head = json.dumps({"settings": dataclasses.asdict(self.settings), "world": self.world})

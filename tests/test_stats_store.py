@@ -53,9 +53,11 @@ def test_bonferroni_turns_a_borderline_difference_similar():
 
 
 def _writer(path, start):
+    from kilobot_sim.studies.strategy import Strategy
+
     store = ResultsStore(path)
     for i in range(start, start + 50):
-        store.put(f"u{i}", "s", "x", i, 1, {"t_f": float(i)}, {}, {}, "v")
+        store.put(f"u{i}", "s", Strategy.rbn(20, i), i, 1, {"t_f": float(i)}, {}, {}, "v")
     store.close()
 
 

@@ -19,7 +19,7 @@ from rclpy.node import Node
 
 from kilobot_sim.config import DEFAULT_PROFILE, PROFILE_NOTES as NOTES, PROFILES, load_profile
 from kilobot_sim.evolution import (Checkpoint, Evolution, EvolutionSettings, fitness_from_steps,
-                                   genome_controller, resume)
+                                   genome_controller, never_found, resume)
 from kilobot_sim.nodes.worker_pool import WorkerPool
 from msg_tools import contract as C
 from msg_tools.evaluate import request_text
@@ -60,7 +60,7 @@ class GADriverNode(Node):
             self.get_logger().info(profile_note)
 
     def _paper_s(self, t_f_s: float) -> str:
-        if not t_f_s < 1e11:
+        if never_found(t_f_s):
             return "none (no robot found the target)"
         return f"{t_f_s * self.cfg.paper_s_per_s:.1f} s"
 

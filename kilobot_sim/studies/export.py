@@ -15,38 +15,23 @@ from pathlib import Path
 STUDIES = ("baseline", "lmcrw-sweep", "rbn", "evolve")
 
 
-def parse_strategy(strategy: str) -> dict:
-    """lmcrw(0.75,1.8) / rbn(N=20,m=3) / ebn(N=20,run=0) as columns."""
-    inner = strategy[strategy.index("(") + 1:-1]
-    if strategy.startswith("lmcrw("):
-        rho, alpha = (float(x) for x in inner.split(","))
-        return {"controller": "lmcrw", "rho": rho, "alpha": alpha}
-    parts = dict(p.split("=") for p in inner.split(","))
-    out = {"controller": strategy[:strategy.index("(")], "nodes": int(parts["N"])}
-    if "m" in parts:
-        out["network_index"] = int(parts["m"])
-    if "run" in parts:
-        out["run"] = int(parts["run"])
-    return out
-
-
-def behaviour_name(strategy: str) -> str:
-    p = parse_strategy(strategy)
-    if p["controller"] == "rbn":
-        return f"rbn/N={p['nodes']}/m={p['network_index']}"
-    return f"ebn/N={p['nodes']}/run={p['run']}"
-
-
-def unit_fits(runner, unit: dict) -> dict:
-    """The unit's fits in the paper's unit; computed and stored once for units that lack them."""
-    from kilobot_sim.studies.runner import unit_fits as compute
+def stored_fits(runner, unit: dict) -> dict:
+    """The unit's fits (runner.unit_fits) as stored with it; stored once for units that lack
+    them."""
+    from kilobot_sim.studies.runner import unit_fits
 
     result = unit["result"]
     if "fits_paper_s" not in result:
-        result = {**result, "fits_paper_s": compute(result, runner.cfg)}
+        result = {**result, "fits_paper_s": unit_fits(result, runner.cfg)}
         runner.store.set_result(unit["key"], result)
         unit["result"] = result
     return result["fits_paper_s"]
+
+
+def _columns(strategy) -> dict:
+    """The strategy's parameter columns that apply to it (rho and alpha as floats)."""
+    return {k: float(v) if k in ("rho", "alpha") else v
+            for k, v in strategy.columns().items() if v is not None}
 
 
 def _num(v):
@@ -59,12 +44,12 @@ def rows(runner) -> list[dict]:
     out = []
     for study in STUDIES:
         for u in runner.store.units(study):
-            f = unit_fits(runner, u)
+            f = stored_fits(runner, u)
             res = u["result"]
             steps = res.get("first_passage_steps") or [[]]
             row = {"study": study, "strategy": u["strategy"], "controller": None, "rho": math.nan,
                    "alpha": math.nan, "nodes": math.nan, "network_index": math.nan,
-                   "run": math.nan, **parse_strategy(u["strategy"]),
+                   "run": math.nan, **_columns(u["parameters"]),
                    "evaluation": u["evaluation"], "trials": len(steps), "robots": len(steps[0])}
             for name, key in (("t_f", "t_f"), ("lambda", "lambda"), ("capped_t_f", "capped_t_f"),
                               ("capped_lambda", "capped_lambda"), ("mle_t_f", "mle_t_f"),
@@ -84,7 +69,7 @@ def rows(runner) -> list[dict]:
             row["decisions"] = sum(s[0] for s in seg) if seg else math.nan
             row["d_bar_unit_kilo_ticks"] = (sum(s[1] for s in seg) / row["decisions"]
                                             if seg and row["decisions"] else math.nan)
-            b = behaviour.get(behaviour_name(u["strategy"])) if study in ("rbn", "evolve") else None
+            b = behaviour.get(u["parameters"].behaviour_key)
             row["delta"] = _num(b["delta"]) if b else math.nan
             row["d_bar_kilo_ticks"] = _num(b.get("mean_straight_kilo_ticks")) if b else math.nan
             row.update({"scale": runner.scale_name, "profile": runner.profile,

@@ -16,7 +16,6 @@ How the numbers are made (the report says it again where they appear):
 from __future__ import annotations
 
 import base64
-import json
 import math
 from pathlib import Path
 
@@ -24,7 +23,8 @@ import numpy as np
 
 from kilobot_sim.studies import stats as S
 from kilobot_sim.studies.export import frame
-from kilobot_sim.studies.runner import PAPER, SCALES, network_seed
+from kilobot_sim.studies.runner import PAPER, SCALES
+from kilobot_sim.studies.strategy import Strategy
 
 FITS = {"ours": "t_f_paper_s", "capped": "capped_t_f_paper_s", "mle": "mle_t_f_paper_s"}
 FIT_LABEL = {"ours": "ours (least squares on the KM CDF, unbounded)",
@@ -84,7 +84,7 @@ class Report:
         self.sections: list[str] = []
         self.figures: list[Path] = []
         self.df = frame(runner)
-        self.base_name = runner.baseline_strategy()
+        self.base_name = runner.baseline_strategy().name
         self.flagged: dict[str, str] = {}
         self.survival_targets: dict[str, str] = {}
         #: what the run found, one line each, beside the paper's (printed at the end of a study)
@@ -416,6 +416,8 @@ class Report:
     def evolution_plot(self) -> str | None:
         from matplotlib.ticker import MaxNLocator
 
+        from kilobot_sim.evolution import Checkpoint, never_found
+
         paths = sorted((self.runner.results / "evolve").glob("*.jsonl"))
         if not paths:
             return None
@@ -423,13 +425,13 @@ class Report:
         per = self.runner.cfg.paper_s_per_s
         fig, ax = plt.subplots(figsize=(7, 4.2))
         for k, path in enumerate(paths):
-            gens = [json.loads(x) for x in path.read_text().splitlines()[1:]]
+            gens = Checkpoint(path).generations()
             if not gens:
                 continue
             color = f"C{k % 10}"
             g = [x["generation"] for x in gens]
-            pops = [np.asarray(x["t_f"], float) * per for x in gens]
-            pops = [np.where(p >= 1e11, np.nan, p) for p in pops]  # never found: no point
+            pops = [np.asarray(x["t_f"], float) for x in gens]
+            pops = [np.where(never_found(p), np.nan, p * per) for p in pops]  # never found: no point
             ax.plot(g, [np.nanmin(p) if np.isfinite(p).any() else np.nan for p in pops], "-o",
                     color=color, ms=3, label=f"{path.stem}: population best")
             ax.plot(g, [np.nanmedian(p) if np.isfinite(p).any() else np.nan for p in pops], ":",
@@ -583,8 +585,6 @@ class Report:
         from matplotlib.colors import ListedColormap
         from matplotlib.patches import Patch
 
-        from kilobot_controllers.boolean_network import BooleanNetwork
-
         plt = _plt()
         nets = []
         for study, kind in (("rbn", "RBN"), ("evolve", "EBN")):
@@ -598,19 +598,9 @@ class Report:
             pick.sort()
             for n in pick:
                 m = d[d.nodes == n].groupby("strategy").t_f_paper_s.mean()
-                best = m.idxmin()
-                g = d[d.strategy == best].iloc[0]
-                if kind == "RBN":
-                    net = BooleanNetwork.random(n, network_seed(self.runner.seed, n,
-                                                                int(g.network_index)))
-                    bname = f"rbn/N={n}/m={int(g.network_index)}"
-                else:
-                    path = self.runner.results / "evolve" / f"N{n}_run{int(g.run)}.jsonl"
-                    genome = json.loads(path.read_text().splitlines()[-1])["best_genome"]
-                    net = BooleanNetwork.from_genome(
-                        np.array(genome), hankel=self.runner.cfg.compat == "original-code")
-                    bname = f"ebn/N={n}/run={int(g.run)}"
-                nets.append((f"best {kind} N={n}", best, net, beh.get(bname, {})))
+                best = self.store.units(study, m.idxmin())[0]["parameters"]
+                nets.append((f"best {kind} N={n}", best.name, self.runner.network(best),
+                             beh.get(best.behaviour_key, {})))
         if not nets:
             return None
         steps = 60
@@ -672,14 +662,16 @@ class Report:
         for ax, (strategy, why) in zip(axes.ravel(), shown):
             study = "baseline" if why == "baseline" else study_of[strategy]
             units = self.store.units(study, strategy)
+            params = units[0]["parameters"]
             recs = [records_of(u["result"], self.runner.cfg) for u in units]
             times = np.concatenate([r.first_passage_kilo_ticks().ravel() for r in recs]) / 32.0
             found = np.concatenate([r.found.ravel() for r in recs])
             horizon = (recs[0].n_steps * recs[0].kilo_ticks_per_step[0]
                        // recs[0].kilo_ticks_per_step[1]) / 32.0
             fit = FirstPassageFit(mle=False, kilo_ticks_per_unit=32.0).fit(times, found, horizon)
-            paper = PAPER["lmcrw_t_f"] if strategy == "lmcrw(0.75,1.8)" else None
-            if strategy.startswith("ebn(N=20") and why.startswith("best"):
+            paper = PAPER["lmcrw_t_f"] if params == Strategy.lmcrw(*PAPER["lmcrw_best"]) else None
+            if (params.kind == "ebn" and params.nodes == PAPER["ebn_best_n"]
+                    and why.startswith("best")):
                 paper = PAPER["ebn_t_f"]
             draw_panel(ax, fit, f"{strategy} ({why})", paper, fontsize=8)
         for ax in axes.ravel()[len(shown):]:

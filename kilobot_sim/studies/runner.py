@@ -26,6 +26,7 @@ import numpy as np
 from kilobot_sim.config import ConfigError, did_you_mean, load_profile
 from kilobot_sim.runs import code_version
 from kilobot_sim.studies.store import ResultsStore, repair_store, store_is_sound
+from kilobot_sim.studies.strategy import Strategy, network_seed
 
 STUDIES = ("lmcrw-sweep", "rbn", "evolve", "behaviour")
 RHO_GRID = (0.0, 0.15, 0.3, 0.45, 0.6, 0.75, 0.9)
@@ -90,8 +91,10 @@ def ga_progress_line(nodes: int, run: int, generation: int, best_t_f_s: float, t
     """What the GA's number is: the best of one generation, each genome fitted on its own S_e
     trials (a new set each generation), in the paper's unit (the fitness is fitted in simulated
     seconds, paper_s_per_s of the paper's unit each)."""
-    value = (f"{best_t_f_s * paper_s_per_s:.0f} s" if math.isfinite(best_t_f_s)
-             and best_t_f_s < 1e11 else "none found the target")
+    from kilobot_sim.evolution import never_found
+
+    value = ("none found the target" if never_found(best_t_f_s)
+             else f"{best_t_f_s * paper_s_per_s:.0f} s")
     return (f"evolve N={nodes} run {run}: generation {generation}: t_f {value}, the best of this "
             f"generation on S_e = {trials} trials each (paper's s, profile {profile}; the "
             f"post-evaluation gives the network's t_f)")
@@ -235,15 +238,11 @@ def parse_shard(text: str | None) -> tuple[int, int] | None:
     return i, n
 
 
-def shard_of(strategy: str, n: int) -> int:
+def shard_of(strategy: Strategy, n: int) -> int:
     """The shard (of n) a strategy belongs to: a hash of its name, the same on every machine.
     All units of a strategy (and so its behaviour measures, and a GA run with its post
     evaluation) fall in one shard."""
-    return int(hashlib.sha256(strategy.encode()).hexdigest()[:15], 16) % n
-
-
-def network_seed(seed: int, n: int, m: int) -> int:
-    return seed * 1_000_003 + n * 1009 + m
+    return int(hashlib.sha256(strategy.name.encode()).hexdigest()[:15], 16) % n
 
 
 # ---- backends: run(jobs, on_result(i, result)) --------------------------------------------------
@@ -456,7 +455,7 @@ class StudyRunner:
                                   + str(self.store.meta("shard") or "none")
                                   + "); merge shards with `study merge`")
 
-    def mine(self, strategy: str) -> bool:
+    def mine(self, strategy: Strategy) -> bool:
         """Whether this run's shard holds the strategy (every strategy without a shard)."""
         return self.shard is None or shard_of(strategy, self.shard[1]) == self.shard[0]
 
@@ -468,7 +467,7 @@ class StudyRunner:
                 "evaluation": evaluation, "trial_indices": indices, "profile": self.profile,
                 "overrides": self.overrides, "initial_states": initial_states}
 
-    def run_units(self, study: str, units: list[tuple[str, str, int, dict]]) -> None:
+    def run_units(self, study: str, units: list[tuple[str, Strategy, int, dict]]) -> None:
         """units: (key, strategy, evaluation, job). Runs and stores those not done yet."""
         from tqdm import tqdm
 
@@ -506,53 +505,51 @@ class StudyRunner:
     # ---- studies -------------------------------------------------------------------------------
     def lmcrw_sweep(self) -> None:
         s = self.scale
-        units = [(f"rho={rho}/alpha={alpha}/e={e}", f"lmcrw({rho},{alpha})", e,
-                  self.job({"name": "lmcrw", "rho": rho, "alpha": alpha}, e, s.trials))
-                 for rho in s.rho for alpha in s.alpha for e in range(s.evaluations)]
-        self.run_units("lmcrw-sweep", units)
+        self.run_units("lmcrw-sweep", [self._lmcrw_unit(Strategy.lmcrw(rho, alpha), e)
+                                       for rho in s.rho for alpha in s.alpha
+                                       for e in range(s.evaluations)])
+
+    def _lmcrw_unit(self, strategy: Strategy, e: int) -> tuple:
+        return (f"rho={strategy.rho}/alpha={strategy.alpha}/e={e}", strategy, e,
+                self.job(strategy.controller(), e, self.scale.trials))
 
     def baseline(self) -> tuple[float, float]:
         """The baseline (rho, alpha): the paper's LMCRW(0.75, 1.8) unless the user named one. The
         sweep's best never replaces it silently (the report says whether it is a tie)."""
         return tuple(float(x) for x in self.baseline_choice)
 
-    def baseline_strategy(self) -> str:
-        rho, alpha = self.baseline()
-        return f"lmcrw({rho},{alpha})"
+    def baseline_strategy(self) -> Strategy:
+        return Strategy.lmcrw(*self.baseline())
 
     def baseline_units(self) -> None:
-        rho, alpha = self.baseline()
-        s = self.scale
-        units = [(f"rho={rho}/alpha={alpha}/e={e}", f"lmcrw({rho},{alpha})", e,
-                  self.job({"name": "lmcrw", "rho": rho, "alpha": alpha}, e, s.trials))
-                 for e in range(s.evaluations)]
-        self.run_units("baseline", units)
+        base = self.baseline_strategy()
+        self.run_units("baseline", [self._lmcrw_unit(base, e)
+                                    for e in range(self.scale.evaluations)])
 
     def rbn(self) -> None:
         s = self.scale
         self.baseline_units()
-        units = [(f"N={n}/m={m}/e={e}", f"rbn(N={n},m={m})", e,
-                  self.job({"name": "rbn", "nodes": n, "network_seed": network_seed(self.seed, n, m)},
-                           e, s.trials))
-                 for n in s.sizes for m in range(s.networks) for e in range(s.evaluations)]
+        units = [(f"N={n}/m={m}/e={e}", strategy, e,
+                  self.job(strategy.controller(self.seed), e, s.trials))
+                 for n in s.sizes for m in range(s.networks)
+                 for strategy in [Strategy.rbn(n, m)] for e in range(s.evaluations)]
         self.run_units("rbn", units)
 
     def evolve(self) -> None:
-        from kilobot_sim.evolution import (Checkpoint, Evolution, EvolutionSettings,
-                                           genome_controller, resume)
+        from kilobot_sim.evolution import Checkpoint, Evolution, EvolutionSettings, resume
 
         s = self.scale
         self.baseline_units()
         for n in s.sizes:
             for run in range(s.ga_runs):
-                if not self.mine(f"ebn(N={n},run={run})"):
+                strategy = Strategy.ebn(n, run)
+                if not self.mine(strategy):
                     continue
                 settings = EvolutionSettings(nodes=n, population=s.population,
                                              trials_per_individual=s.ga_trials,
                                              seed=network_seed(self.seed, n, 10_000 + run),
                                              robots=self.cfg.robots)
-                ck = Checkpoint(self.results / "evolve" / f"N{n}_run{run}.jsonl", settings,
-                                world=self.cfg.to_dict())
+                ck = Checkpoint(self.checkpoint_path(n, run), settings, world=self.cfg.to_dict())
                 ev = Evolution(settings)
                 digests = resume(ev, ck.load())
                 if ck.note:
@@ -567,11 +564,14 @@ class StudyRunner:
                                                min(ev.history[-1]["t_f"]), s.ga_trials,
                                                self.cfg.paper_s_per_s, self.profile),
                               file=sys.stderr, flush=True)
-                genome = ev.best_genome.tolist()
-                units = [(f"N={n}/run={run}/e={e}", f"ebn(N={n},run={run})", e,
-                          self.job(genome_controller(genome, self.cfg), e, s.post_trials))
-                         for e in range(s.evaluations)]
+                controller = strategy.controller(genome=ev.best_genome.tolist(), cfg=self.cfg)
+                units = [(f"N={n}/run={run}/e={e}", strategy, e,
+                          self.job(controller, e, s.post_trials)) for e in range(s.evaluations)]
                 self.run_units("evolve", units)
+
+    def checkpoint_path(self, nodes: int, run: int) -> Path:
+        """Where the GA run (N, run) of this folder checkpoints its generations."""
+        return self.results / "evolve" / f"N{nodes}_run{run}.jsonl"
 
     def evolve_generation(self, ev) -> dict:
         """One GA generation: ask, evaluate every genome on the backend, tell. Returns the
@@ -608,8 +608,8 @@ class StudyRunner:
 
         s = self.scale
         done = self.store.done_keys("behaviour")
-        for name, net, study, strategy in self._networks():
-            key = f"behaviour/{name}"
+        for net, study, strategy in self._networks():
+            key = f"behaviour/{strategy.behaviour_key}"
             if key in done:
                 continue
             m = chaos_measure(net, seed=self.seed, samples=s.chaos_samples, steps=s.chaos_steps)
@@ -618,11 +618,11 @@ class StudyRunner:
                       "mean_straight_kilo_ticks": decided / decisions if decisions else None,
                       "decisions": decisions,
                       "chaos_mean_straight_kilo_ticks": m.mean_straight_kilo_ticks}
-            self.store.put(key, "behaviour", name, 0, self.seed, {}, result,
+            self.store.put(key, "behaviour", strategy, 0, self.seed, {}, result,
                            {"samples": s.chaos_samples, "steps": s.chaos_steps}, self.version)
 
-    def _exploration_tallies(self, study: str, strategy: str) -> tuple[int, int]:
-        units = self.store.units(study, strategy)
+    def _exploration_tallies(self, study: str, strategy: Strategy) -> tuple[int, int]:
+        units = self.store.units(study, strategy.name)
         segs = [np.asarray(u["result"]["segments"]) for u in units if u["result"].get("segments")]
         if not segs and units:
             job = json.loads(self.store.config(units[0]["key"]))
@@ -633,26 +633,26 @@ class StudyRunner:
         return int(total[0]), int(total[1])
 
     def _networks(self):
-        from kilobot_controllers.boolean_network import BooleanNetwork
-
+        """(network, study, strategy) of every RBN and EBN evaluated, once each."""
         seen = set()
-        for u in self.store.units("rbn"):
-            n, m = _parse_strategy(u["strategy"])
-            key = f"rbn/N={n}/m={m}"
-            if key not in seen:
-                seen.add(key)
-                yield key, BooleanNetwork.random(n, network_seed(self.seed, n, m)), "rbn", u["strategy"]
-        for u in self.store.units("evolve"):
-            key = "ebn/" + u["strategy"][4:-1].replace(",", "/")
-            if key not in seen:
-                seen.add(key)
-                ck = self.results / "evolve"
-                n, run = (int(x.split("=")[1]) for x in u["strategy"][4:-1].split(","))
-                lines = (ck / f"N{n}_run{run}.jsonl").read_text().splitlines()
-                genome = json.loads(lines[-1])["best_genome"]
-                net = BooleanNetwork.from_genome(np.array(genome),
-                                                 hankel=self.cfg.compat == "original-code")
-                yield key, net, "evolve", u["strategy"]
+        for study in ("rbn", "evolve"):
+            for u in self.store.units(study):
+                strategy = u["parameters"]
+                if strategy not in seen:
+                    seen.add(strategy)
+                    yield self.network(strategy), study, strategy
+
+    def network(self, strategy: Strategy):
+        """An RBN's or EBN's Boolean network: the RBN made from this study's seed, the EBN its GA
+        run's best genome."""
+        from kilobot_controllers.boolean_network import BooleanNetwork
+        from kilobot_sim.evolution import Checkpoint
+
+        if strategy.kind == "rbn":
+            return BooleanNetwork.random(strategy.nodes, network_seed(
+                self.seed, strategy.nodes, strategy.network_index))
+        genome = Checkpoint(self.checkpoint_path(strategy.nodes, strategy.run)).best_genome()
+        return BooleanNetwork.from_genome(np.array(genome), hankel=self.cfg.compat == "original-code")
 
     def expected_units(self) -> dict[str, int]:
         s = self.scale
@@ -673,6 +673,8 @@ class StudyRunner:
         (robot-steps per CPU second, and per wall second of a unit, which is as loaded as the
         machine was); None before any unit has run here. The fits and the GA's bookkeeping are
         not counted."""
+        from kilobot_sim.evolution import Checkpoint
+
         rows = self.store.db.execute("SELECT result FROM units WHERE study != 'behaviour'")
         work = wall = cpu = 0.0
         measured = 0
@@ -698,9 +700,7 @@ class StudyRunner:
         longest_run = 0
         for n in s.sizes:
             for run in range(s.ga_runs):
-                path = self.results / "evolve" / f"N{n}_run{run}.jsonl"
-                done = (max(len(path.read_text().splitlines()) - 1, 0)
-                        if path.is_file() and not self.differs else 0)
+                done = 0 if self.differs else Checkpoint(self.checkpoint_path(n, run)).done()
                 run_trials = max(s.generations - done, 0) * s.population * s.ga_trials
                 trials += run_trials
                 longest_run = max(longest_run, run_trials)
@@ -736,8 +736,3 @@ def _differing(old: dict, new: dict) -> list[str]:
             out.append(f"{key} (the folder's {a!r}, this run's {b!r})")
     return out
 
-
-def _parse_strategy(strategy: str) -> tuple[int, int]:
-    inner = strategy[strategy.index("(") + 1:-1]
-    parts = dict(p.split("=") for p in inner.split(","))
-    return int(parts["N"]), int(parts.get("m", parts.get("run", 0)))

@@ -12,7 +12,17 @@ import sqlite3
 import time
 from pathlib import Path
 
+from kilobot_sim.studies.strategy import COLUMNS as STRATEGY_COLUMNS, Strategy
+
 SCHEMA_VERSION = 1
+
+#: a unit row's columns, in the table's order: the strategy's parameters (untyped, so a grid
+#: value reads back as the int or float it was) were added after the rest, so a store written
+#: before them gains them empty and its rows keep only their name (Strategy.from_legacy_name)
+UNIT_COLUMNS = ("key", "study", "strategy", "evaluation", "seed", "t_f", "lambda", "k",
+                "fraction_found", "result", "config", "code_version", "finished") + STRATEGY_COLUMNS
+_INSERT = (f"INTO units ({', '.join(UNIT_COLUMNS)}) VALUES "
+           f"({', '.join('?' * len(UNIT_COLUMNS))})")
 
 _DDL = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -26,7 +36,8 @@ CREATE TABLE IF NOT EXISTS units (
     result TEXT NOT NULL,
     config TEXT NOT NULL,
     code_version TEXT NOT NULL,
-    finished REAL NOT NULL
+    finished REAL NOT NULL,
+    controller, rho, alpha, nodes, network_index, run
 );
 CREATE INDEX IF NOT EXISTS units_study ON units (study, strategy);
 """
@@ -40,8 +51,20 @@ class ResultsStore:
         self.db.execute("PRAGMA journal_mode=WAL")
         self.db.execute("PRAGMA busy_timeout=60000")
         self.db.executescript(_DDL)
+        self._add_strategy_columns()
         self.db.execute("INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)",
                         (str(SCHEMA_VERSION),))
+
+    def _add_strategy_columns(self) -> None:
+        """A store written before the strategy columns gains them (its rows stay as they are)."""
+        have = {row[1] for row in self.db.execute("PRAGMA table_info(units)")}
+        for column in STRATEGY_COLUMNS:
+            if column not in have:
+                try:
+                    self.db.execute(f"ALTER TABLE units ADD COLUMN {column}")
+                except sqlite3.OperationalError as exc:  # another writer added it first
+                    if "duplicate column" not in str(exc):
+                        raise
 
     # ---- identity of the study folder ----------------------------------------------------------
     def meta(self, key: str):
@@ -75,28 +98,36 @@ class ResultsStore:
             raise
         self.db.execute("COMMIT")
 
-    def put(self, key: str, study: str, strategy: str, evaluation: int, seed: int, fit: dict,
-            result: dict, config: dict, code_version: str) -> None:
+    def put(self, key: str, study: str, strategy: Strategy, evaluation: int, seed: int,
+            fit: dict, result: dict, config: dict, code_version: str) -> None:
+        """Store a unit of `strategy`: its name (a behaviour unit's: the network's
+        behaviour_key) and its parameters as columns."""
+        name = strategy.behaviour_key if study == "behaviour" else strategy.name
         self.db.execute(
-            "INSERT OR REPLACE INTO units VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-            (key, study, strategy, evaluation, seed, fit.get("t_f"), fit.get("lambda"),
+            "INSERT OR REPLACE " + _INSERT,
+            (key, study, name, evaluation, seed, fit.get("t_f"), fit.get("lambda"),
              fit.get("k"), fit.get("fraction_found"), json.dumps(result),
-             json.dumps(config, sort_keys=True), code_version, time.time()))
+             json.dumps(config, sort_keys=True), code_version, time.time(),
+             *strategy.columns().values()))
 
     def units(self, study: str, strategy: str | None = None) -> list[dict]:
-        q = ("SELECT key, strategy, evaluation, seed, t_f, lambda, k, fraction_found, result "
-             "FROM units WHERE study = ?")
+        """The units of a study (of one strategy, by name): key, strategy (the name),
+        parameters (the Strategy; None for a behaviour unit stored before the columns),
+        evaluation, seed, the fit's columns and the result."""
+        cols = ("key", "strategy", "evaluation", "seed", "t_f", "lambda", "k", "fraction_found",
+                "result") + STRATEGY_COLUMNS
+        q = f"SELECT {', '.join(cols)} FROM units WHERE study = ?"
         args = [study]
         if strategy is not None:
             q += " AND strategy = ?"
             args.append(strategy)
         q += " ORDER BY strategy, evaluation"
-        cols = ("key", "strategy", "evaluation", "seed", "t_f", "lambda", "k", "fraction_found",
-                "result")
         out = []
         for row in self.db.execute(q, args):
             d = dict(zip(cols, row))
             d["result"] = json.loads(d["result"])
+            d["parameters"] = _parameters(study, d["strategy"],
+                                          {k: d.pop(k) for k in STRATEGY_COLUMNS})
             out.append(d)
         return out
 
@@ -113,6 +144,14 @@ class ResultsStore:
 
     def close(self) -> None:
         self.db.close()
+
+
+def _parameters(study: str, name: str, columns: dict) -> Strategy | None:
+    if columns["controller"] is not None:
+        return Strategy.from_columns(columns)
+    # a row stored before the strategy columns: its name says it (a behaviour unit's name is
+    # its network's behaviour_key, which the studies never needed read back)
+    return None if study == "behaviour" else Strategy.from_legacy_name(name)
 
 
 def merge_stores(sources: list[Path], into: Path) -> dict:
@@ -180,9 +219,8 @@ def _merge_stores(sources: list[Path], into: Path) -> dict:
     added: dict[str, int] = {}
     with target.transaction():
         for st in stores:
-            for row in st.db.execute("SELECT * FROM units"):
-                cur = target.db.execute("INSERT OR IGNORE INTO units VALUES "
-                                        "(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)", row)
+            for row in st.db.execute(f"SELECT {', '.join(UNIT_COLUMNS)} FROM units"):
+                cur = target.db.execute("INSERT OR IGNORE " + _INSERT, row)
                 if cur.rowcount:
                     added[row[1]] = added.get(row[1], 0) + 1
     for name, text in checkpoints.items():
@@ -205,7 +243,8 @@ def store_is_sound(path: Path) -> bool:
         return False
 
 
-_UNIT_TYPES = (str, str, str, int, int, None, None, None, None, str, str, str, float)
+_UNIT_TYPES = (str, str, str, int, int, None, None, None, None, str, str, str, float) + (
+    None,) * len(STRATEGY_COLUMNS)
 
 
 def repair_store(path: Path, intact=lambda key, config: True) -> tuple[int, Path]:
@@ -231,8 +270,8 @@ def repair_store(path: Path, intact=lambda key, config: True) -> tuple[int, Path
                 meta.setdefault(values[0], json.loads(values[1]))
             except (ValueError, RecursionError):
                 pass
-        elif len(values) == 13 and all(t is None or isinstance(v, t)
-                                       for v, t in zip(values, _UNIT_TYPES)):
+        elif len(values) in (13, len(UNIT_COLUMNS)) and all(
+                t is None or isinstance(v, t) for v, t in zip(values, _UNIT_TYPES)):
             key, study, strategy, evaluation, seed = values[:5]
             try:
                 result, config = json.loads(values[9]), json.loads(values[10])
@@ -246,8 +285,10 @@ def repair_store(path: Path, intact=lambda key, config: True) -> tuple[int, Path
                 continue
             old = units.get(key)
             if old is None or len(result) >= len(old[5]):
+                # a row written before the strategy columns has none (the store reads its name)
+                columns = tuple(values[13:]) + (None,) * (len(UNIT_COLUMNS) - len(values))
                 units[key] = (key, study, strategy, evaluation, seed, result, config,
-                              values[11], values[12])
+                              values[11], values[12], columns)
     if "settings" not in meta:
         raise ConfigError("results", str(path.parent), "a results store whose settings can be "
                           "read (they are damaged: move results.sqlite away to start afresh)")
@@ -259,14 +300,14 @@ def repair_store(path: Path, intact=lambda key, config: True) -> tuple[int, Path
         for key, value in meta.items():
             store.db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)",
                              (key, json.dumps(value, sort_keys=True)))
-        for key, study, strategy, evaluation, seed, result, config, version, finished in \
-                units.values():
+        for key, study, strategy, evaluation, seed, result, config, version, finished, \
+                columns in units.values():
             fit = result.get("fit") or {}
             store.db.execute(
-                "INSERT OR REPLACE INTO units VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                "INSERT OR REPLACE " + _INSERT,
                 (key, study, strategy, evaluation, seed, fit.get("t_f"), fit.get("lambda"),
                  fit.get("k"), fit.get("fraction_found"), json.dumps(result),
-                 json.dumps(config, sort_keys=True), version, finished))
+                 json.dumps(config, sort_keys=True), version, finished, *columns))
     store.db.execute("PRAGMA wal_checkpoint(TRUNCATE)")
     store.close()
     damaged = path.with_name(path.name + ".damaged")
