@@ -85,6 +85,14 @@ class Batch:
     def digest(self) -> str:
         return hashlib.sha256(self.genomes.astype(np.int8).tobytes()).hexdigest()[:16]
 
+    def jobs(self, cfg, profile: str, overrides: dict) -> list:
+        """The batch as one Job per genome, in the world (profile, overrides) cfg was loaded as,
+        for whichever backend evaluates it."""
+        from kilobot_sim.jobs import Job
+
+        return [Job(genome_controller(g, cfg), self.seed, self.evaluation, self.trials, profile,
+                    overrides, self.initial_states) for g in self.genomes]
+
 
 def initial_states(settings: EvolutionSettings) -> np.ndarray:
     st = new_stream(settings.seed, 0, 0, -1, INIT_STATE_PURPOSE)

@@ -247,6 +247,13 @@ def request_text(id: str, controller: dict, seed: int, trials=None, trial_indice
     return json.dumps(data)
 
 
+def request_of(id: str, job) -> str:
+    """The goal text of a kilobot_sim.jobs.Job."""
+    return request_text(id, job.controller, seed=job.seed, trial_indices=job.trial_indices,
+                        evaluation=job.evaluation, profile=job.profile, overrides=job.overrides,
+                        initial_states=job.initial_states)
+
+
 def cancel_text(id: str) -> str:
     return json.dumps({"schema": SCHEMA_EVALUATE_REQUEST, "op": "cancel", "id": id})
 

@@ -1,5 +1,6 @@
 """Studies at a tiny scale: their files and shapes, resume after a forced kill, the report, bad
 input, and the headline study through ROS workers."""
+import dataclasses
 import json
 import re
 import os
@@ -190,8 +191,9 @@ def test_a_tiny_folder_never_feeds_a_quick_run(tmp_path, capsys):
     r = runner(tmp_path / "other")
     job = r.job({"name": "lmcrw", "rho": 0.75, "alpha": 1.8}, 0, 2)
     world_cfg = r.cfg.to_dict()
-    assert unit_identity(job, world_cfg) != unit_identity(r.job(job["controller"], 0, 3), world_cfg)
-    assert unit_identity(job, world_cfg) != unit_identity({**job, "seed": 2}, world_cfg)
+    assert unit_identity(job, world_cfg) != unit_identity(r.job(job.controller, 0, 3), world_cfg)
+    assert unit_identity(job, world_cfg) != unit_identity(dataclasses.replace(job, seed=2),
+                                                          world_cfg)
     assert unit_identity(job, world_cfg) != unit_identity(
         job, {**world_cfg, "trial_length_s": 61.0})
 
@@ -409,7 +411,7 @@ def test_compat_original_code_reaches_the_studies_and_the_ga(tmp_path):
 
     def run(decoding):
         spec = spec_from_dict({"name": "bn", "genome": genome, "decoding": decoding})
-        return simulate(r.cfg, spec, job["seed"], job["trial_indices"], job["evaluation"])
+        return simulate(r.cfg, spec, job.seed, job.trial_indices, job.evaluation)
 
     hankel, row_major = run("hankel"), run("row-major")
     assert np.array_equal(steps, hankel.first_passage_steps)

@@ -19,10 +19,10 @@ from rclpy.node import Node
 
 from kilobot_sim.config import DEFAULT_PROFILE, PROFILE_NOTES as NOTES, PROFILES, load_profile
 from kilobot_sim.evolution import (Checkpoint, Evolution, EvolutionSettings, fitness_from_steps,
-                                   genome_controller, never_found, resume)
+                                   never_found, resume)
 from kilobot_sim.nodes.worker_pool import WorkerPool
 from msg_tools import contract as C
-from msg_tools.evaluate import request_text
+from msg_tools.evaluate import request_of
 
 
 class GADriverNode(Node):
@@ -65,11 +65,8 @@ class GADriverNode(Node):
         return f"{t_f_s * self.cfg.paper_s_per_s:.1f} s"
 
     def evaluate(self, executor, batch):
-        requests = [request_text(f"g{batch.generation}-i{i}", genome_controller(g, self.cfg),
-                                 seed=batch.seed, trial_indices=batch.trials,
-                                 evaluation=batch.evaluation, profile=self.profile,
-                                 overrides=self.overrides, initial_states=batch.initial_states)
-                    for i, g in enumerate(batch.genomes)]
+        requests = [request_of(f"g{batch.generation}-i{i}", job)
+                    for i, job in enumerate(batch.jobs(self.cfg, self.profile, self.overrides))]
         results = self.pool(executor).run(requests)
         one_short = self.cfg.compat == "original-code"
         fitness = [fitness_from_steps(r["first_passage_steps"], r["step_s"], r["n_steps"],

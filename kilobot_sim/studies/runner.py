@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from kilobot_sim.config import ConfigError, did_you_mean, load_profile
+from kilobot_sim.jobs import Job
 from kilobot_sim.runs import code_version
 from kilobot_sim.studies.store import ResultsStore, repair_store, store_is_sound
 from kilobot_sim.studies.strategy import Strategy, network_seed
@@ -129,11 +130,11 @@ def default_results(scale_name: str) -> Path:
     return Path("runs") / f"study-{scale_name}"
 
 
-def unit_identity(job: dict, world: dict) -> str:
+def unit_identity(job: Job, world: dict) -> str:
     """A digest of everything that changes a unit's numbers: the controller, seed, evaluation,
     trial indices (so S), fixed initial states, profile and world config."""
     # the overrides are in the world config, spelt one way (120 and 120.0 are one config)
-    job = {k: v for k, v in job.items() if k != "overrides"}
+    job = {k: v for k, v in job.as_dict().items() if k != "overrides"}
     text = json.dumps({"job": job, "world": world}, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:12]
 
@@ -144,8 +145,14 @@ def intact_unit(key: str, config: dict) -> bool:
     if "/id=" not in key:
         return key.startswith("behaviour/")
     world = config.get("world")
-    job = {k: v for k, v in config.items() if k not in ("world", "scale", "scale_values")}
-    return isinstance(world, dict) and key.rsplit("/id=", 1)[1] == unit_identity(job, world)
+    if set(config) - {"world", "scale", "scale_values"} != {
+            f.name for f in dataclasses.fields(Job)} or not isinstance(world, dict):
+        return False
+    try:
+        job = Job.from_dict(config)
+    except (TypeError, ValueError):
+        return False
+    return key.rsplit("/id=", 1)[1] == unit_identity(job, world)
 
 
 def records_of(result: dict, cfg):
@@ -246,24 +253,21 @@ def shard_of(strategy: Strategy, n: int) -> int:
 
 
 # ---- backends: run(jobs, on_result(i, result)) --------------------------------------------------
-def _run_job_locally(job: dict) -> dict:
+def _run_job_locally(job: Job) -> dict:
     return _run_jobs_locally([job])[0]
 
 
-def _run_jobs_locally(jobs: list[dict], fits: bool = True) -> list[dict]:
+def _run_jobs_locally(jobs: list[Job], fits: bool = True) -> list[dict]:
     """Jobs of one world config in one multi-strategy kernel call; each result as a worker's.
     The batch's engine time is shared among its units by their trials. fits=False leaves out
     the lifelines fit (the GA fits its fitness from the first passage steps)."""
     import numba
 
-    from kilobot_controllers.specs import spec_from_dict
-    from kilobot_sim.engine import Unit, simulate_many
+    from kilobot_sim.engine import simulate_many
     from kilobot_sim.survival import fit_records
 
-    cfg = load_profile(jobs[0]["profile"], **jobs[0].get("overrides", {}))
-    units = [Unit(spec_from_dict(j["controller"]), j["seed"], np.asarray(j["trial_indices"]),
-                  j["evaluation"], None if j.get("initial_states") is None
-                  else np.asarray(j["initial_states"])) for j in jobs]
+    cfg = jobs[0].cfg()
+    units = [j.unit() for j in jobs]
     t0, c0 = time.perf_counter(), time.process_time()
     records = simulate_many(cfg, units)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
@@ -345,18 +349,16 @@ class Local:
     workers = 1
     pairs_per_call = 320
 
-    def run(self, jobs: list[dict], on_result, group=None, fits: bool = True) -> None:
+    def run(self, jobs: list[Job], on_result, group=None, fits: bool = True) -> None:
         import contextlib
 
         group = group or contextlib.nullcontext
         start = 0
         while start < len(jobs):
-            key = json.dumps([jobs[start]["profile"], jobs[start].get("overrides", {})],
-                             sort_keys=True)
             stop, pairs = start, 0
-            while (stop < len(jobs) and pairs < self.pairs_per_call and key == json.dumps(
-                    [jobs[stop]["profile"], jobs[stop].get("overrides", {})], sort_keys=True)):
-                pairs += len(jobs[stop]["trial_indices"])
+            while (stop < len(jobs) and pairs < self.pairs_per_call
+                   and jobs[stop].world_key == jobs[start].world_key):
+                pairs += len(jobs[stop].trial_indices)
                 stop += 1
             results = _run_jobs_locally(jobs[start:stop], fits)
             with group():
@@ -375,13 +377,10 @@ class OverRos:
     def workers(self) -> int:
         return max(1, self.pool.alive)
 
-    def run(self, jobs: list[dict], on_result, group=None, fits: bool = True) -> None:
-        from msg_tools.evaluate import request_text, result_of
+    def run(self, jobs: list[Job], on_result, group=None, fits: bool = True) -> None:
+        from msg_tools.evaluate import request_of, result_of
 
-        texts = [request_text(f"unit-{i}", j["controller"], seed=j["seed"],
-                              trial_indices=j["trial_indices"], evaluation=j["evaluation"],
-                              profile=j["profile"], overrides=j.get("overrides"),
-                              initial_states=j.get("initial_states")) for i, j in enumerate(jobs)]
+        texts = [request_of(f"unit-{i}", j) for i, j in enumerate(jobs)]
         # stored as a local unit is (its segment tallies included), without the reply's envelope
         self.pool.run(texts, on_result=lambda i, reply: on_result(i, result_of(reply)))
 
@@ -459,20 +458,16 @@ class StudyRunner:
         """Whether this run's shard holds the strategy (every strategy without a shard)."""
         return self.shard is None or shard_of(strategy, self.shard[1]) == self.shard[0]
 
-    def job(self, controller: dict, evaluation: int, trials, initial_states=None,
-            seed: int | None = None) -> dict:
-        """A unit's request: `trials` is a count (0..n-1) or the trial indices."""
-        indices = list(range(trials)) if isinstance(trials, int) else [int(i) for i in trials]
-        return {"controller": controller, "seed": self.seed if seed is None else seed,
-                "evaluation": evaluation, "trial_indices": indices, "profile": self.profile,
-                "overrides": self.overrides, "initial_states": initial_states}
+    def job(self, controller: dict, evaluation: int, trials: int) -> Job:
+        """A unit's request: trials 0..trials-1 of (this study's seed, evaluation)."""
+        return Job(controller, self.seed, evaluation, range(trials), self.profile, self.overrides)
 
-    def run_units(self, study: str, units: list[tuple[str, Strategy, int, dict]]) -> None:
+    def run_units(self, study: str, units: list[tuple[str, Strategy, int, Job]]) -> None:
         """units: (key, strategy, evaluation, job). Runs and stores those not done yet."""
         from tqdm import tqdm
 
         world = self.cfg.to_dict()
-        units = [(f"{study}/{key}/S={len(job['trial_indices'])}/id={unit_identity(job, world)}",
+        units = [(f"{study}/{key}/S={len(job.trial_indices)}/id={unit_identity(job, world)}",
                   strategy, e, job) for key, strategy, e, job in units]
         done = self.store.done_keys(study)
         units = [u for u in units if self.mine(u[1])]
@@ -485,11 +480,11 @@ class StudyRunner:
 
         def store(i, result):
             key, strategy, evaluation, job = todo[i]
-            config = {**job, "world": world, "scale": self.scale_name,
+            config = {**job.as_dict(), "world": world, "scale": self.scale_name,
                       "scale_values": dataclasses.asdict(self.scale)}
             if result.get("first_passage_steps") is not None:
                 result = {**result, "fits_paper_s": unit_fits(result, self.cfg)}
-            self.store.put(key, study, strategy, evaluation, job["seed"], result.get("fit", {}),
+            self.store.put(key, study, strategy, evaluation, job.seed, result.get("fit", {}),
                            result, config, self.version)
             bar.update(1)
             left = eta.stored()
@@ -576,12 +571,10 @@ class StudyRunner:
     def evolve_generation(self, ev) -> dict:
         """One GA generation: ask, evaluate every genome on the backend, tell. Returns the
         batch's digest and the engine seconds its units reported (their sum)."""
-        from kilobot_sim.evolution import fitness_from_steps, genome_controller
+        from kilobot_sim.evolution import fitness_from_steps
 
         batch = ev.ask()
-        jobs = [self.job(genome_controller(g, self.cfg), batch.evaluation,
-                         batch.trials, batch.initial_states.tolist(), batch.seed)
-                for g in batch.genomes]
+        jobs = batch.jobs(self.cfg, self.profile, self.overrides)
         fitness = [None] * len(jobs)
         engine = [0.0]
         one_short = self.cfg.compat == "original-code"
@@ -625,7 +618,7 @@ class StudyRunner:
         units = self.store.units(study, strategy.name)
         segs = [np.asarray(u["result"]["segments"]) for u in units if u["result"].get("segments")]
         if not segs and units:
-            job = json.loads(self.store.config(units[0]["key"]))
+            job = Job.from_dict(json.loads(self.store.config(units[0]["key"])))
             segs = [np.asarray(_run_job_locally(job)["segments"])]
         if not segs:
             return 0, 0
