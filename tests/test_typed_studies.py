@@ -149,3 +149,40 @@ def test_new_units_store_their_strategy_as_columns(tmp_path):
     store.put("lmcrw-sweep/y", "lmcrw-sweep", Strategy.lmcrw(0, 1.8), 0, 1, {}, {}, {}, "v")
     # untyped columns: the integer grid value stays the integer its name spells
     assert store.units("lmcrw-sweep")[0]["parameters"].name == "lmcrw(0,1.8)"
+
+
+def test_an_old_store_merges_and_repairs_with_its_rows_read_as_before(tmp_path):
+    from kilobot_sim.studies.runner import intact_unit
+    from kilobot_sim.studies.store import ResultsStore, merge_stores, repair_store
+
+    folder = tmp_path / "old"
+    shutil.copytree(OLD_STORE, folder)
+    before = _rows(folder / "results.sqlite")
+    added = merge_stores([folder], tmp_path / "merged")
+    assert sum(added.values()) == len(before)
+    assert _rows(tmp_path / "merged" / "results.sqlite") == before
+    assert (tmp_path / "merged" / "evolve" / "N20_run0.jsonl").read_text() == (
+        OLD_STORE / "evolve" / "N20_run0.jsonl").read_text()
+    # repair reads the old rows' records (without the strategy columns) and keeps every one
+    kept, _ = repair_store(folder / "results.sqlite", intact_unit)
+    assert kept == len(before)
+    assert _rows(folder / "results.sqlite") == before
+    store = ResultsStore(folder / "results.sqlite")
+    assert {u["parameters"] for u in store.units("baseline")} == {Strategy.lmcrw(0.75, 1.8)}
+
+
+def test_a_job_is_stored_and_sent_as_the_request_it_was():
+    from kilobot_sim.jobs import Job
+    from msg_tools.evaluate import request_of
+
+    job = Job({"name": "bn", "genome": [0, 1, 2, 2, 1, 0]}, 7, 3, np.arange(2), "argos",
+              {"trial_length_s": 60.0}, np.array([[0, 1], [1, 0]], np.uint8))
+    data = job.as_dict()
+    assert data == {"controller": {"name": "bn", "genome": [0, 1, 2, 2, 1, 0]}, "seed": 7,
+                    "evaluation": 3, "trial_indices": [0, 1], "profile": "argos",
+                    "overrides": {"trial_length_s": 60.0}, "initial_states": [[0, 1], [1, 0]]}
+    assert Job.from_dict(json.loads(json.dumps({**data, "world": {}}))) == job
+    sent = json.loads(request_of("u-1", job))
+    assert {k: sent[k] for k in data} == data and sent["id"] == "u-1"
+    unit = job.unit()
+    assert unit.trials.tolist() == [0, 1] and unit.initial_states.tolist() == [[0, 1], [1, 0]]
