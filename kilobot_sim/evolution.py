@@ -145,7 +145,8 @@ class Evolution:
         found = np.asarray(found_fraction, float).reshape(-1, 1)
         if t_f.shape[0] != len(pop) or found.shape != t_f.shape:
             raise ValueError(f"expected {len(pop)} fitness values, got {t_f.shape[0]}")
-        t_f = np.where(np.isfinite(t_f), t_f, NEVER_FOUND_S)  # a network that never finds the target
+        # a network that never finds the target
+        t_f = np.where(np.isfinite(t_f), t_f, NEVER_FOUND_S)
         G = self.settings.min_found_fraction - found
         Evaluator().eval(StaticProblem(self.problem, F=t_f, G=G), pop)
         self.algorithm.tell(infills=pop)

@@ -51,7 +51,8 @@ def test_a_strategy_needs_exactly_its_kinds_parameters():
         Strategy("lmcrw", rho=0.5)
     with pytest.raises(ValueError, match="expected a strategy kind"):
         Strategy("bn", nodes=20)
-    with pytest.raises(ValueError, match="expected rbn parameters nodes, network_index, got nodes, run"):
+    with pytest.raises(ValueError,
+                       match="expected rbn parameters nodes, network_index, got nodes, run"):
         Strategy("rbn", nodes=20, run=0)
 
 

@@ -431,7 +431,8 @@ class Report:
             color = f"C{k % 10}"
             g = [x["generation"] for x in gens]
             pops = [np.asarray(x["t_f"], float) for x in gens]
-            pops = [np.where(never_found(p), np.nan, p * per) for p in pops]  # never found: no point
+            # never found: no point
+            pops = [np.where(never_found(p), np.nan, p * per) for p in pops]
             ax.plot(g, [np.nanmin(p) if np.isfinite(p).any() else np.nan for p in pops], "-o",
                     color=color, ms=3, label=f"{path.stem}: population best")
             ax.plot(g, [np.nanmedian(p) if np.isfinite(p).any() else np.nan for p in pops], ":",

@@ -645,7 +645,8 @@ class StudyRunner:
             return BooleanNetwork.random(strategy.nodes, network_seed(
                 self.seed, strategy.nodes, strategy.network_index))
         genome = Checkpoint(self.checkpoint_path(strategy.nodes, strategy.run)).best_genome()
-        return BooleanNetwork.from_genome(np.array(genome), hankel=self.cfg.compat == "original-code")
+        return BooleanNetwork.from_genome(np.array(genome),
+                                          hankel=self.cfg.compat == "original-code")
 
     def expected_units(self) -> dict[str, int]:
         s = self.scale
