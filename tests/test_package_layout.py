@@ -219,15 +219,10 @@ def test_cycles_finds_a_loop_and_only_a_loop():
     assert cycles({"a": {"b"}, "b": set()}) == set()
 
 
-#: the one file cycle left, in the studies' files: store.merge_stores names what two stores'
-#: settings differ in with runner._differing (runner imports store). Empty it once it is broken.
-KNOWN_FILE_CYCLES = {frozenset({"kilobot_sim.studies.runner", "kilobot_sim.studies.store"})}
-
-
 def test_no_import_cycle_between_files_or_packages():
     graph = import_graph()
     assert {"kilobot_sim.commands.main", "kilobot_sim.studies.runner"} <= set(graph)
-    assert cycles(graph) == KNOWN_FILE_CYCLES
+    assert cycles(graph) == set()
     packages = {}
     for module, names in graph.items():
         packages.setdefault(package_of(module), set()).update(

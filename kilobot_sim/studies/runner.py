@@ -25,8 +25,10 @@ import numpy as np
 
 from kilobot_sim.config import (SEED_MAX, ConfigError, check_int, check_number, did_you_mean,
                                 load_profile)
+from kilobot_sim.jobs import Job
 from kilobot_sim.runs import code_version
-from kilobot_sim.studies.store import ResultsStore, repair_store, store_is_sound
+from kilobot_sim.studies.store import ResultsStore, repair_store, settings_differ, store_is_sound
+from kilobot_sim.studies.strategy import Strategy, network_seed
 
 STUDIES = ("lmcrw-sweep", "rbn", "evolve", "behaviour")
 RHO_GRID = (0.0, 0.15, 0.3, 0.45, 0.6, 0.75, 0.9)
@@ -91,8 +93,10 @@ def ga_progress_line(nodes: int, run: int, generation: int, best_t_f_s: float, t
     """What the GA's number is: the best of one generation, each genome fitted on its own S_e
     trials (a new set each generation), in the paper's unit (the fitness is fitted in simulated
     seconds, paper_s_per_s of the paper's unit each)."""
-    value = (f"{best_t_f_s * paper_s_per_s:.0f} s" if math.isfinite(best_t_f_s)
-             and best_t_f_s < 1e11 else "none found the target")
+    from kilobot_sim.evolution import never_found
+
+    value = ("none found the target" if never_found(best_t_f_s)
+             else f"{best_t_f_s * paper_s_per_s:.0f} s")
     return (f"evolve N={nodes} run {run}: generation {generation}: t_f {value}, the best of this "
             f"generation on S_e = {trials} trials each (paper's s, profile {profile}; the "
             f"post-evaluation gives the network's t_f)")
@@ -127,11 +131,11 @@ def default_results(scale_name: str) -> Path:
     return Path("runs") / f"study-{scale_name}"
 
 
-def unit_identity(job: dict, world: dict) -> str:
+def unit_identity(job: Job, world: dict) -> str:
     """A digest of everything that changes a unit's numbers: the controller, seed, evaluation,
     trial indices (so S), fixed initial states, profile and world config."""
     # the overrides are in the world config, spelt one way (120 and 120.0 are one config)
-    job = {k: v for k, v in job.items() if k != "overrides"}
+    job = {k: v for k, v in job.as_dict().items() if k != "overrides"}
     text = json.dumps({"job": job, "world": world}, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:12]
 
@@ -142,8 +146,14 @@ def intact_unit(key: str, config: dict) -> bool:
     if "/id=" not in key:
         return key.startswith("behaviour/")
     world = config.get("world")
-    job = {k: v for k, v in config.items() if k not in ("world", "scale", "scale_values")}
-    return isinstance(world, dict) and key.rsplit("/id=", 1)[1] == unit_identity(job, world)
+    if set(config) - {"world", "scale", "scale_values"} != {
+            f.name for f in dataclasses.fields(Job)} or not isinstance(world, dict):
+        return False
+    try:
+        job = Job.from_dict(config)
+    except (TypeError, ValueError):
+        return False
+    return key.rsplit("/id=", 1)[1] == unit_identity(job, world)
 
 
 def records_of(result: dict, cfg):
@@ -224,36 +234,29 @@ def parse_shard(text: str | None) -> tuple[int, int] | None:
     return i, n
 
 
-def shard_of(strategy: str, n: int) -> int:
+def shard_of(strategy: Strategy, n: int) -> int:
     """The shard (of n) a strategy belongs to: a hash of its name, the same on every machine.
     All units of a strategy (and so its behaviour measures, and a GA run with its post
     evaluation) fall in one shard."""
-    return int(hashlib.sha256(strategy.encode()).hexdigest()[:15], 16) % n
-
-
-def network_seed(seed: int, n: int, m: int) -> int:
-    return seed * 1_000_003 + n * 1009 + m
+    return int(hashlib.sha256(strategy.name.encode()).hexdigest()[:15], 16) % n
 
 
 # ---- backends: run(jobs, on_result(i, result)) --------------------------------------------------
-def _run_job_locally(job: dict) -> dict:
+def _run_job_locally(job: Job) -> dict:
     return _run_jobs_locally([job])[0]
 
 
-def _run_jobs_locally(jobs: list[dict], fits: bool = True) -> list[dict]:
+def _run_jobs_locally(jobs: list[Job], fits: bool = True) -> list[dict]:
     """Jobs of one world config in one multi-strategy kernel call; each result as a worker's.
     The batch's engine time is shared among its units by their trials. fits=False leaves out
     the lifelines fit (the GA fits its fitness from the first passage steps)."""
     import numba
 
-    from kilobot_controllers.specs import spec_from_dict
-    from kilobot_sim.engine import Unit, simulate_many
+    from kilobot_sim.engine import simulate_many
     from kilobot_sim.survival import fit_records
 
-    cfg = load_profile(jobs[0]["profile"], **jobs[0].get("overrides", {}))
-    units = [Unit(spec_from_dict(j["controller"]), j["seed"], np.asarray(j["trial_indices"]),
-                  j["evaluation"], None if j.get("initial_states") is None
-                  else np.asarray(j["initial_states"])) for j in jobs]
+    cfg = jobs[0].cfg()
+    units = [j.unit() for j in jobs]
     t0, c0 = time.perf_counter(), time.process_time()
     records = simulate_many(cfg, units)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
@@ -335,18 +338,16 @@ class Local:
     workers = 1
     pairs_per_call = 320
 
-    def run(self, jobs: list[dict], on_result, group=None, fits: bool = True) -> None:
+    def run(self, jobs: list[Job], on_result, group=None, fits: bool = True) -> None:
         import contextlib
 
         group = group or contextlib.nullcontext
         start = 0
         while start < len(jobs):
-            key = json.dumps([jobs[start]["profile"], jobs[start].get("overrides", {})],
-                             sort_keys=True)
             stop, pairs = start, 0
-            while (stop < len(jobs) and pairs < self.pairs_per_call and key == json.dumps(
-                    [jobs[stop]["profile"], jobs[stop].get("overrides", {})], sort_keys=True)):
-                pairs += len(jobs[stop]["trial_indices"])
+            while (stop < len(jobs) and pairs < self.pairs_per_call
+                   and jobs[stop].world_key == jobs[start].world_key):
+                pairs += len(jobs[stop].trial_indices)
                 stop += 1
             results = _run_jobs_locally(jobs[start:stop], fits)
             with group():
@@ -365,13 +366,10 @@ class OverRos:
     def workers(self) -> int:
         return max(1, self.pool.alive)
 
-    def run(self, jobs: list[dict], on_result, group=None, fits: bool = True) -> None:
-        from msg_tools.evaluate import request_text, result_of
+    def run(self, jobs: list[Job], on_result, group=None, fits: bool = True) -> None:
+        from msg_tools.evaluate import request_of, result_of
 
-        texts = [request_text(f"unit-{i}", j["controller"], seed=j["seed"],
-                              trial_indices=j["trial_indices"], evaluation=j["evaluation"],
-                              profile=j["profile"], overrides=j.get("overrides"),
-                              initial_states=j.get("initial_states")) for i, j in enumerate(jobs)]
+        texts = [request_of(f"unit-{i}", j) for i, j in enumerate(jobs)]
         # stored as a local unit is (its segment tallies included), without the reply's envelope
         self.pool.run(texts, on_result=lambda i, reply: on_result(i, result_of(reply)))
 
@@ -425,7 +423,7 @@ class StudyRunner:
             self.differs = ["everything (it holds no settings)"]
         elif (old != settings) if readonly else not self.store.claim(
                 "settings", settings):
-            differs = _differing(old, settings)
+            differs = settings_differ(old, settings)
             if old.get("scale_numbers") != settings["scale_numbers"]:
                 changed = [k for k in SCALE_NUMBERS
                            if (old.get("scale_numbers") or {}).get(k) != getattr(scale, k)]
@@ -444,24 +442,20 @@ class StudyRunner:
                                   + str(self.store.meta("shard") or "none")
                                   + "); merge shards with `study merge`")
 
-    def mine(self, strategy: str) -> bool:
+    def mine(self, strategy: Strategy) -> bool:
         """Whether this run's shard holds the strategy (every strategy without a shard)."""
         return self.shard is None or shard_of(strategy, self.shard[1]) == self.shard[0]
 
-    def job(self, controller: dict, evaluation: int, trials, initial_states=None,
-            seed: int | None = None) -> dict:
-        """A unit's request: `trials` is a count (0..n-1) or the trial indices."""
-        indices = list(range(trials)) if isinstance(trials, int) else [int(i) for i in trials]
-        return {"controller": controller, "seed": self.seed if seed is None else seed,
-                "evaluation": evaluation, "trial_indices": indices, "profile": self.profile,
-                "overrides": self.overrides, "initial_states": initial_states}
+    def job(self, controller: dict, evaluation: int, trials: int) -> Job:
+        """A unit's request: trials 0..trials-1 of (this study's seed, evaluation)."""
+        return Job(controller, self.seed, evaluation, range(trials), self.profile, self.overrides)
 
-    def run_units(self, study: str, units: list[tuple[str, str, int, dict]]) -> None:
+    def run_units(self, study: str, units: list[tuple[str, Strategy, int, Job]]) -> None:
         """units: (key, strategy, evaluation, job). Runs and stores those not done yet."""
         from tqdm import tqdm
 
         world = self.cfg.to_dict()
-        units = [(f"{study}/{key}/S={len(job['trial_indices'])}/id={unit_identity(job, world)}",
+        units = [(f"{study}/{key}/S={len(job.trial_indices)}/id={unit_identity(job, world)}",
                   strategy, e, job) for key, strategy, e, job in units]
         done = self.store.done_keys(study)
         units = [u for u in units if self.mine(u[1])]
@@ -474,11 +468,11 @@ class StudyRunner:
 
         def store(i, result):
             key, strategy, evaluation, job = todo[i]
-            config = {**job, "world": world, "scale": self.scale_name,
+            config = {**job.as_dict(), "world": world, "scale": self.scale_name,
                       "scale_values": dataclasses.asdict(self.scale)}
             if result.get("first_passage_steps") is not None:
                 result = {**result, "fits_paper_s": unit_fits(result, self.cfg)}
-            self.store.put(key, study, strategy, evaluation, job["seed"], result.get("fit", {}),
+            self.store.put(key, study, strategy, evaluation, job.seed, result.get("fit", {}),
                            result, config, self.version)
             bar.update(1)
             left = eta.stored()
@@ -494,53 +488,51 @@ class StudyRunner:
     # ---- studies -------------------------------------------------------------------------------
     def lmcrw_sweep(self) -> None:
         s = self.scale
-        units = [(f"rho={rho}/alpha={alpha}/e={e}", f"lmcrw({rho},{alpha})", e,
-                  self.job({"name": "lmcrw", "rho": rho, "alpha": alpha}, e, s.trials))
-                 for rho in s.rho for alpha in s.alpha for e in range(s.evaluations)]
-        self.run_units("lmcrw-sweep", units)
+        self.run_units("lmcrw-sweep", [self._lmcrw_unit(Strategy.lmcrw(rho, alpha), e)
+                                       for rho in s.rho for alpha in s.alpha
+                                       for e in range(s.evaluations)])
+
+    def _lmcrw_unit(self, strategy: Strategy, e: int) -> tuple:
+        return (f"rho={strategy.rho}/alpha={strategy.alpha}/e={e}", strategy, e,
+                self.job(strategy.controller(), e, self.scale.trials))
 
     def baseline(self) -> tuple[float, float]:
         """The baseline (rho, alpha): the paper's LMCRW(0.75, 1.8) unless the user named one. The
         sweep's best never replaces it silently (the report says whether it is a tie)."""
         return tuple(float(x) for x in self.baseline_choice)
 
-    def baseline_strategy(self) -> str:
-        rho, alpha = self.baseline()
-        return f"lmcrw({rho},{alpha})"
+    def baseline_strategy(self) -> Strategy:
+        return Strategy.lmcrw(*self.baseline())
 
     def baseline_units(self) -> None:
-        rho, alpha = self.baseline()
-        s = self.scale
-        units = [(f"rho={rho}/alpha={alpha}/e={e}", f"lmcrw({rho},{alpha})", e,
-                  self.job({"name": "lmcrw", "rho": rho, "alpha": alpha}, e, s.trials))
-                 for e in range(s.evaluations)]
-        self.run_units("baseline", units)
+        base = self.baseline_strategy()
+        self.run_units("baseline", [self._lmcrw_unit(base, e)
+                                    for e in range(self.scale.evaluations)])
 
     def rbn(self) -> None:
         s = self.scale
         self.baseline_units()
-        units = [(f"N={n}/m={m}/e={e}", f"rbn(N={n},m={m})", e,
-                  self.job({"name": "rbn", "nodes": n, "network_seed": network_seed(self.seed, n, m)},
-                           e, s.trials))
-                 for n in s.sizes for m in range(s.networks) for e in range(s.evaluations)]
+        units = [(f"N={n}/m={m}/e={e}", strategy, e,
+                  self.job(strategy.controller(self.seed), e, s.trials))
+                 for n in s.sizes for m in range(s.networks)
+                 for strategy in [Strategy.rbn(n, m)] for e in range(s.evaluations)]
         self.run_units("rbn", units)
 
     def evolve(self) -> None:
-        from kilobot_sim.evolution import (Checkpoint, Evolution, EvolutionSettings,
-                                           genome_controller, resume)
+        from kilobot_sim.evolution import Checkpoint, Evolution, EvolutionSettings, resume
 
         s = self.scale
         self.baseline_units()
         for n in s.sizes:
             for run in range(s.ga_runs):
-                if not self.mine(f"ebn(N={n},run={run})"):
+                strategy = Strategy.ebn(n, run)
+                if not self.mine(strategy):
                     continue
                 settings = EvolutionSettings(nodes=n, population=s.population,
                                              trials_per_individual=s.ga_trials,
                                              seed=network_seed(self.seed, n, 10_000 + run),
                                              robots=self.cfg.robots)
-                ck = Checkpoint(self.results / "evolve" / f"N{n}_run{run}.jsonl", settings,
-                                world=self.cfg.to_dict())
+                ck = Checkpoint(self.checkpoint_path(n, run), settings, world=self.cfg.to_dict())
                 ev = Evolution(settings)
                 digests = resume(ev, ck.load())
                 if ck.note:
@@ -555,21 +547,22 @@ class StudyRunner:
                                                min(ev.history[-1]["t_f"]), s.ga_trials,
                                                self.cfg.paper_s_per_s, self.profile),
                               file=sys.stderr, flush=True)
-                genome = ev.best_genome.tolist()
-                units = [(f"N={n}/run={run}/e={e}", f"ebn(N={n},run={run})", e,
-                          self.job(genome_controller(genome, self.cfg), e, s.post_trials))
-                         for e in range(s.evaluations)]
+                controller = strategy.controller(genome=ev.best_genome.tolist(), cfg=self.cfg)
+                units = [(f"N={n}/run={run}/e={e}", strategy, e,
+                          self.job(controller, e, s.post_trials)) for e in range(s.evaluations)]
                 self.run_units("evolve", units)
+
+    def checkpoint_path(self, nodes: int, run: int) -> Path:
+        """Where the GA run (N, run) of this folder checkpoints its generations."""
+        return self.results / "evolve" / f"N{nodes}_run{run}.jsonl"
 
     def evolve_generation(self, ev) -> dict:
         """One GA generation: ask, evaluate every genome on the backend, tell. Returns the
         batch's digest and the engine seconds its units reported (their sum)."""
-        from kilobot_sim.evolution import fitness_from_steps, genome_controller
+        from kilobot_sim.evolution import fitness_from_steps
 
         batch = ev.ask()
-        jobs = [self.job(genome_controller(g, self.cfg), batch.evaluation,
-                         batch.trials, batch.initial_states.tolist(), batch.seed)
-                for g in batch.genomes]
+        jobs = batch.jobs(self.cfg, self.profile, self.overrides)
         fitness = [None] * len(jobs)
         engine = [0.0]
         one_short = self.cfg.compat == "original-code"
@@ -596,8 +589,8 @@ class StudyRunner:
 
         s = self.scale
         done = self.store.done_keys("behaviour")
-        for name, net, study, strategy in self._networks():
-            key = f"behaviour/{name}"
+        for net, study, strategy in self._networks():
+            key = f"behaviour/{strategy.behaviour_key}"
             if key in done:
                 continue
             m = chaos_measure(net, seed=self.seed, samples=s.chaos_samples, steps=s.chaos_steps)
@@ -606,14 +599,14 @@ class StudyRunner:
                       "mean_straight_kilo_ticks": decided / decisions if decisions else None,
                       "decisions": decisions,
                       "chaos_mean_straight_kilo_ticks": m.mean_straight_kilo_ticks}
-            self.store.put(key, "behaviour", name, 0, self.seed, {}, result,
+            self.store.put(key, "behaviour", strategy, 0, self.seed, {}, result,
                            {"samples": s.chaos_samples, "steps": s.chaos_steps}, self.version)
 
-    def _exploration_tallies(self, study: str, strategy: str) -> tuple[int, int]:
-        units = self.store.units(study, strategy)
+    def _exploration_tallies(self, study: str, strategy: Strategy) -> tuple[int, int]:
+        units = self.store.units(study, strategy.name)
         segs = [np.asarray(u["result"]["segments"]) for u in units if u["result"].get("segments")]
         if not segs and units:
-            job = json.loads(self.store.config(units[0]["key"]))
+            job = Job.from_dict(json.loads(self.store.config(units[0]["key"])))
             segs = [np.asarray(_run_job_locally(job)["segments"])]
         if not segs:
             return 0, 0
@@ -621,26 +614,27 @@ class StudyRunner:
         return int(total[0]), int(total[1])
 
     def _networks(self):
-        from kilobot_controllers.boolean_network import BooleanNetwork
-
+        """(network, study, strategy) of every RBN and EBN evaluated, once each."""
         seen = set()
-        for u in self.store.units("rbn"):
-            n, m = _parse_strategy(u["strategy"])
-            key = f"rbn/N={n}/m={m}"
-            if key not in seen:
-                seen.add(key)
-                yield key, BooleanNetwork.random(n, network_seed(self.seed, n, m)), "rbn", u["strategy"]
-        for u in self.store.units("evolve"):
-            key = "ebn/" + u["strategy"][4:-1].replace(",", "/")
-            if key not in seen:
-                seen.add(key)
-                ck = self.results / "evolve"
-                n, run = (int(x.split("=")[1]) for x in u["strategy"][4:-1].split(","))
-                lines = (ck / f"N{n}_run{run}.jsonl").read_text().splitlines()
-                genome = json.loads(lines[-1])["best_genome"]
-                net = BooleanNetwork.from_genome(np.array(genome),
-                                                 hankel=self.cfg.compat == "original-code")
-                yield key, net, "evolve", u["strategy"]
+        for study in ("rbn", "evolve"):
+            for u in self.store.units(study):
+                strategy = u["parameters"]
+                if strategy not in seen:
+                    seen.add(strategy)
+                    yield self.network(strategy), study, strategy
+
+    def network(self, strategy: Strategy):
+        """An RBN's or EBN's Boolean network: the RBN made from this study's seed, the EBN its GA
+        run's best genome."""
+        from kilobot_controllers.boolean_network import BooleanNetwork
+        from kilobot_sim.evolution import Checkpoint
+
+        if strategy.kind == "rbn":
+            return BooleanNetwork.random(strategy.nodes, network_seed(
+                self.seed, strategy.nodes, strategy.network_index))
+        genome = Checkpoint(self.checkpoint_path(strategy.nodes, strategy.run)).best_genome()
+        return BooleanNetwork.from_genome(np.array(genome),
+                                          hankel=self.cfg.compat == "original-code")
 
     def expected_units(self) -> dict[str, int]:
         s = self.scale
@@ -661,6 +655,8 @@ class StudyRunner:
         (robot-steps per CPU second, and per wall second of a unit, which is as loaded as the
         machine was); None before any unit has run here. The fits and the GA's bookkeeping are
         not counted."""
+        from kilobot_sim.evolution import Checkpoint
+
         rows = self.store.db.execute("SELECT result FROM units WHERE study != 'behaviour'")
         work = wall = cpu = 0.0
         measured = 0
@@ -686,9 +682,7 @@ class StudyRunner:
         longest_run = 0
         for n in s.sizes:
             for run in range(s.ga_runs):
-                path = self.results / "evolve" / f"N{n}_run{run}.jsonl"
-                done = (max(len(path.read_text().splitlines()) - 1, 0)
-                        if path.is_file() and not self.differs else 0)
+                done = 0 if self.differs else Checkpoint(self.checkpoint_path(n, run)).done()
                 run_trials = max(s.generations - done, 0) * s.population * s.ga_trials
                 trials += run_trials
                 longest_run = max(longest_run, run_trials)
@@ -706,26 +700,3 @@ class StudyRunner:
                 "rate_robot_steps_per_wall_s": wall_rate, "measured_on_units": counts,
                 "rate_units": measured}
 
-def _differing(old: dict, new: dict) -> list[str]:
-    """What a folder's settings and this run's differ in, naming the world keys themselves
-    (`trial_length_s (the folder's 60.0, this run's 120.0)`), not just "config"."""
-    out = []
-    for key in new:
-        if key == "scale_numbers" or old.get(key) == new[key]:
-            continue
-        if key == "overrides" and old.get("config") != new.get("config"):
-            continue  # the world keys below say it
-        a, b = old.get(key), new[key]
-        if key in ("config", "overrides") and isinstance(a, dict) and isinstance(b, dict):
-            for sub in sorted(set(a) | set(b)):
-                if a.get(sub) != b.get(sub):
-                    out.append(f"{sub} (the folder's {a.get(sub)!r}, this run's {b.get(sub)!r})")
-        else:
-            out.append(f"{key} (the folder's {a!r}, this run's {b!r})")
-    return out
-
-
-def _parse_strategy(strategy: str) -> tuple[int, int]:
-    inner = strategy[strategy.index("(") + 1:-1]
-    parts = dict(p.split("=") for p in inner.split(","))
-    return int(parts["N"]), int(parts.get("m", parts.get("run", 0)))
