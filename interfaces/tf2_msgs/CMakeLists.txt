@@ -1,0 +1,17 @@
+cmake_minimum_required(VERSION 3.19)  # cmake_language(DEFER)
+project(tf2_msgs)
+
+find_package(ament_cmake REQUIRED)
+find_package(rosidl_default_generators REQUIRED)
+find_package(geometry_msgs REQUIRED)
+
+rosidl_generate_interfaces(${PROJECT_NAME}
+  "msg/TFMessage.msg"
+  DEPENDENCIES geometry_msgs
+)
+
+include("${CMAKE_CURRENT_SOURCE_DIR}/../cmake/wheel_include_fix.cmake")
+kilobot_drop_missing_includes()
+
+ament_export_dependencies(rosidl_default_runtime)
+ament_package()
