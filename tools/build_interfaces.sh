@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Build the interface packages in interfaces/ and install them into a virtual environment that
 # already holds requirements.txt (the README's set-up runs it before `pip install -e .`):
+#   kilobot_interfaces  always;
 #   tf2_msgs            only where no ROS install provides it (the PyPI wheel set lacks it).
 # First the pinned build-only wheels (requirements-build.txt), then cmake configure, build and
 # install of each package. A package whose sources, requirements and build settings are unchanged
@@ -39,11 +40,11 @@ digest() {
      echo "$PY $SITE") | sha256sum | cut -d' ' -f1
 }
 
-packages=()
+packages=(kilobot_interfaces)
 if elsewhere=$(provided_elsewhere tf2_msgs); then
     echo "tf2_msgs: using the one in $elsewhere (not building ours)"
 else
-    packages=(tf2_msgs)
+    packages=(tf2_msgs "${packages[@]}")
 fi
 
 stale=()
