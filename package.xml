@@ -17,7 +17,8 @@
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
-  <exec_depend>tf2_msgs</exec_depend>  <!-- optional at run time: map -> arena on tf_static -->
+  <exec_depend>tf2_msgs</exec_depend>  <!-- a ROS install's, or interfaces/tf2_msgs -->
+  <exec_depend>kilobot_interfaces</exec_depend>  <!-- interfaces/kilobot_interfaces -->
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>

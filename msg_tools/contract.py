@@ -399,3 +399,155 @@ def static_frame_qos():
     """tf_static's QoS (as tf2_ros uses it): reliable, transient local, depth 1."""
     return QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                       history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+# ---- typed messages: kilobot_interfaces (interfaces/, built by tools/build_interfaces.sh) -------
+# The typed forms of the tick, the hits, the trial events, the summary and the evaluate protocol.
+# Imported here only, and only where called: the model never sees them, and a node that uses
+# none of them runs where the package is not built.
+def typed_interfaces():
+    """The kilobot_interfaces message module; ImportError saying how to build it if absent."""
+    try:
+        import kilobot_interfaces.msg
+    except ImportError as exc:
+        raise ImportError(f"kilobot_interfaces is not built in this environment ({exc}): run "
+                          "`bash tools/build_interfaces.sh .venv`, or build interfaces/ with "
+                          "colcon (docs/ros.md)") from None
+    return kilobot_interfaces.msg
+
+
+def typed_tick_msg(seed: int, evaluation: int, trial: int, step: int):
+    """kilobot_interfaces/Tick: the tick's seed, evaluation, trial (PING_TRIAL for the
+    handshake) and step (its start is step * step_s simulated seconds)."""
+    return typed_interfaces().Tick(seed=int(seed), evaluation=int(evaluation), trial=int(trial),
+                                   step=int(step))
+
+
+def typed_tick_fields(msg) -> tuple[int, int, int, int]:
+    """(seed, evaluation, trial, step) of a kilobot_interfaces/Tick, as tick_fields gives them."""
+    return int(msg.seed), int(msg.evaluation), int(msg.trial), int(msg.step)
+
+
+def typed_hit_msg(trial: int, robot: int, time_s: float, x: float, y: float):
+    """kilobot_interfaces/Hit: robot's first passage in trial at time_s simulated seconds from
+    the trial's start, at (x, y) metres in frame FRAME."""
+    return typed_interfaces().Hit(trial=int(trial), robot=int(robot), time_s=float(time_s),
+                                  x=float(x), y=float(y))
+
+
+def typed_hit_fields(msg) -> dict:
+    """A kilobot_interfaces/Hit as hit_fields gives a hit: trial, robot, time_s (s), x_m, y_m (m)."""
+    return {"trial": int(msg.trial), "robot": int(msg.robot), "time_s": float(msg.time_s),
+            "x_m": float(msg.x), "y_m": float(msg.y)}
+
+
+#: a first-passage fit's keys (FirstPassageFit.summary) as kilobot_interfaces/FirstPassageFit
+#: holds them: its three Weibull fits (t_f, scale, shape) and the counts
+_WEIBULL_FITS = {"least_squares": ("t_f", "lambda", "k"),
+                 "mle": ("mle_t_f", "mle_lambda", "mle_k"),
+                 "capped": ("capped_t_f", "capped_lambda", "capped_k")}
+_FIT_COUNTS = ("fraction_found", "n", "n_found", "horizon", "extrapolated")
+
+
+def _number(value) -> float:
+    return math.nan if value is None else float(value)
+
+
+def _json_number(value: float):
+    return value if math.isfinite(value) else None
+
+
+def fit_msg(fit: dict):
+    """kilobot_interfaces/FirstPassageFit of a fit's summary (FirstPassageFit.summary or
+    PooledFirstPassage.summary; times in its unit, simulated seconds from a node). None (an
+    undefined value of a JSON-safe summary) becomes NaN; infinities stay."""
+    m = typed_interfaces()
+    msg = m.FirstPassageFit()
+    for field, (t_f, scale, shape) in _WEIBULL_FITS.items():
+        setattr(msg, field, m.WeibullFit(t_f=_number(fit.get(t_f)), scale=_number(fit.get(scale)),
+                                          shape=_number(fit.get(shape))))
+    msg.fraction_found = _number(fit["fraction_found"])
+    msg.n, msg.n_found = int(fit["n"]), int(fit["n_found"])
+    msg.horizon = _number(fit["horizon"])
+    msg.extrapolated = bool(fit["extrapolated"])
+    return msg
+
+
+def fit_fields(msg) -> dict:
+    """A kilobot_interfaces/FirstPassageFit as the JSON-safe summary (None for NaN and infinite
+    values, as the string protocol writes them)."""
+    out = {}
+    for field, keys in _WEIBULL_FITS.items():
+        weibull = getattr(msg, field)
+        for key, value in zip(keys, (weibull.t_f, weibull.scale, weibull.shape)):
+            out[key] = _json_number(value)
+    out.update(fraction_found=_json_number(msg.fraction_found), n=int(msg.n),
+               n_found=int(msg.n_found), horizon=_json_number(msg.horizon),
+               extrapolated=bool(msg.extrapolated))
+    return out
+
+
+def summary_msg(summary: dict):
+    """kilobot_interfaces/Summary of the evaluator's summary ({"schema", "trials"} and, once a
+    trial completed, the pooled fit's keys, in simulated seconds)."""
+    m = typed_interfaces()
+    msg = m.Summary(trials=int(summary["trials"]), has_fit="t_f" in summary)
+    if msg.has_fit:
+        msg.fit = fit_msg(summary)
+    return msg
+
+
+def summary_fields(msg) -> dict:
+    """A kilobot_interfaces/Summary as the evaluator's JSON summary (schema SCHEMA_SUMMARY)."""
+    out = {"schema": SCHEMA_SUMMARY, "trials": int(msg.trials)}
+    if msg.has_fit:
+        out.update(fit_fields(msg.fit))
+    return out
+
+
+#: the fields of a trial event of each kind, besides schema and event (the simulator's events)
+_EVENT_COMMON = ("seed", "evaluation", "trial", "robots", "step_s", "n_steps")
+_EVENT_FIELDS = {"start": _EVENT_COMMON + ("profile", "target"),
+                 "end": _EVENT_COMMON + ("status", "steps_done", "first_passage_steps",
+                                         "final_poses", "failed_robots", "stopped_robots",
+                                         "wall_s")}
+
+
+def trial_event_msg(event: dict):
+    """kilobot_interfaces/TrialEvent of a trial event (trial_event's dict, a start or an end);
+    final_poses (robots x 3: x, y in metres, heading in radians) go row-major."""
+    m = typed_interfaces()
+    kind = event["event"]
+    if kind not in _EVENT_FIELDS:
+        raise ValueError(f"event = {kind!r} is not allowed: start or end")
+    msg = m.TrialEvent(event=m.TrialEvent.START if kind == "start" else m.TrialEvent.END)
+    for key in _EVENT_FIELDS[kind]:
+        value = event[key]
+        if key == "final_poses":
+            value = np.asarray(value, float).reshape(-1).tolist()
+        elif key in ("target", "first_passage_steps", "failed_robots", "stopped_robots"):
+            value = list(value)
+        elif key in ("step_s", "wall_s"):
+            value = float(value)
+        elif key not in ("profile", "status"):
+            value = int(value)
+        setattr(msg, key, value)
+    return msg
+
+
+def trial_event_fields(msg) -> dict:
+    """A kilobot_interfaces/TrialEvent as the trial event's dict (schema SCHEMA_TRIAL_EVENT)."""
+    m = typed_interfaces()
+    kind = {m.TrialEvent.START: "start", m.TrialEvent.END: "end"}.get(msg.event)
+    if kind is None:
+        raise ValueError(f"event = {msg.event} is not allowed: START ({m.TrialEvent.START}) or "
+                         f"END ({m.TrialEvent.END})")
+    out = {"schema": SCHEMA_TRIAL_EVENT, "event": kind}
+    for key in _EVENT_FIELDS[kind]:
+        value = getattr(msg, key)
+        if key == "final_poses":
+            value = np.asarray(value, float).reshape(-1, 3).tolist()
+        elif key in ("target", "first_passage_steps", "failed_robots", "stopped_robots"):
+            value = list(value)  # array.array (numbers) or list (names)
+        out[key] = value
+    return out

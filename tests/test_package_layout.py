@@ -35,7 +35,8 @@ def test_install_into_a_prefix_gives_the_ros2_run_layout(tmp_path):
 
 
 ROS_PACKAGES = ("rclpy", "rcl_interfaces", "std_msgs", "std_srvs", "geometry_msgs", "rosgraph_msgs",
-                "builtin_interfaces", "visualization_msgs", "tf2_msgs", "msg_tools")
+                "builtin_interfaces", "visualization_msgs", "tf2_msgs", "kilobot_interfaces",
+                "msg_tools")
 MODEL_DIRS = (ROOT / "kilobot_sim", ROOT / "kilobot_controllers")
 
 

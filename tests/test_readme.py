@@ -19,6 +19,10 @@ def test_ci_runs_the_readmes_own_set_up_and_test_commands():
     setup, main_job, tests = commands
     assert ci[0] == setup and ci[1] == tests
     assert main_job.startswith(".venv/bin/kilobot-swarm study headline")
+    # the typed interfaces are built into the venv before the package that imports them
+    steps = setup.split(" && ")
+    assert steps.index("bash tools/build_interfaces.sh .venv") < steps.index(
+        ".venv/bin/pip install -q --no-deps -e .")
 
 
 def test_every_relative_link_in_the_readme_and_docs_exists():

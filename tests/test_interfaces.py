@@ -1,0 +1,134 @@
+"""The typed interfaces (interfaces/kilobot_interfaces, interfaces/tf2_msgs): each conversion in
+msg_tools.contract gives back, bit for bit, what today's JSON and MultiArray payloads carry, also
+after the message went through its wire format (CDR). No DDS is started: generated message
+classes and rclpy.serialization need no context.
+
+The README's set-up builds the packages (tools/build_interfaces.sh); where they are missing these
+tests fail, saying how to build them."""
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+
+from kilobot_sim.survival import PooledFirstPassage
+from msg_tools import contract as C
+
+ROOT = Path(__file__).resolve().parent.parent
+INTERFACES = ROOT / "interfaces"
+
+
+def over_the_wire(msg):
+    return deserialize_message(serialize_message(msg), type(msg))
+
+
+def test_the_typed_interfaces_are_built_into_this_environment():
+    m = C.typed_interfaces()
+    from kilobot_interfaces.action import Evaluate
+
+    assert {"Tick", "Hit", "TrialEvent", "Summary", "FirstPassageFit", "WeibullFit"} <= set(dir(m))
+    assert {"Goal", "Result", "Feedback"} <= set(dir(Evaluate))
+
+
+@pytest.mark.parametrize("fields", [(1, 0, 3, 17), (2**63 - 1, 5, C.PING_TRIAL, 0)])
+def test_a_tick_round_trips_as_the_multiarray_carries_it(fields):
+    msg = over_the_wire(C.typed_tick_msg(*fields))
+    assert C.typed_tick_fields(msg) == C.tick_fields(C.tick_msg(*fields)) == fields
+    assert C.typed_interfaces().Tick.PING_TRIAL == C.PING_TRIAL
+
+
+def test_a_hit_round_trips_as_the_multiarray_carries_it():
+    rng = np.random.default_rng(3)
+    trial, robot = 12, 19
+    time_s, x, y = rng.uniform(0, 3000), rng.uniform(-0.47, 0.47), rng.uniform(-0.47, 0.47)
+    typed = C.typed_hit_fields(over_the_wire(C.typed_hit_msg(trial, robot, time_s, x, y)))
+    assert typed == C.hit_fields(C.hit_msg(trial, robot, time_s, x, y))
+    assert typed == {"trial": trial, "robot": robot, "time_s": time_s, "x_m": x, "y_m": y}
+
+
+def _events():
+    """A start and an end as the simulator writes them, with floats that need every bit."""
+    rng = np.random.default_rng(7)
+    robots = 4
+    start = C.trial_event("start", trial=2, seed=11, evaluation=1, robots=robots,
+                          target=rng.uniform(-0.4, 0.4, 2).tolist(), step_s=0.1, n_steps=30000,
+                          profile="argos")
+    poses = np.column_stack([rng.uniform(-0.47, 0.47, (robots, 2)), rng.uniform(-np.pi, np.pi, robots)])
+    end = C.trial_event("end", trial=2, seed=11, evaluation=1, status="failed", robots=robots,
+                        steps_done=1234, n_steps=30000, step_s=0.1,
+                        first_passage_steps=[-1, 17, 1233, -1], final_poses=poses.tolist(),
+                        failed_robots=["kilobot_3"], stopped_robots=["kilobot_0", "kilobot_3"],
+                        wall_s=float(rng.uniform(1, 100)))
+    return start, end
+
+
+@pytest.mark.parametrize("kind", ["start", "end"])
+def test_a_trial_event_round_trips_as_its_json_carries_it(kind):
+    event = dict(zip(("start", "end"), _events()))[kind]
+    msg = over_the_wire(C.trial_event_msg(event))
+    assert C.trial_event_fields(msg) == event
+    assert msg.event == getattr(C.typed_interfaces().TrialEvent, kind.upper())
+
+
+def test_a_trial_event_of_an_unknown_kind_is_refused_by_name():
+    with pytest.raises(ValueError, match="event = 'pause' is not allowed: start or end"):
+        C.trial_event_msg(C.trial_event("pause", trial=0))
+    msg = C.typed_interfaces().TrialEvent(event=0)
+    with pytest.raises(ValueError, match="event = 0 is not allowed"):
+        C.trial_event_fields(msg)
+
+
+def test_the_summary_round_trips_as_the_evaluators_json_carries_it():
+    rng = np.random.default_rng(5)
+    pooled = PooledFirstPassage()
+    for _ in range(6):
+        found = rng.random(20) < 0.7
+        pooled.add(np.where(found, rng.uniform(1, 3000, 20).round(1), 3000.0).tolist(),
+                   found.tolist(), 3000.0)
+    summary = {"schema": C.SCHEMA_SUMMARY, "trials": 6, **pooled.summary()}
+    assert summary["capped_t_f"] is None and math.isfinite(summary["t_f"])  # both kinds occur
+    assert C.summary_fields(over_the_wire(C.summary_msg(summary))) == summary
+    empty = {"schema": C.SCHEMA_SUMMARY, "trials": 0}
+    msg = over_the_wire(C.summary_msg(empty))
+    assert not msg.has_fit and C.summary_fields(msg) == empty
+
+
+def test_a_fit_keeps_an_infinite_t_f_and_the_json_form_writes_it_as_null():
+    fit = {"t_f": math.inf, "lambda": math.nan, "k": 0.5, "fraction_found": 0.0, "n": 20,
+           "n_found": 0, "horizon": 3000.0, "extrapolated": True}
+    msg = over_the_wire(C.fit_msg(fit))
+    assert msg.least_squares.t_f == math.inf and math.isnan(msg.least_squares.scale)
+    assert math.isnan(msg.mle.t_f) and math.isnan(msg.capped.shape)  # not run: NaN
+    back = C.fit_fields(msg)
+    assert back["t_f"] is None and back["lambda"] is None and back["k"] == 0.5
+    assert back["mle_t_f"] is None and back["n"] == 20 and back["extrapolated"] is True
+
+
+def test_tf2_msgs_has_upstreams_name_and_definition():
+    from geometry_msgs.msg import TransformStamped
+    from tf2_msgs.msg import TFMessage
+
+    assert TFMessage.get_fields_and_field_types() == {
+        "transforms": "sequence<geometry_msgs/TransformStamped>"}
+    tf = C.static_frame_msg(C.step_to_time(0, 0.1))
+    assert isinstance(tf, TFMessage) and isinstance(tf.transforms[0], TransformStamped)
+    assert over_the_wire(tf).transforms[0].child_frame_id == C.FRAME
+
+
+def _field_lines(path: Path):
+    for line in path.read_text().splitlines():
+        code = line.split("#", 1)[0].strip()
+        if code and code != "---" and "=" not in code:  # constants explain themselves by name
+            yield code, line
+
+
+@pytest.mark.parametrize("path", sorted(INTERFACES.glob("kilobot_interfaces/*/*.*")),
+                         ids=lambda p: p.name)
+def test_every_interface_field_is_documented_where_it_is_declared(path):
+    fields = list(_field_lines(path))
+    assert fields, path
+    for code, line in fields:
+        assert re.fullmatch(r"[\w/]+(\[\])? [a-z][a-z0-9_]*", code), line
+        assert "#" in line, f"{path.name}: {code} has no comment (meaning and unit)"
