@@ -551,3 +551,126 @@ def trial_event_fields(msg) -> dict:
             value = list(value)  # array.array (numbers) or list (names)
         out[key] = value
     return out
+
+
+# ---- the Evaluate action (kilobot_interfaces/action/Evaluate) -----------------------------------
+#: each controller kind's fields in the goal, as spec_from_dict reads them ("" and [] are
+#: defaults the dict leaves out)
+_CONTROLLER_FIELDS = {"lmcrw": ("rho", "alpha"), "bn": ("genome", "fold", "decoding"),
+                      "rbn": ("nodes", "network_seed", "fold")}
+
+
+def evaluate_action():
+    """The kilobot_interfaces Evaluate action type (ImportError saying how to build it)."""
+    typed_interfaces()
+    from kilobot_interfaces.action import Evaluate
+
+    return Evaluate
+
+
+def evaluate_goal_msg(request: dict):
+    """Evaluate.Goal of a goal of the string protocol (msg_tools.evaluate, the dict a
+    kilobot-evaluate-request/2 "evaluate" message holds): the controller's fields, overrides as
+    rcl_interfaces/Parameter (their Python types kept), initial_states robots x nodes row-major."""
+    from rclpy.parameter import Parameter
+
+    goal = evaluate_action().Goal()
+    controller = dict(request["controller"])
+    goal.controller = controller.pop("name")
+    for key, value in controller.items():
+        setattr(goal, key, list(value) if key == "genome" else
+                float(value) if key in ("rho", "alpha") else value)
+    goal.profile = request.get("profile", "")
+    goal.overrides = [Parameter(k, value=v).to_parameter_msg()
+                      for k, v in request.get("overrides", {}).items()]
+    goal.seed, goal.evaluation = request["seed"], request.get("evaluation", 0)
+    if "trial_indices" in request:
+        goal.trial_indices = list(request["trial_indices"])
+    else:
+        goal.trials = request["trials"]
+    if request.get("initial_states") is not None:
+        goal.initial_states = np.asarray(request["initial_states"], np.uint8).reshape(-1).tolist()
+    goal.request_id = request.get("id", "")
+    return goal
+
+
+def evaluate_goal_request(goal, id: str) -> dict:
+    """The string protocol's goal dict of an Evaluate.Goal, with id (the goal's request_id, or
+    one the server chose): what msg_tools.evaluate.parse_job checks, so a typed goal is refused
+    for the same reasons, in the same words. initial_states comes back as robots rows (robots of
+    the goal's world); a length that does not fit is left flat, for parse_job to refuse."""
+    from rclpy.parameter import parameter_value_to_python
+
+    from msg_tools.evaluate import SCHEMA_EVALUATE_REQUEST
+
+    fields = _CONTROLLER_FIELDS.get(goal.controller, ())
+    controller = {"name": goal.controller}
+    for key in fields:
+        value = getattr(goal, key)
+        if key == "genome":
+            value = list(value)
+        if value != "" or key not in ("fold", "decoding"):
+            controller[key] = value
+    request = {"schema": SCHEMA_EVALUATE_REQUEST, "op": "evaluate", "id": id,
+               "controller": controller, "seed": goal.seed, "evaluation": goal.evaluation,
+               "overrides": {p.name: parameter_value_to_python(p.value) for p in goal.overrides}}
+    if goal.profile:
+        request["profile"] = goal.profile
+    if len(goal.trial_indices):
+        request["trial_indices"] = list(goal.trial_indices)
+    else:
+        request["trials"] = goal.trials
+    if len(goal.initial_states):
+        states = list(goal.initial_states)
+        robots = request["overrides"].get("robots")
+        if robots is None:
+            from kilobot_sim.config import DEFAULT_PROFILE, load_profile
+
+            try:
+                robots = load_profile(goal.profile or DEFAULT_PROFILE).robots
+            except Exception:  # noqa: BLE001 - a bad profile: parse_job names it
+                robots = None
+        if isinstance(robots, int) and robots > 0 and len(states) % robots == 0:
+            states = np.asarray(states, int).reshape(robots, -1).tolist()
+        request["initial_states"] = states
+    return request
+
+
+def evaluate_result_msg(reply: dict):
+    """Evaluate.Result of a final reply of the string protocol (done, refused, busy, cancelled
+    or failed; msg_tools.evaluate): a done reply's first passage steps and segments row-major,
+    its fit (simulated seconds) as a FirstPassageFit."""
+    result = evaluate_action().Result(status=reply["status"], reason=reply.get("reason", ""))
+    if reply["status"] == "done":
+        steps = np.asarray(reply["first_passage_steps"], np.int64)
+        result.trial_indices = list(reply["trials"])
+        result.robots = int(steps.shape[1]) if steps.ndim == 2 else 0
+        result.first_passage_steps = steps.reshape(-1).tolist()
+        result.step_s, result.n_steps = float(reply["step_s"]), int(reply["n_steps"])
+        if reply.get("segments") is not None:
+            result.segments = np.asarray(reply["segments"], np.int64).reshape(-1).tolist()
+        result.fit = fit_msg(reply["fit"])
+        result.engine_s, result.engine_cpu_s = float(reply["engine_s"]), float(reply["engine_cpu_s"])
+        result.threads = int(reply["threads"])
+    return result
+
+
+def evaluate_result_fields(result) -> dict:
+    """An Evaluate.Result as the fields of the string protocol's final reply (status, reason
+    or, for done, trials, first_passage_steps trials x robots, step_s, n_steps, segments, fit,
+    engine_s, engine_cpu_s, threads)."""
+    out = {"status": result.status}
+    if result.status != "done":
+        if result.status != "cancelled":
+            out["reason"] = result.reason
+        return out
+    trials = len(result.trial_indices)
+    out.update(trials=list(result.trial_indices),
+               first_passage_steps=np.asarray(result.first_passage_steps, np.int64)
+               .reshape(trials, result.robots).tolist(),
+               step_s=result.step_s, n_steps=result.n_steps,
+               segments=(np.asarray(result.segments, np.int64).reshape(trials, 3).tolist()
+                         if len(result.segments) else None),
+               fit=fit_fields(result.fit), engine_s=result.engine_s,
+               engine_cpu_s=result.engine_cpu_s, threads=result.threads)
+    return out

@@ -40,8 +40,18 @@ def kit_environment(prefix: Path, ament_prefix: Path | None = None) -> dict:
     return env
 
 
+#: what docs/ros.md tells a colcon user to add: the interface packages nested in interfaces/ (colcon
+#: stops at the package at the checkout's root) and cmake's Python, the interpreter with rclpy
+COLCON_BUILD_ARGS = ("--base-paths", "src", "src/kilobot_swarm/interfaces",
+                     "--cmake-args", f"-DPython3_EXECUTABLE={sys.executable}",
+                     "-DPython3_FIND_VIRTUALENV=ONLY", "-DBUILD_TESTING=OFF",
+                     "-DPYTHON_INSTALL_DIR="
+                     + str(Path(sysconfig.get_path("purelib")).relative_to(sys.prefix)))
+
+
 def build_workspace(base: Path, kit_env: dict) -> Path:
-    """colcon build of this package in a workspace under base; the install/ folder."""
+    """colcon build of this package and its interface packages in a workspace under base; the
+    install/ folder."""
     colcon = base / "colcon"
     subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--prefix", str(colcon),
                     "-r", str(ROOT / "tests" / "colcon-requirements.txt")],
@@ -53,10 +63,13 @@ def build_workspace(base: Path, kit_env: dict) -> Path:
     shutil.copytree(ROOT, ws / "src" / "kilobot_swarm", ignore=shutil.ignore_patterns(
         ".git", ".venv", "build", "install", "log", "runs", "__pycache__", "*.egg-info",
         ".pytest_cache"))
-    env = {**kit_env, "PYTHONPATH": f"{site}{os.pathsep}{kit_env['PYTHONPATH']}"}
+    # the venv is the underlay: the build wheels (ament_cmake, rosidl) and the message packages
+    env = {**kit_env, "PYTHONPATH": f"{site}{os.pathsep}{kit_env['PYTHONPATH']}",
+           "AMENT_PREFIX_PATH": f"{sys.prefix}{os.pathsep}{kit_env['AMENT_PREFIX_PATH']}",
+           "CMAKE_PREFIX_PATH": sys.prefix}
     proc = subprocess.run([sys.executable, str(colcon / "bin" / "colcon"), "build",
-                           "--event-handlers", "console_direct-"], cwd=ws, env=env,
-                          capture_output=True, text=True, timeout=900)
+                           *COLCON_BUILD_ARGS, "--event-handlers", "console_direct-"],
+                          cwd=ws, env=env, capture_output=True, text=True, timeout=1800)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     return ws / "install"
 

@@ -132,3 +132,64 @@ def test_every_interface_field_is_documented_where_it_is_declared(path):
     for code, line in fields:
         assert re.fullmatch(r"[\w/]+(\[\])? [a-z][a-z0-9_]*", code), line
         assert "#" in line, f"{path.name}: {code} has no comment (meaning and unit)"
+
+
+GOALS = [
+    dict(id="g-1", controller={"name": "lmcrw", "rho": 0.75, "alpha": 1.8}, seed=3, trials=40,
+         overrides={"trial_length_s": 600.0, "robots": 4, "detection": "proximity", "target_is_obstacle": False}),
+    dict(id="g-2", controller={"name": "bn", "genome": [0, 1, 2, 1, 0, 2], "fold": "left"},
+         seed=2**63 - 1, trial_indices=[0, 5, 2**62], evaluation=7, profile="paper"),
+    dict(id="g-3", controller={"name": "rbn", "nodes": 3, "network_seed": 9}, seed=1, trials=1,
+         overrides={"robots": 2}, initial_states=[[0, 1, 1], [1, 0, 0]]),
+]
+
+
+@pytest.mark.parametrize("goal", GOALS, ids=lambda g: g["controller"]["name"])
+def test_an_evaluate_goal_round_trips_as_the_string_protocol_carries_it(goal):
+    import json
+
+    from msg_tools import evaluate as E
+
+    request = json.loads(E.request_text(**goal))
+    msg = over_the_wire(C.evaluate_goal_msg(request))
+    assert msg.request_id == goal["id"]
+    assert C.evaluate_goal_request(msg, goal["id"]) == request
+
+
+def test_a_typed_goal_is_refused_as_its_json_form_is():
+    """parse_job checks what evaluate_goal_request gives: the same one-line reasons."""
+    from msg_tools import evaluate as E
+
+    goal = C.evaluate_action().Goal(controller="lmcrw", rho=1.5, alpha=1.8, seed=1, trials=2)
+    with pytest.raises(E.RequestError, match="rho"):
+        E.parse_job(C.evaluate_goal_request(goal, "x"), "x")
+    goal.rho, goal.trials = 0.5, 10**5
+    with pytest.raises(E.RequestError, match="robot-ticks"):
+        E.parse_job(C.evaluate_goal_request(goal, "x"), "x", max_robot_ticks=10**6)
+    goal.controller = "levy"
+    with pytest.raises(E.RequestError, match="controller.name"):
+        E.parse_job(C.evaluate_goal_request(goal, "x"), "x")
+
+
+def test_an_evaluate_result_carries_the_done_replys_result_bit_for_bit():
+    import json
+
+    from kilobot_controllers.specs import LMCRWSpec
+    from kilobot_sim.config import load_profile
+    from kilobot_sim.engine import simulate
+    from kilobot_sim.survival import fit_records
+    from msg_tools import evaluate as E
+
+    cfg = load_profile("argos", trial_length_s=60.0, robots=5)
+    records = simulate(cfg, LMCRWSpec(0.75, 1.8), 4, [0, 3])
+    job = E.EvaluateJob("r", cfg, LMCRWSpec(0.75, 1.8), 4, 0, records.trials, None, "ab")
+    reply = json.loads(E.done_text(job, records, fit_records(records, mle=False), 1.25, 2.5, 2))
+    result = over_the_wire(C.evaluate_result_msg(reply))
+    assert result.status == "done" and result.robots == 5
+    fields = C.evaluate_result_fields(result)
+    assert fields == {"status": "done", "trials": reply["trials"],
+                      **{k: reply[k] for k in E.RESULT_FIELDS}}
+    refused = over_the_wire(C.evaluate_result_msg(json.loads(
+        E.reply_text("r", "refused", "ab", reason="seed = -1 is not allowed"))))
+    assert C.evaluate_result_fields(refused) == {"status": "refused",
+                                                 "reason": "seed = -1 is not allowed"}

@@ -89,6 +89,33 @@ def test_ros2_pkg_and_run_find_the_venv_install(venv, ros2_kit):
     assert out.returncode == 0 and out.stdout.startswith("controller 0."), out.stderr
 
 
+def _ros2_interface_shows_the_typed_interfaces(command, env):
+    """`ros2 interface` lists kilobot_interfaces' types and shows the Evaluate action's three
+    parts with their documented fields, and tf2_msgs' TFMessage as upstream defines it; command
+    turns a ros2 command line into argv."""
+    def ros2(line):
+        out = subprocess.run(command(line), env=env, capture_output=True, text=True, timeout=120)
+        assert out.returncode == 0, out.stdout + out.stderr
+        return out.stdout
+
+    listed = set(ros2("ros2 interface package kilobot_interfaces").split())
+    assert {f"kilobot_interfaces/msg/{m}" for m in ("Tick", "Hit", "TrialEvent", "Summary")} \
+        | {"kilobot_interfaces/action/Evaluate"} <= listed
+    shown = ros2("ros2 interface show kilobot_interfaces/action/Evaluate")
+    goal, result, feedback = shown.split("\n---\n")
+    assert "string controller" in goal and "int64 trials " in goal
+    assert "int64[] first_passage_steps" in result and "FirstPassageFit fit" in result
+    assert "int64 trials_done" in feedback and "# trials finished so far" in feedback
+    shown = ros2("ros2 interface show tf2_msgs/msg/TFMessage")
+    assert shown.splitlines()[0] == "geometry_msgs/TransformStamped[] transforms"
+
+
+def test_ros2_interface_shows_the_typed_interfaces_of_the_readme_venv(ros2_kit):
+    """The README's set-up built them into this interpreter's environment."""
+    env = kit_environment(ros2_kit["KILOBOT_KIT_PREFIX"], sys.prefix)
+    _ros2_interface_shows_the_typed_interfaces(str.split, env)
+
+
 def test_colcon_build_then_ros2_run_gives_the_batch_engines_trial(colcon_workspace, ros2_kit,
                                                                   tmp_path):
     install = colcon_workspace
@@ -124,6 +151,19 @@ def test_colcon_build_then_ros2_run_gives_the_batch_engines_trial(colcon_workspa
     assert end["status"] == "completed" and end["n_steps"] == batch.n_steps
     assert np.array_equal(end["first_passage_steps"], batch.first_passage_steps[0])
     assert np.array_equal(np.array(end["final_poses"]), batch.final_poses[0])
+
+
+def test_colcon_builds_the_interface_packages_that_ros2_interface_shows(colcon_workspace,
+                                                                         ros2_kit):
+    install = colcon_workspace
+    for pkg in ("kilobot_interfaces", "tf2_msgs"):
+        assert (install / pkg / "share" / pkg / "package.xml").is_file(), pkg
+    _ros2_interface_shows_the_typed_interfaces(lambda line: sourced(install, line), ros2_kit)
+    # the workspace's generated module, not the venv's, once its setup.bash is sourced
+    out = subprocess.run(sourced(install, f"{sys.executable} -c 'import kilobot_interfaces.action"
+                                          " as a; print(a.__file__)'"),
+                         env=ros2_kit, capture_output=True, text=True, timeout=120)
+    assert out.stdout.startswith(str(install / "kilobot_interfaces")), out.stdout + out.stderr
 
 
 def _stop(procs, sig=signal.SIGINT):
