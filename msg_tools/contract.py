@@ -674,3 +674,12 @@ def evaluate_result_fields(result) -> dict:
                fit=fit_fields(result.fit), engine_s=result.engine_s,
                engine_cpu_s=result.engine_cpu_s, threads=result.threads)
     return out
+
+
+#: the Evaluate action of a worker: <worker>/evaluate (kilobot_interfaces/action/Evaluate)
+ACTION_EVALUATE_SUFFIX = "/evaluate"
+
+
+def evaluate_action_name(worker: str) -> str:
+    """/<worker>/evaluate for a worker's fully qualified node name."""
+    return worker.rstrip("/") + ACTION_EVALUATE_SUFFIX

@@ -283,6 +283,14 @@ class EvaluateWorker:
         self.thread.start()
         # a heartbeat while a goal runs: clients time out on silence, not on a long engine call
         node.create_timer(HEARTBEAT_S, self.server.heartbeat)
+        # the same goals as a typed action, where kilobot_interfaces is built
+        self.action = None
+        try:
+            from kilobot_sim.nodes.evaluate_action import EvaluateActionServer
+
+            self.action = EvaluateActionServer(node, self.server, max_queued)
+        except ImportError as exc:
+            self.log.info(f"string protocol only: {exc}")
 
     def _send(self, text: str) -> None:
         try:
@@ -330,6 +338,8 @@ class EvaluateWorker:
 
     def stop(self) -> None:
         self.server.stop()
+        if self.action is not None:
+            self.action.destroy()
         # a daemon thread: a chunk in flight ends with the process (main() does not wait)
         self.thread.join(timeout=0.1)
 

@@ -1,0 +1,132 @@
+"""The Evaluate action (kilobot_interfaces/action/Evaluate) on a worker, beside the string
+protocol and served by the same protocol.EvaluateServer.
+
+A typed goal becomes the string protocol's goal (msg_tools.contract.evaluate_goal_request, with
+the goal's request_id, or one made of the action's goal id) and goes through the same checks,
+queue, busy bound, cost bound, cancel and re-send; the server's replies to that id become the
+goal's feedback (progress) and its result (the final reply: done succeeds, cancelled is
+canceled, refused, busy and failed abort, with the reason in the result). `ros2 action
+send_goal <worker>/evaluate kilobot_interfaces/action/Evaluate "{...}"` works from the CLI.
+"""
+from __future__ import annotations
+
+import json
+import threading
+
+from rclpy.action import ActionServer, CancelResponse
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.node import Node
+
+from msg_tools import contract as C
+from msg_tools import evaluate as E
+
+
+#: how often a waiting goal checks for a cancel request and a stopped worker (seconds of wall time)
+CANCEL_POLL_S = 0.1
+
+
+class EvaluateActionServer:
+    """The action `<worker>/evaluate` for the worker node `node`, its goals served by `server`
+    (an EvaluateServer whose send this wraps: every reply still goes out where it went, and the
+    replies to the action's own ids also reach their goals).
+
+    It lives on a node of its own (`<worker>_action`, in the worker's namespace) spun by an
+    executor on its own threads: a goal's execute callback waits for its final reply there,
+    without holding the worker's executor (an awaiting coroutine would busy-poll it). Threads:
+    one per goal the server can hold (max_queued + the running one), two for cancels and the
+    action's services."""
+
+    def __init__(self, node, server, max_queued: int):
+        self.server = server
+        self.action = C.evaluate_action()
+        self.lock = threading.Lock()
+        self.goals: dict[str, list] = {}  # id -> [goal handle, final reply or None, Event]
+        self.ids: dict[bytes, str] = {}  # the action's goal id -> the protocol's id
+        send = server.send
+
+        def send_and_route(text: str) -> None:
+            send(text)
+            self._route(text)
+
+        server.send = send_and_route
+        worker = node.get_fully_qualified_name()
+        self.node = Node(node.get_name() + "_action", namespace=node.get_namespace(),
+                         context=node.context)
+        self.log = self.node.get_logger()
+        self.server_handle = ActionServer(self.node, self.action, C.evaluate_action_name(worker),
+                                          self._execute, cancel_callback=self._cancel,
+                                          callback_group=ReentrantCallbackGroup())
+        self.executor = MultiThreadedExecutor(num_threads=max_queued + 3, context=node.context)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self._spin, name="evaluate-action", daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        try:
+            self.executor.spin()
+        except Exception:  # noqa: BLE001 - the context shut down under the executor
+            pass
+
+    def _route(self, text: str) -> None:
+        reply = E.parse_reply(text)
+        if reply is None:
+            return
+        with self.lock:
+            held = self.goals.get(reply["id"])
+        if held is None:
+            return
+        handle, _, ended = held
+        if reply["status"] == "progress":
+            handle.publish_feedback(self.action.Feedback(trials_done=reply["trials_done"],
+                                                         trials=reply["trials"]))
+        elif reply["status"] in E.FINAL and not ended.is_set():
+            held[1] = reply
+            ended.set()
+
+    def _execute(self, handle):
+        key = bytes(handle.goal_id.uuid)
+        id = handle.request.request_id or "action-" + key.hex()
+        held = [handle, None, threading.Event()]
+        with self.lock:
+            self.goals[id] = held
+            self.ids[key] = id
+        try:
+            self.log.info(f"goal {id!r} received")
+            self.server.on_request(json.dumps(C.evaluate_goal_request(handle.request, id)))
+            cancel_sent = False
+            while not held[2].wait(CANCEL_POLL_S):
+                if not self.node.context.ok():
+                    handle.abort()
+                    return self.action.Result(status="failed", reason="the worker stopped")
+                if handle.is_cancel_requested and not cancel_sent:
+                    # the goal is canceling now: its cancelled reply (at once for a queued goal,
+                    # after the running chunk otherwise) ends it as canceled
+                    self.server.cancel(id)
+                    cancel_sent = True
+        finally:
+            with self.lock:
+                self.goals.pop(id, None)
+                self.ids.pop(key, None)
+        reply = held[1]
+        status = reply["status"]
+        if status == "done":
+            handle.succeed()
+        elif status == "cancelled" and handle.is_cancel_requested:
+            handle.canceled()
+        else:
+            handle.abort()
+        self.log.info(f"goal {id!r} {status}")
+        return C.evaluate_result_msg(reply)
+
+    def _cancel(self, handle) -> CancelResponse:
+        """Accept a cancel of a goal this server holds; its execute callback passes it on once
+        the goal is canceling."""
+        with self.lock:
+            known = bytes(handle.goal_id.uuid) in self.ids
+        return CancelResponse.ACCEPT if known else CancelResponse.REJECT
+
+    def destroy(self) -> None:
+        self.executor.shutdown(timeout_sec=1.0)
+        self.server_handle.destroy()
+        self.node.destroy_node()
