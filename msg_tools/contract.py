@@ -42,6 +42,9 @@ Evaluate protocol (an action on two standard topics per worker; payloads in msg_
   <worker>/evaluate/reply     std_msgs/String  JSON kilobot-evaluate-reply/1: accepted, busy,
                                                refused, progress, done, cancelled or failed, each
                                                with the goal's id and sha256; reliable, depth 1000
+  <worker>/evaluate          kilobot_interfaces/action/Evaluate  the same goals as a typed action
+                                               (kilobot_sim.nodes.evaluate_action), served by
+                                               the same server, where kilobot_interfaces is built
   A request and its id travel in one message; a worker queues goals (up to its
   `max_queued_requests`, then it answers busy), runs them one at a time off its executor thread,
   in chunks of trials with a cancel check between chunks, and never dies of a request.

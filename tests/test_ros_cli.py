@@ -4,6 +4,7 @@ ros2 CLI is the real one from ../shared/tools/ros2-cli (these tests skip, saying
 each test has its own ROS domain and ends every process it starts."""
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -114,6 +115,32 @@ def test_ros2_interface_shows_the_typed_interfaces_of_the_readme_venv(ros2_kit):
     """The README's set-up built them into this interpreter's environment."""
     env = kit_environment(ros2_kit["KILOBOT_KIT_PREFIX"], sys.prefix)
     _ros2_interface_shows_the_typed_interfaces(str.split, env)
+
+
+def test_ros2_action_send_goal_runs_a_typed_goal_on_a_worker(ros2_kit, tmp_path):
+    """The README venv's worker answers `ros2 action send_goal` with the batch engine's trial."""
+    domain = fresh_domain()
+    env = _ros_env(kit_environment(ros2_kit["KILOBOT_KIT_PREFIX"], sys.prefix), domain)
+    goal = ("{controller: lmcrw, rho: 0.75, alpha: 1.8, seed: 6, trials: 1, overrides: "
+            "[{name: trial_length_s, value: {type: 3, double_value: 40.0}}]}")
+    log = open(tmp_path / "worker.log", "w")
+    worker = subprocess.Popen([sys.executable, "-m", "kilobot_sim.nodes.simulator", "--ros-args",
+                               "-p", "lockstep:=false", "-r", "__node:=worker_1"], env=env,
+                              stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        out = subprocess.run(["ros2", "action", "send_goal", "/worker_1/evaluate",
+                              "kilobot_interfaces/action/Evaluate", goal], env=env,
+                             capture_output=True, text=True, timeout=300)
+    finally:
+        _stop([worker])
+    assert "Goal finished with status: SUCCEEDED" in out.stdout, out.stdout + out.stderr
+    batch = simulate(load_profile(DEFAULT_PROFILE, trial_length_s=40.0), LMCRWSpec(0.75, 1.8), 6, [0])
+    shown = []  # the YAML list under first_passage_steps: one "- <step>" line per robot
+    for line in out.stdout.split("first_passage_steps:", 1)[1].splitlines()[1:]:
+        if not re.fullmatch(r"\s*- -?[0-9]+", line):
+            break
+        shown.append(int(line.split("- ", 1)[1]))
+    assert shown == batch.first_passage_steps[0].tolist(), out.stdout
 
 
 def test_colcon_build_then_ros2_run_gives_the_batch_engines_trial(colcon_workspace, ros2_kit,
