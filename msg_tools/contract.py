@@ -439,7 +439,8 @@ def typed_hit_msg(trial: int, robot: int, time_s: float, x: float, y: float):
 
 
 def typed_hit_fields(msg) -> dict:
-    """A kilobot_interfaces/Hit as hit_fields gives a hit: trial, robot, time_s (s), x_m, y_m (m)."""
+    """A kilobot_interfaces/Hit as hit_fields gives a hit: trial, robot, time_s (s), x_m and
+    y_m (m)."""
     return {"trial": int(msg.trial), "robot": int(msg.robot), "time_s": float(msg.time_s),
             "x_m": float(msg.x), "y_m": float(msg.y)}
 
@@ -653,7 +654,8 @@ def evaluate_result_msg(reply: dict):
         if reply.get("segments") is not None:
             result.segments = np.asarray(reply["segments"], np.int64).reshape(-1).tolist()
         result.fit = fit_msg(reply["fit"])
-        result.engine_s, result.engine_cpu_s = float(reply["engine_s"]), float(reply["engine_cpu_s"])
+        result.engine_s = float(reply["engine_s"])
+        result.engine_cpu_s = float(reply["engine_cpu_s"])
         result.threads = int(reply["threads"])
     return result
 
