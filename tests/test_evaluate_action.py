@@ -72,3 +72,23 @@ def test_a_typed_goal_runs_on_the_string_protocols_server(tmp_path):
     assert bad[0] == GoalStatus.STATUS_ABORTED and bad[1].status == "refused"
     assert "rho" in bad[1].reason
     assert cancelled[0] == GoalStatus.STATUS_CANCELED and cancelled[1].status == "cancelled"
+
+
+def test_the_action_node_is_named_after_its_worker_and_takes_none_of_its_arguments(tmp_path):
+    """A `-r __node:=` or `-p` given to the worker is not applied to the action's node: there is
+    one node of the worker's name (its parameter services answer alone) and one `<name>_action`."""
+    with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
+        worker = nodes.start("worker", N.SIMULATOR, "--ros-args", "-p", "lockstep:=false",
+                             "-r", "__node:=worker_2", "-r", "__ns:=/arena_z")
+        wanted = [("worker_2", "/arena_z"), ("worker_2_action", "/arena_z")]
+        goal_service = "/arena_z/worker_2/evaluate/_action/send_goal"
+        assert spin_until(ex, lambda: all(n in node.get_node_names_and_namespaces()
+                                          for n in wanted)
+                          and goal_service in dict(node.get_service_names_and_types()), 60,
+                          [worker])
+        names = node.get_node_names_and_namespaces()
+        assert sorted(n for n in names if n[1] == "/arena_z") == wanted
+        services = dict(node.get_service_names_and_types())
+        assert "/arena_z/worker_2/get_parameters" in services
+        assert not [s for s in services
+                    if s.startswith("/arena_z/worker_2_action/") and "parameter" in s]

@@ -51,8 +51,11 @@ class EvaluateActionServer:
 
         server.send = send_and_route
         worker = node.get_fully_qualified_name()
+        # not the process's --ros-args: a `-r __node:=worker_1` would name this node too, and its
+        # parameter services would answer beside the worker's
         self.node = Node(node.get_name() + "_action", namespace=node.get_namespace(),
-                         context=node.context)
+                         context=node.context, use_global_arguments=False,
+                         start_parameter_services=False)
         self.log = self.node.get_logger()
         self.server_handle = ActionServer(self.node, self.action, C.evaluate_action_name(worker),
                                           self._execute, cancel_callback=self._cancel,
