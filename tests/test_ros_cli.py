@@ -185,7 +185,9 @@ def test_colcon_builds_the_interface_packages_that_ros2_interface_shows(colcon_w
     install = colcon_workspace
     for pkg in ("kilobot_interfaces", "tf2_msgs"):
         assert (install / pkg / "share" / pkg / "package.xml").is_file(), pkg
-    _ros2_interface_shows_the_typed_interfaces(lambda line: sourced(install, line), ros2_kit)
+    # the venv is the workspace's underlay (it has rcl_interfaces, which Evaluate's goal uses)
+    underlay = kit_environment(ros2_kit["KILOBOT_KIT_PREFIX"], sys.prefix)
+    _ros2_interface_shows_the_typed_interfaces(lambda line: sourced(install, line), underlay)
     # the workspace's generated module, not the venv's, once its setup.bash is sourced
     out = subprocess.run(sourced(install, f"{sys.executable} -c 'import kilobot_interfaces.action"
                                           " as a; print(a.__file__)'"),
