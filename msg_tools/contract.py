@@ -42,6 +42,9 @@ Evaluate protocol (an action on two standard topics per worker; payloads in msg_
   <worker>/evaluate/reply     std_msgs/String  JSON kilobot-evaluate-reply/1: accepted, busy,
                                                refused, progress, done, cancelled or failed, each
                                                with the goal's id and sha256; reliable, depth 1000
+  <worker>/evaluate          kilobot_interfaces/action/Evaluate  the same goals as a typed action
+                                               (kilobot_sim.nodes.evaluate_action), served by
+                                               the same server, where kilobot_interfaces is built
   A request and its id travel in one message; a worker queues goals (up to its
   `max_queued_requests`, then it answers busy), runs them one at a time off its executor thread,
   in chunks of trials with a cancel check between chunks, and never dies of a request.
@@ -340,3 +343,289 @@ def static_frame_qos():
     """tf_static's QoS (as tf2_ros uses it): reliable, transient local, depth 1."""
     return QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                       history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+# ---- typed messages: kilobot_interfaces (interfaces/, built by tools/build_interfaces.sh) -------
+# The typed forms of the tick, the hits, the trial events, the summary and the evaluate protocol.
+# Imported here only, and only where called: the model never sees them, and a node that uses
+# none of them runs where the package is not built.
+def typed_interfaces():
+    """The kilobot_interfaces message module; ImportError saying how to build it if absent."""
+    try:
+        import kilobot_interfaces.msg
+    except ImportError as exc:
+        raise ImportError(f"kilobot_interfaces is not built in this environment ({exc}): run "
+                          "`bash tools/build_interfaces.sh .venv`, or build interfaces/ with "
+                          "colcon (docs/ros.md)") from None
+    return kilobot_interfaces.msg
+
+
+def typed_tick_msg(seed: int, evaluation: int, trial: int, step: int):
+    """kilobot_interfaces/Tick: the tick's seed, evaluation, trial (PING_TRIAL for the
+    handshake) and step (its start is step * step_s simulated seconds)."""
+    return typed_interfaces().Tick(seed=int(seed), evaluation=int(evaluation), trial=int(trial),
+                                   step=int(step))
+
+
+def typed_tick_fields(msg) -> tuple[int, int, int, int]:
+    """(seed, evaluation, trial, step) of a kilobot_interfaces/Tick, as tick_fields gives them."""
+    return int(msg.seed), int(msg.evaluation), int(msg.trial), int(msg.step)
+
+
+def typed_hit_msg(trial: int, robot: int, time_s: float, x: float, y: float):
+    """kilobot_interfaces/Hit: robot's first passage in trial at time_s simulated seconds from
+    the trial's start, at (x, y) metres in frame FRAME."""
+    return typed_interfaces().Hit(trial=int(trial), robot=int(robot), time_s=float(time_s),
+                                  x=float(x), y=float(y))
+
+
+def typed_hit_fields(msg) -> dict:
+    """A kilobot_interfaces/Hit as hit_fields gives a hit: trial, robot, time_s (s), x_m and
+    y_m (m)."""
+    return {"trial": int(msg.trial), "robot": int(msg.robot), "time_s": float(msg.time_s),
+            "x_m": float(msg.x), "y_m": float(msg.y)}
+
+
+#: a first-passage fit's keys (FirstPassageFit.summary) as kilobot_interfaces/FirstPassageFit
+#: holds them: its three Weibull fits (t_f, scale, shape) and the counts
+_WEIBULL_FITS = {"least_squares": ("t_f", "lambda", "k"),
+                 "mle": ("mle_t_f", "mle_lambda", "mle_k"),
+                 "capped": ("capped_t_f", "capped_lambda", "capped_k")}
+_FIT_COUNTS = ("fraction_found", "n", "n_found", "horizon", "extrapolated")
+
+
+def _number(value) -> float:
+    return math.nan if value is None else float(value)
+
+
+def _json_number(value: float):
+    return value if math.isfinite(value) else None
+
+
+def fit_msg(fit: dict):
+    """kilobot_interfaces/FirstPassageFit of a fit's summary (FirstPassageFit.summary or
+    PooledFirstPassage.summary; times in its unit, simulated seconds from a node). None (an
+    undefined value of a JSON-safe summary) becomes NaN; infinities stay."""
+    m = typed_interfaces()
+    msg = m.FirstPassageFit()
+    for field, (t_f, scale, shape) in _WEIBULL_FITS.items():
+        setattr(msg, field, m.WeibullFit(t_f=_number(fit.get(t_f)), scale=_number(fit.get(scale)),
+                                          shape=_number(fit.get(shape))))
+    msg.fraction_found = _number(fit["fraction_found"])
+    msg.n, msg.n_found = int(fit["n"]), int(fit["n_found"])
+    msg.horizon = _number(fit["horizon"])
+    msg.extrapolated = bool(fit["extrapolated"])
+    return msg
+
+
+def fit_fields(msg) -> dict:
+    """A kilobot_interfaces/FirstPassageFit as the JSON-safe summary (None for NaN and infinite
+    values, as the string protocol writes them)."""
+    out = {}
+    for field, keys in _WEIBULL_FITS.items():
+        weibull = getattr(msg, field)
+        for key, value in zip(keys, (weibull.t_f, weibull.scale, weibull.shape)):
+            out[key] = _json_number(value)
+    out.update(fraction_found=_json_number(msg.fraction_found), n=int(msg.n),
+               n_found=int(msg.n_found), horizon=_json_number(msg.horizon),
+               extrapolated=bool(msg.extrapolated))
+    return out
+
+
+def summary_msg(summary: dict):
+    """kilobot_interfaces/Summary of the evaluator's summary ({"schema", "trials"} and, once a
+    trial completed, the pooled fit's keys, in simulated seconds)."""
+    m = typed_interfaces()
+    msg = m.Summary(trials=int(summary["trials"]), has_fit="t_f" in summary)
+    if msg.has_fit:
+        msg.fit = fit_msg(summary)
+    return msg
+
+
+def summary_fields(msg) -> dict:
+    """A kilobot_interfaces/Summary as the evaluator's JSON summary (schema SCHEMA_SUMMARY)."""
+    out = {"schema": SCHEMA_SUMMARY, "trials": int(msg.trials)}
+    if msg.has_fit:
+        out.update(fit_fields(msg.fit))
+    return out
+
+
+#: the fields of a trial event of each kind, besides schema and event (the simulator's events)
+_EVENT_COMMON = ("seed", "evaluation", "trial", "robots", "step_s", "n_steps")
+_EVENT_FIELDS = {"start": _EVENT_COMMON + ("profile", "target"),
+                 "end": _EVENT_COMMON + ("status", "steps_done", "first_passage_steps",
+                                         "final_poses", "failed_robots", "stopped_robots",
+                                         "wall_s")}
+
+
+def trial_event_msg(event: dict):
+    """kilobot_interfaces/TrialEvent of a trial event (trial_event's dict, a start or an end);
+    final_poses (robots x 3: x, y in metres, heading in radians) go row-major."""
+    m = typed_interfaces()
+    kind = event["event"]
+    if kind not in _EVENT_FIELDS:
+        raise ValueError(f"event = {kind!r} is not allowed: start or end")
+    msg = m.TrialEvent(event=m.TrialEvent.START if kind == "start" else m.TrialEvent.END)
+    for key in _EVENT_FIELDS[kind]:
+        value = event[key]
+        if key == "final_poses":
+            value = np.asarray(value, float).reshape(-1).tolist()
+        elif key in ("target", "first_passage_steps", "failed_robots", "stopped_robots"):
+            value = list(value)
+        elif key in ("step_s", "wall_s"):
+            value = float(value)
+        elif key not in ("profile", "status"):
+            value = int(value)
+        setattr(msg, key, value)
+    return msg
+
+
+def trial_event_fields(msg) -> dict:
+    """A kilobot_interfaces/TrialEvent as the trial event's dict (schema SCHEMA_TRIAL_EVENT)."""
+    m = typed_interfaces()
+    kind = {m.TrialEvent.START: "start", m.TrialEvent.END: "end"}.get(msg.event)
+    if kind is None:
+        raise ValueError(f"event = {msg.event} is not allowed: START ({m.TrialEvent.START}) or "
+                         f"END ({m.TrialEvent.END})")
+    out = {"schema": SCHEMA_TRIAL_EVENT, "event": kind}
+    for key in _EVENT_FIELDS[kind]:
+        value = getattr(msg, key)
+        if key == "final_poses":
+            value = np.asarray(value, float).reshape(-1, 3).tolist()
+        elif key in ("target", "first_passage_steps", "failed_robots", "stopped_robots"):
+            value = list(value)  # array.array (numbers) or list (names)
+        out[key] = value
+    return out
+
+
+# ---- the Evaluate action (kilobot_interfaces/action/Evaluate) -----------------------------------
+#: each controller kind's fields in the goal, as spec_from_dict reads them ("" and [] are
+#: defaults the dict leaves out)
+_CONTROLLER_FIELDS = {"lmcrw": ("rho", "alpha"), "bn": ("genome", "fold", "decoding"),
+                      "rbn": ("nodes", "network_seed", "fold")}
+
+
+def evaluate_action():
+    """The kilobot_interfaces Evaluate action type (ImportError saying how to build it)."""
+    typed_interfaces()
+    from kilobot_interfaces.action import Evaluate
+
+    return Evaluate
+
+
+def evaluate_goal_msg(request: dict):
+    """Evaluate.Goal of a goal of the string protocol (msg_tools.evaluate, the dict a
+    kilobot-evaluate-request/2 "evaluate" message holds): the controller's fields, overrides as
+    rcl_interfaces/Parameter (their Python types kept), initial_states robots x nodes row-major."""
+    from rclpy.parameter import Parameter
+
+    goal = evaluate_action().Goal()
+    controller = dict(request["controller"])
+    goal.controller = controller.pop("name")
+    for key, value in controller.items():
+        setattr(goal, key, list(value) if key == "genome" else
+                float(value) if key in ("rho", "alpha") else value)
+    goal.profile = request.get("profile", "")
+    goal.overrides = [Parameter(k, value=v).to_parameter_msg()
+                      for k, v in request.get("overrides", {}).items()]
+    goal.seed, goal.evaluation = request["seed"], request.get("evaluation", 0)
+    if "trial_indices" in request:
+        goal.trial_indices = list(request["trial_indices"])
+    else:
+        goal.trials = request["trials"]
+    if request.get("initial_states") is not None:
+        goal.initial_states = np.asarray(request["initial_states"], np.uint8).reshape(-1).tolist()
+    goal.request_id = request.get("id", "")
+    return goal
+
+
+def evaluate_goal_request(goal, id: str) -> dict:
+    """The string protocol's goal dict of an Evaluate.Goal, with id (the goal's request_id, or
+    one the server chose): what msg_tools.evaluate.parse_job checks, so a typed goal is refused
+    for the same reasons, in the same words. initial_states comes back as robots rows (robots of
+    the goal's world); a length that does not fit is left flat, for parse_job to refuse."""
+    from rclpy.parameter import parameter_value_to_python
+
+    from msg_tools.evaluate import SCHEMA_EVALUATE_REQUEST
+
+    fields = _CONTROLLER_FIELDS.get(goal.controller, ())
+    controller = {"name": goal.controller}
+    for key in fields:
+        value = getattr(goal, key)
+        if key == "genome":
+            value = list(value)
+        if value != "" or key not in ("fold", "decoding"):
+            controller[key] = value
+    request = {"schema": SCHEMA_EVALUATE_REQUEST, "op": "evaluate", "id": id,
+               "controller": controller, "seed": goal.seed, "evaluation": goal.evaluation,
+               "overrides": {p.name: parameter_value_to_python(p.value) for p in goal.overrides}}
+    if goal.profile:
+        request["profile"] = goal.profile
+    if len(goal.trial_indices):
+        request["trial_indices"] = list(goal.trial_indices)
+    else:
+        request["trials"] = goal.trials
+    if len(goal.initial_states):
+        states = list(goal.initial_states)
+        robots = request["overrides"].get("robots")
+        if robots is None:
+            from kilobot_sim.config import DEFAULT_PROFILE, load_profile
+
+            try:
+                robots = load_profile(goal.profile or DEFAULT_PROFILE).robots
+            except Exception:  # noqa: BLE001 - a bad profile: parse_job names it
+                robots = None
+        if isinstance(robots, int) and robots > 0 and len(states) % robots == 0:
+            states = np.asarray(states, int).reshape(robots, -1).tolist()
+        request["initial_states"] = states
+    return request
+
+
+def evaluate_result_msg(reply: dict):
+    """Evaluate.Result of a final reply of the string protocol (done, refused, busy, cancelled
+    or failed; msg_tools.evaluate): a done reply's first passage steps and segments row-major,
+    its fit (simulated seconds) as a FirstPassageFit."""
+    result = evaluate_action().Result(status=reply["status"], reason=reply.get("reason", ""))
+    if reply["status"] == "done":
+        steps = np.asarray(reply["first_passage_steps"], np.int64)
+        result.trial_indices = list(reply["trials"])
+        result.robots = int(steps.shape[1]) if steps.ndim == 2 else 0
+        result.first_passage_steps = steps.reshape(-1).tolist()
+        result.step_s, result.n_steps = float(reply["step_s"]), int(reply["n_steps"])
+        if reply.get("segments") is not None:
+            result.segments = np.asarray(reply["segments"], np.int64).reshape(-1).tolist()
+        result.fit = fit_msg(reply["fit"])
+        result.engine_s = float(reply["engine_s"])
+        result.engine_cpu_s = float(reply["engine_cpu_s"])
+        result.threads = int(reply["threads"])
+    return result
+
+
+def evaluate_result_fields(result) -> dict:
+    """An Evaluate.Result as the fields of the string protocol's final reply (status, reason
+    or, for done, trials, first_passage_steps trials x robots, step_s, n_steps, segments, fit,
+    engine_s, engine_cpu_s, threads)."""
+    out = {"status": result.status}
+    if result.status != "done":
+        if result.status != "cancelled":
+            out["reason"] = result.reason
+        return out
+    trials = len(result.trial_indices)
+    out.update(trials=list(result.trial_indices),
+               first_passage_steps=np.asarray(result.first_passage_steps, np.int64)
+               .reshape(trials, result.robots).tolist(),
+               step_s=result.step_s, n_steps=result.n_steps,
+               segments=(np.asarray(result.segments, np.int64).reshape(trials, 3).tolist()
+                         if len(result.segments) else None),
+               fit=fit_fields(result.fit), engine_s=result.engine_s,
+               engine_cpu_s=result.engine_cpu_s, threads=result.threads)
+    return out
+
+
+#: the Evaluate action of a worker: <worker>/evaluate (kilobot_interfaces/action/Evaluate)
+ACTION_EVALUATE_SUFFIX = "/evaluate"
+
+
+def evaluate_action_name(worker: str) -> str:
+    """/<worker>/evaluate for a worker's fully qualified node name."""
+    return worker.rstrip("/") + ACTION_EVALUATE_SUFFIX
