@@ -28,6 +28,7 @@ ROS_EXECUTABLES = {
     "controller": "kilobot_sim.nodes.controller",
     "evaluator": "kilobot_sim.nodes.evaluator",
     "ga_driver": "kilobot_sim.nodes.ga_driver",
+    "worker": "kilobot_sim.nodes.worker",
 }
 
 # lib/kilobot_swarm/<name>: a POSIX shell preamble (a Python string to Python) that re-runs the
@@ -116,6 +117,7 @@ setup(
             "kilobot-controller = kilobot_sim.nodes.controller:main",
             "kilobot-evaluator = kilobot_sim.nodes.evaluator:main",
             "kilobot-ga-driver = kilobot_sim.nodes.ga_driver:main",
+            "kilobot-worker = kilobot_sim.nodes.worker:main",
         ],
     },
 )

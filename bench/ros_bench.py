@@ -2,6 +2,8 @@
   lockstep   ticks/s of a lockstep trial with 20 controller nodes in --processes processes
   evaluate   the evaluate service's overhead beyond the engine's own time, per call
   ga         wall time of GA generations (P = 40 x S_e = 8, paper scale) on --workers workers
+  startup    seconds from starting 20 controller nodes (in 2 and in 20 processes) and the
+             simulator until the first trial starts (discovery of the whole graph), median of 3
 Usage: python bench/ros_bench.py [--what lockstep,evaluate,ga] [--processes 2] [--ticks 1920]
 """
 import argparse
@@ -45,6 +47,42 @@ def lockstep(processes: int, seconds: float, domain: int) -> dict:
         return {"controller_processes": processes, "ticks": int(seconds * 32), "ticks_per_s": rate}
     finally:
         g.stop()
+
+
+def startup(processes: int, domain: int, repeats: int = 3) -> dict:
+    """Start-up of a 20-robot graph: processes started until the first trial's start event."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    times = []
+    for k in range(repeats):
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx, domain_id=domain + k)
+        node = rclpy.create_node("bench_listener", context=ctx)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        started = []
+        node.create_subscription(C.EventMsg, C.TOPIC_TRIAL_EVENTS,
+                                 lambda m: started.append(time.monotonic()), C.events_qos())
+        g = group(domain + k)
+        try:
+            t0 = time.monotonic()
+            for i in range(processes):
+                robots = list(range(20))[i::processes]
+                g.start(f"ctrl{i}", N.CONTROLLER,
+                        ["--robots", ",".join(map(str, robots)), *_params(controller="lmcrw")])
+            g.start("sim", N.SIMULATOR, _params(trial_length_s=1.0, trials=1,
+                                                event_subscribers=1))
+            while not started and time.monotonic() - t0 < 300:
+                ex.spin_once(timeout_sec=0.05)
+            times.append(started[0] - t0)
+        finally:
+            g.stop()
+            ex.shutdown()
+            node.destroy_node()
+            rclpy.shutdown(context=ctx)
+    return {"controller_processes": processes, "robots": 20, "startup_s": times,
+            "median_s": statistics.median(times)}
 
 
 def evaluate_overhead(domain: int, calls: int = 20) -> dict:
@@ -131,6 +169,8 @@ def main():
                                    for i, n in enumerate((1, 2, 20))]
             elif what == "evaluate":
                 out["evaluate"] = evaluate_overhead(domain + 5)
+            elif what == "startup":
+                out["startup"] = [startup(n, domain + 10 + 3 * i) for i, n in enumerate((2, 20))]
             elif what == "ga":
                 out["ga"] = ga(2, args.generations, domain + 6)
     finally:

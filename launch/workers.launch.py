@@ -6,6 +6,8 @@ Start it on each machine (each with its own first_worker) and one GA driver or
 `kilobot-swarm study ... --workers N` anywhere on the domain: it uses every worker it discovers,
 and the results do not depend on how many. Every node loads params_file (config/nodes.yaml by
 default), then the arguments, which win.
+Overrides go as name:=value launch arguments: a `-p` in a Node's ros_arguments loses to
+params_file, which launch_ros puts after it (kilobot_sim/nodes/launch_files.py).
 """
 from kilobot_sim.nodes.launch_files import describe
 from kilobot_sim.nodes.launcher import WORKERS_ARGS, worker_nodes

@@ -9,19 +9,22 @@ whole swarm, simulator, controllers and evaluator, under /arena_a; below, names 
 resolve in the root namespace.
 
 Topics (all reliable unless noted; times are simulated seconds, lengths metres, angles radians):
-  clock                     rosgraph_msgs/Clock     simulated time, for use_sim_time tools (not a
+  clock                     rosgraph_msgs/Clock     simulated time at every tick (each trial starts
+                                                    again at 0), for use_sim_time tools (not a
                                                     barrier: rclpy reads it best effort, depth 1)
   kilobot/tick              std_msgs/Int64MultiArray  lockstep tick: [seed, evaluation, trial, step]
   kilobot_<i>/cmd_vel       geometry_msgs/TwistStamped  robot i's motor command for a tick, in the
                                                     robot's frame kilobot_<i>/base_link; its
                                                     header.stamp is the simulated time of that
                                                     tick's start (step * step_s), so it names the tick
-  kilobot/poses             geometry_msgs/PoseArray  all robots' reference points, frame "arena"
+  kilobot/poses             geometry_msgs/PoseArray  all robots' reference points, frame "arena";
+                                                    sensor QoS (best effort, depth SENSOR_DEPTH)
   kilobot/target            geometry_msgs/PoseStamped  the target's centre, frame "arena"
   kilobot/markers           visualization_msgs/MarkerArray  for RViz, frame "arena": the arena wall,
                                                     the target and its detection range, each robot
                                                     as a disk with a heading arrow, green once it
-                                                    has found the target
+                                                    has found the target; the first array of a
+                                                    trial starts with a DELETEALL; sensor QoS
   kilobot/hits              std_msgs/Float64MultiArray  a first passage: [trial, robot, time_s, x, y]
   kilobot/trial_events      std_msgs/String          JSON, schema kilobot-trial-event/1
   kilobot/summary           std_msgs/String          JSON, schema kilobot-summary/1
@@ -51,8 +54,10 @@ Services:
 
 QoS: state topics (target, summary) are latched (transient local) with depth 1, so a late
 subscriber sees only the current value; the trial-event log is reliable and transient local
-with depth EVENT_DEPTH on both sides, so a burst or a stalled evaluator loses nothing; every
-other topic is reliable with depth QUEUE_DEPTH.
+with depth EVENT_DEPTH on both sides, so a burst or a stalled evaluator loses nothing; poses and
+markers (what displays show) use sensor QoS: best effort, depth SENSOR_DEPTH, so a slow display
+never holds a writer back (a reliable reader of them matches nothing: read them best effort);
+every other topic is reliable with depth QUEUE_DEPTH.
 """
 from __future__ import annotations
 
@@ -118,6 +123,8 @@ PING_FRAME = "ping"
 QUEUE_DEPTH = 1000
 #: depth of the trial-event log on both sides: far more than any burst a run can make
 EVENT_DEPTH = 10_000
+#: depth of the sensor-like topics (poses, markers): a display wants the newest, not a backlog
+SENSOR_DEPTH = 5
 
 
 def dds_environment(env: dict, domain: int | None = None) -> dict:
@@ -211,6 +218,12 @@ def quiet_subscription():
     return SubscriptionEventCallbacks(use_default_callbacks=False)
 
 
+def sensor_qos():
+    """Poses and markers: best effort, volatile, SENSOR_DEPTH deep (rclpy's sensor-data profile)."""
+    return QoSProfile(depth=SENSOR_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT,
+                      history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
+
+
 def latched_qos():
     """Reliable and transient-local with depth 1: a late subscriber gets the current value only."""
     return QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -240,15 +253,16 @@ def evaluate_reply_topic(worker: str) -> str:
 
 # ---- parameters ---------------------------------------------------------------------------------
 def declare_read_only(node, name: str, default, description: str, lo=None, hi=None,
-                      choices=None):
+                      choices=None, read_only: bool = True):
     """Declare a read-only parameter with its description and, for numbers, its range; return
-    its value. A value of the wrong type or outside the range raises ConfigError (one line)."""
+    its value. A value of the wrong type or outside the range raises ConfigError (one line).
+    With read_only=False it is settable at run time (declare_settable)."""
     from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
     from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 
     from kilobot_sim.config import ConfigError
 
-    desc = ParameterDescriptor(description=description, read_only=True)
+    desc = ParameterDescriptor(description=description, read_only=read_only)
     if choices:
         desc.additional_constraints = "one of " + ", ".join(map(str, choices))
     if lo is not None and hi is not None and not isinstance(default, bool):
@@ -269,6 +283,39 @@ def declare_read_only(node, name: str, default, description: str, lo=None, hi=No
     if choices is not None and value not in choices:
         raise ConfigError(name, value, allowed)
     return value
+
+
+def declare_settable(node, name: str, default, description: str, lo=None, hi=None,
+                     choices=None):
+    """A parameter that `ros2 param set` may change while the node runs (one that changes no
+    result: a rate, a display); its checks at run time are on_parameters_set's."""
+    return declare_read_only(node, name, default, description, lo, hi, choices, read_only=False)
+
+
+def on_parameters_set(node, checks: dict, apply) -> None:
+    """Run-time changes of settable parameters: rclpy first refuses a wrong type or a value out
+    of the declared range; then checks[name](value) gives a one-line reason to refuse (the old
+    value stays) or None (a check of None: the range is all), and once every value of a request
+    has passed, apply(name, value) puts each one of `checks` to use."""
+    from rcl_interfaces.msg import SetParametersResult
+
+    def validate(parameters):
+        for parameter in parameters:
+            check = checks.get(parameter.name)
+            reason = check(parameter.value) if check is not None else None
+            if reason:
+                return SetParametersResult(successful=False,
+                                           reason=f"{parameter.name} = {parameter.value!r} is "
+                                                  f"not allowed: {reason}")
+        return SetParametersResult(successful=True)
+
+    def applied(parameters):
+        for parameter in parameters:
+            if parameter.name in checks:
+                apply(parameter.name, parameter.value)
+
+    node.add_on_set_parameters_callback(validate)
+    node.add_post_set_parameters_callback(applied)
 
 
 # ---- time ---------------------------------------------------------------------------------------
@@ -374,8 +421,8 @@ def parse_json(text: str, schema: str) -> dict:
 
 # ---- RViz: the markers' QoS (their content: msg_tools.markers) and the static frame -------------
 def markers_qos():
-    """What RViz's MarkerArray display asks for: reliable, volatile."""
-    return reliable_qos(depth=10)
+    """Sensor QoS (the shipped .rviz file's MarkerArray display reads them best effort)."""
+    return sensor_qos()
 
 
 def static_frame_msg(stamp):

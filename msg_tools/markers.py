@@ -31,14 +31,23 @@ def _marker(kind: int, ns: str, ident: int, stamp, colour, scale):
     return m
 
 
-def markers_msg(cfg, target, poses: np.ndarray, centres: np.ndarray, found: np.ndarray, stamp):
+def markers_msg(cfg, target, poses: np.ndarray, centres: np.ndarray, found: np.ndarray, stamp,
+                new_trial: bool = False):
     """visualization_msgs/MarkerArray of one moment of a trial, in FRAME: the arena wall (ns
     "arena"), the target and its detection range (ns "target", ids 0 and 1), and per robot i a disk
     at its body centre (ns "robots", id i) and its heading (ns "headings", id i), coloured
-    COLOUR_FOUND once it has found the target, else COLOUR_SEARCHING."""
+    COLOUR_FOUND once it has found the target, else COLOUR_SEARCHING. With new_trial, a DELETEALL
+    comes first: a display drops the previous trial's markers (another trial may have fewer
+    robots) before it draws these."""
     from geometry_msgs.msg import Point
 
     out = MarkerArray()
+    if new_trial:
+        clear = Marker()
+        clear.header.stamp = stamp
+        clear.header.frame_id = FRAME
+        clear.action = Marker.DELETEALL
+        out.markers.append(clear)
     wall = _marker(Marker.LINE_STRIP, "arena", 0, stamp, COLOUR_WALL, (0.004, 0, 0))
     angles = np.linspace(0.0, 2 * math.pi, MARKER_WALL_POINTS + 1)
     wall.points = [Point(x=float(cfg.arena_radius_m * math.cos(a)),

@@ -1,5 +1,5 @@
-"""The ROS 2 shells: thin nodes around the model (simulator, controller, evaluator, GA driver), the
-worker pool, the launcher, and `launch_files` (what the package's launch files share; it alone
+"""The ROS 2 shells: thin nodes around the model (simulator, controller, evaluator, GA driver,
+worker), the worker pool, the launcher, and `launch_files` (what the package's launch files share; it alone
 needs the `launch` packages). They may import rclpy and msg_tools; the model never imports them.
 
 Each node module runs as `python -m <module>` (what the launcher starts) and as the executable of
@@ -9,6 +9,7 @@ SIMULATOR = "kilobot_sim.nodes.simulator"
 CONTROLLER = "kilobot_sim.nodes.controller"
 EVALUATOR = "kilobot_sim.nodes.evaluator"
 GA_DRIVER = "kilobot_sim.nodes.ga_driver"
+WORKER = "kilobot_sim.nodes.worker"
 
 
 def node_options(prog: str, description: str, argv: list[str], add_options=None):

@@ -49,8 +49,9 @@ class ControllerNode(Node):
 
     def __init__(self, robot_id: int | None = None, subscribe_ticks: bool = True, **kwargs):
         name = C.robot_name(robot_id) if robot_id is not None else "kilobot_controller"
-        # parameters come from --ros-args at start; no parameter services to join the wait set
-        kwargs.setdefault("start_parameter_services", False)
+        # parameter services answer `ros2 param get/list/describe` (every parameter but
+        # use_sim_time is read-only: each one changes the robot's commands; use_sim_time is
+        # unused, the node has no timer and its stamps are the ticks' simulated times)
         super().__init__(name, **kwargs)
         declared = C.declare_read_only(self, "robot_id", -1 if robot_id is None else robot_id,
                                        "this robot's index (kilobot_<i>)")

@@ -9,6 +9,11 @@ Weibull fits over all completed trials) is refitted on a timer, at most every SU
 never taking more than a fifth of the node's time, so the node keeps up with any rate of trial
 events; it is published and served by the summary service. Failed trials are logged but not
 counted. Events still queued in the reader when the node stops are logged before it ends.
+
+The log's default place is keyed by the node's fully qualified name, never the working folder,
+so two evaluators in two namespaces keep two logs: <ROS log folder>/kilobot_swarm/<namespace>/
+<node name>/log.jsonl, the ROS log folder being ROS_LOG_DIR, else ROS_HOME/log, else ~/.ros/log
+(as rcl finds it). use_sim_time is unused: the node's timer (fsync and refits) is wall time.
 """
 from __future__ import annotations
 
@@ -25,6 +30,7 @@ from kilobot_sim.survival import PooledFirstPassage
 from msg_tools import contract as C
 
 RECORD_SCHEMA = "kilobot-evaluator-record/1"
+LOG_NAME = "log.jsonl"
 #: the longest a logged trial waits for its fsync (seconds)
 SYNC_S = 0.2
 #: the shortest time between two summaries (seconds)
@@ -33,6 +39,23 @@ SUMMARY_S = 0.2
 FIT_SHARE = 0.2
 #: events taken from the reader in one callback, without a round of the executor each
 DRAIN_BATCH = 500
+
+
+def ros_log_dir(env=None) -> Path:
+    """The ROS log folder, as rcl finds it: ROS_LOG_DIR, else ROS_HOME/log, else ~/.ros/log."""
+    env = os.environ if env is None else env
+    if env.get("ROS_LOG_DIR"):
+        return Path(env["ROS_LOG_DIR"]).expanduser()
+    if env.get("ROS_HOME"):
+        return Path(env["ROS_HOME"]).expanduser() / "log"
+    return Path("~/.ros/log").expanduser()
+
+
+def default_log_path(fully_qualified_name: str, env=None) -> Path:
+    """<ROS log folder>/kilobot_swarm/<namespace>/<node>/log.jsonl of a node's fully qualified
+    name (/arena_a/kilobot_evaluator): one log per evaluator, wherever it is started from."""
+    parts = [p for p in fully_qualified_name.split("/") if p]
+    return ros_log_dir(env).joinpath("kilobot_swarm", *parts, LOG_NAME)
 
 
 class EvaluationLog:
@@ -98,8 +121,10 @@ def summarize(log: EvaluationLog) -> dict:
 class EvaluatorNode(Node):
     def __init__(self, **kwargs):
         super().__init__(C.EVALUATOR_NODE, **kwargs)
-        log_path = C.declare_read_only(self, "log_path", "runs/evaluator/log.jsonl",
-                                       "the evaluator's JSON-lines log (resumed on start)")
+        log_path = C.declare_read_only(self, "log_path", "", "the evaluator's JSON-lines log, "
+                                       "resumed on start (empty: <ROS log folder>/kilobot_swarm/"
+                                       "<namespace>/<node>/log.jsonl)")
+        log_path = log_path or str(default_log_path(self.get_fully_qualified_name()))
         # lifelines takes seconds to import: now, not under the first burst of events
         import lifelines  # noqa: F401
 
@@ -118,7 +143,9 @@ class EvaluatorNode(Node):
         # events are logged as they arrive; the fit runs on this timer, not once per event
         self.dirty = False
         self.next_fit = 0.0
-        self.create_timer(min(SYNC_S, SUMMARY_S), self._tick)
+        from kilobot_sim.nodes.worker import steady_clock
+
+        self.create_timer(min(SYNC_S, SUMMARY_S), self._tick, clock=steady_clock())
 
     def on_hit(self, msg):
         hit = C.hit_fields(msg)

@@ -1,5 +1,6 @@
 """GA driver node: evolves Boolean networks, evaluating each generation on every simulator worker
-it discovers, in parallel, through their `evaluate` services.
+it discovers in its own namespace (in any, with workers_in_any_namespace:=true), in parallel,
+through their `evaluate` services.
 
 Each job is one genome on the generation's trials; its seeds come from the generation, never
 from the worker, so any number of workers gives the same run. A worker that times out is dropped
@@ -48,6 +49,8 @@ class GADriverNode(Node):
         self.job_timeout_s = p("job_timeout_s", 120.0, "seconds a worker may stay silent on a "
                                "job before its job goes to another", 0.1, 1e6)
         self.worker_wait_s = p("worker_wait_s", 120.0, "seconds to wait for any worker", 0.1, 1e6)
+        self.any_namespace = p("workers_in_any_namespace", False, "use every worker on the "
+                               "domain (default: only those in this node's namespace)")
         self.checkpoint = Checkpoint(Path(p("checkpoint", "runs/evolve/checkpoint.jsonl",
                                             "checkpoint file (JSON lines)")),
                                      self.settings, world=self.cfg.to_dict())
@@ -78,7 +81,9 @@ class GADriverNode(Node):
 
     def pool(self, executor) -> WorkerPool:
         if self._pool is None:
-            self._pool = WorkerPool(self, executor, self.job_timeout_s, self.worker_wait_s)
+            self._pool = WorkerPool(self, executor, self.job_timeout_s, self.worker_wait_s,
+                                    namespace=None if self.any_namespace else
+                                    self.get_namespace())
         return self._pool
 
     def run(self, executor) -> int:

@@ -1,7 +1,13 @@
 """What the package's launch files share: their arguments and their nodes, from the launcher's
 tables (kilobot_sim/nodes/launcher.py), so `ros2 launch` and `kilobot-swarm launch` start the
 same nodes. Only the launch files import this module: it needs the `launch` packages, which the
-PyPI wheel set lacks."""
+PyPI wheel set lacks.
+
+The ordering trap, for a launch file of one's own that includes these nodes: launch_ros puts
+every `--params-file` (each entry of a Node's `parameters`) after the Node's `ros_arguments`, so
+`ros_arguments=["-p", "seed:=5"]` loses to config/nodes.yaml, whose /** section sets every key.
+Give an override as a launch argument (`seed:=5`) or as a dict in `parameters` after the file,
+as these launch files do: of two values the later one wins."""
 import os
 
 from ament_index_python.packages import get_package_share_directory
@@ -13,6 +19,10 @@ from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 from kilobot_sim.nodes.launcher import PACKAGE, typed
+
+
+PARAMS_FILE_HELP = ("parameters file that the arguments override (a `-p` in a Node's "
+                    "ros_arguments does not: launch_ros puts this file after it)")
 
 
 def describe(args: tuple, plans, namespace_help: str, ends_with_last: str | None = None):
@@ -42,7 +52,7 @@ def describe(args: tuple, plans, namespace_help: str, ends_with_last: str | None
                                 **({"choices": list(a.choices)} if a.choices else {}))
           for a in args),
         DeclareLaunchArgument("params_file", default_value=nodes_yaml,
-                              description="parameters file that the arguments override"),
+                              description=PARAMS_FILE_HELP),
         DeclareLaunchArgument("namespace", default_value="", description=namespace_help),
         OpaqueFunction(function=nodes),
     ])

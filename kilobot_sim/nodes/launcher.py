@@ -80,7 +80,8 @@ SWARM_ARGS = (
     Arg("profile", str, DEFAULT_PROFILE, "world profile", PROFILES),
     Arg("trial_length_s", float, 0.0, "trial length in simulated seconds (0: the profile's)"),
     Arg("reply_timeout_s", float, 5.0, "how long the simulator waits for a robot's command"),
-    Arg("log", str, "runs/swarm/evaluator.jsonl", "the evaluator's log (resumed if present)"),
+    Arg("log", str, "", "the evaluator's log, resumed if present (empty: one of the "
+        "evaluator's own under the ROS log folder, keyed by its namespace)"),
 )
 
 EVOLVE_ARGS = (
@@ -177,14 +178,15 @@ def swarm_nodes(o: dict) -> list[NodePlan]:
     _check_controller(o)
     from kilobot_sim.runs import check_creatable, check_room
 
-    check_creatable("log", Path(o["log"]), folder=False)  # before any node starts
-    check_room("log", Path(o["log"]))
+    if o["log"]:
+        check_creatable("log", Path(o["log"]), folder=False)  # before any node starts
+        check_room("log", Path(o["log"]))
     ctrl = dict(controller=o["controller"], profile=o["profile"], rho=o["rho"],
                 alpha=o["alpha"], nodes=o["nodes"], network_seed=o["network_seed"])
     if o["network"]:
         ctrl["network_file"] = str(Path(o["network"]).resolve())
     plans = [NodePlan("evaluator", "evaluator", N.EVALUATOR,
-                      parameters={"log_path": str(Path(o["log"]).resolve())})]
+                      parameters={"log_path": str(Path(o["log"]).resolve()) if o["log"] else ""})]
     for i in range(o["processes"]):
         chunk = list(range(robots))[i::o["processes"]]
         plans.append(NodePlan(f"controllers_{i}", "controller", N.CONTROLLER,
@@ -200,8 +202,9 @@ def worker_nodes(o: dict) -> list[NodePlan]:
     if o["workers"] < 1 or o["workers"] > 64:
         raise ConfigError("workers", o["workers"], "an integer from 1 to 64")
     first = o.get("first_worker", 0)
-    return [NodePlan(f"worker_{k}", "simulator", N.SIMULATOR, name=f"worker_{k}",
-                     parameters={"lockstep": False, "profile": o["profile"]})
+    # the worker executable has no world profile of its own (each goal names one): o["profile"]
+    # is the GA driver's, or (workers alone) checked only
+    return [NodePlan(f"worker_{k}", "worker", N.WORKER, name=f"worker_{k}")
             for k in range(first, first + o["workers"])]
 
 

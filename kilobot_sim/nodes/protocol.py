@@ -26,8 +26,10 @@ class EvaluateServer:
     KEEP_FINISHED_CHARS = E.MAX_KEPT_REPLY_CHARS
 
     def __init__(self, send: Callable[[str], None], warn: Callable[[str], None], max_queued: int,
-                 max_robot_ticks: int):
+                 max_robot_ticks: int, on_accepted: Callable | None = None):
         self.send, self.warn = send, warn
+        #: on_accepted(job, ahead) for each new goal queued (not for a re-sent one)
+        self.on_accepted = on_accepted
         self.max_queued, self.max_robot_ticks = max_queued, max_robot_ticks
         self.cond = threading.Condition()
         self.queue: deque = deque()
@@ -85,6 +87,8 @@ class EvaluateServer:
                 self.send(E.reply_text(id, "accepted", sha, queued=ahead))
                 self.queue.append(job)
                 self.cond.notify()
+        if not busy and self.on_accepted is not None:
+            self.on_accepted(job, ahead)
         if busy:
             self.send(E.reply_text(id, "busy", sha, reason=f"{ahead} goals are queued or running "
                                    f"(at most {self.max_queued} wait): send it again later"))

@@ -6,16 +6,20 @@ passage times). A tick whose answers are late is sent again (a controller answer
 same command); a robot that stays silent past the timeout (reply_timeout_s, or more on a machine
 whose measured reply times are long: lockstep.ReplyClock) is named in the log and the trial ends
 as failed, or, with on_timeout:=stop_robot, the robot stands still for the rest of the trial.
-Batch: the evaluate protocol (msg_tools.evaluate) on the fast engine: goals with their ids
-arrive on the worker's request topic, wait in a queue, and run one at a time on a thread of
-their own in chunks of trials (cancel is checked between chunks), so the executor keeps
-answering requests, cancels and parameter calls while the engine runs.
+Batch: the evaluate protocol (msg_tools.evaluate) on the fast engine, as the worker node
+(nodes/worker.py) serves it; `lockstep:=false` leaves only that (a worker's own executable has
+none of the lockstep topics).
+
+/clock is published at every tick; poses at pose_rate_hz of simulated time, which must be the
+tick rate divided by a whole number; RViz markers at marker_rate_hz of wall time. Both rates
+can be set while the node runs (`ros2 param set /kilobot_simulator pose_rate_hz 5.0`), and are
+checked then as at start; every other parameter changes results and is read-only.
+use_sim_time is unused: the simulator is the source of /clock, and its one timer (the evaluate
+heartbeat) is wall time.
 """
 from __future__ import annotations
 
-import os
 import sys
-import threading
 import time
 
 import numpy as np
@@ -26,12 +30,27 @@ from rclpy.node import Node
 from kilobot_controllers.kernels import STOP
 from kilobot_sim.config import DEFAULT_PROFILE, PROFILES, load_profile, profile_note
 from kilobot_sim.nodes.command_gate import command_gate
+from kilobot_sim.config import ConfigError
 from kilobot_sim.nodes.lockstep import ReplyClock
-from kilobot_sim.nodes.protocol import EvaluateServer
+from kilobot_sim.nodes.worker import EvaluateWorker, declare_worker_parameters, exit_now_if_busy
 from kilobot_sim.world import TrialWorld
 from msg_tools import contract as C
-from msg_tools import evaluate as E
 from msg_tools import markers as M
+
+
+def pose_interval(rate_hz: float, step_s: float) -> int:
+    """Ticks between two pose messages at rate_hz of simulated time (0: every tick); a rate
+    that is not the tick rate divided by a whole number raises ConfigError naming the allowed
+    ones (the poses would otherwise come at another rate than the one asked for)."""
+    tick_hz = 1.0 / step_s
+    if rate_hz == 0:
+        return 1
+    every = round(tick_hz / rate_hz) if rate_hz > 0 else 0
+    if every < 1 or abs(every * rate_hz - tick_hz) > 1e-4 * tick_hz:
+        allowed = ", ".join(f"{tick_hz / k:.6g}" for k in range(1, 6))
+        raise ConfigError("pose_rate_hz", rate_hz, f"0 (every tick) or the tick rate "
+                          f"{tick_hz:g} Hz divided by a whole number: {allowed}, ... Hz")
+    return every
 
 
 class SimulatorNode(Node):
@@ -59,22 +78,17 @@ class SimulatorNode(Node):
                                      "robot to answer the readiness ping", 0.1, 3600.0)
         self.on_timeout = p("on_timeout", "fail", "what a silent robot does: fail the trial or "
                             "stop_robot (stand still)", choices=("fail", "stop_robot"))
-        self.pose_rate_hz = p("pose_rate_hz", 10.0, "pose messages per simulated second "
-                              "(0: none)", 0.0, 1000.0)
-        self.marker_rate_hz = p("marker_rate_hz", 10.0, "RViz marker arrays per wall-clock second, "
-                                "sent only while someone subscribes (0: none)", 0.0, 1000.0)
+        self.pose_rate_hz = C.declare_settable(self, "pose_rate_hz", 0.0, "pose messages per "
+                                               "simulated second: the tick rate divided by a "
+                                               "whole number (0: every tick)", 0.0, 1000.0)
+        self.marker_rate_hz = C.declare_settable(self, "marker_rate_hz", 10.0, "RViz marker "
+                                                 "arrays per wall-clock second, sent only while "
+                                                 "someone subscribes (0: none)", 0.0, 1000.0)
         self.lockstep = p("lockstep", True, "run lockstep trials (false: serve evaluate only)")
         self.public_command_gate = p("public_command_gate", False, "take the robots' commands "
                                      "through rclpy's public API (an executor) instead of a "
                                      "wait set on rclpy internals: slower, same trials")
-        self.max_queued = p("max_queued_requests", 16, "evaluate goals a worker queues before "
-                            "it answers busy", 1, 10_000)
-        self.max_robot_ticks = p("max_request_robot_ticks", E.MAX_REQUEST_ROBOT_TICKS,
-                                 "cost bound of one evaluate goal: trials x steps x robots",
-                                 1, big)
-        self.chunk_robot_ticks = p("chunk_robot_ticks", 20_000_000, "robot-ticks per engine "
-                                   "call of an evaluate goal (cancel is checked between calls)",
-                                   1, big)
+        worker_parameters = declare_worker_parameters(self)
         overrides = {"trial_length_s": self.trial_length_s} if self.trial_length_s > 0 else {}
         if self.robots > 0:
             overrides["robots"] = self.robots
@@ -83,13 +97,16 @@ class SimulatorNode(Node):
                                f"{self.cfg.trial_length_s:g} s trials, step {self.cfg.step_s:g} s")
         if profile_note(self.profile):
             self.get_logger().info(profile_note(self.profile))
+        self.pose_every = pose_interval(self.pose_rate_hz, self.cfg.step_s)
+        C.on_parameters_set(self, {"pose_rate_hz": self._pose_rate_refused,
+                                   "marker_rate_hz": None}, self._apply_rate)
 
         qos = C.reliable_qos()
         self.tick_pub = self.create_publisher(C.TickMsg, C.TOPIC_TICK, qos,
                                               event_callbacks=C.quiet_publisher())
         quiet = {"event_callbacks": C.quiet_publisher()}
         self.clock_pub = self.create_publisher(C.ClockMsg, C.TOPIC_CLOCK, 10, **quiet)
-        self.poses_pub = self.create_publisher(C.PosesMsg, C.TOPIC_POSES, qos, **quiet)
+        self.poses_pub = self.create_publisher(C.PosesMsg, C.TOPIC_POSES, C.sensor_qos(), **quiet)
         self.target_pub = self.create_publisher(C.TargetMsg, C.TOPIC_TARGET, C.latched_qos(), **quiet)
         self.hits_pub = self.create_publisher(C.HitMsg, C.TOPIC_HITS, qos, **quiet)
         self.events_pub = self.create_publisher(C.EventMsg, C.TOPIC_TRIAL_EVENTS, C.events_qos(),
@@ -97,6 +114,7 @@ class SimulatorNode(Node):
         self.markers_pub = self.create_publisher(C.MarkersMsg, C.TOPIC_MARKERS, C.markers_qos(),
                                                  **quiet)
         self.last_markers = 0.0
+        self.markers_new_trial = True  # the next marker array starts with a DELETEALL
         frame = C.static_frame_msg(self.get_clock().now().to_msg())
         if frame is not None:  # only where tf2_msgs exists; the .rviz file sets the fixed frame
             self.tf_static_pub = self.create_publisher(type(frame), C.TOPIC_TF_STATIC,
@@ -110,8 +128,22 @@ class SimulatorNode(Node):
         self.pinged = np.zeros(self.cfg.robots, bool)
         self.gate = (command_gate(self, self.cfg.robots, self._on_cmd, self.public_command_gate)
                      if self.lockstep else None)
-        self.worker = EvaluateWorker(self, self.max_queued, self.max_robot_ticks,
-                                     self.chunk_robot_ticks)
+        self.worker = EvaluateWorker(self, *worker_parameters)
+
+    def _pose_rate_refused(self, rate_hz: float) -> str | None:
+        try:
+            pose_interval(rate_hz, self.cfg.step_s)
+        except ConfigError as exc:
+            return exc.allowed
+        return None
+
+    def _apply_rate(self, name: str, value: float) -> None:
+        """A rate set while the node runs: used from the next tick (poses) or array (markers)."""
+        if name == "pose_rate_hz":
+            self.pose_rate_hz, self.pose_every = value, pose_interval(value, self.cfg.step_s)
+        else:
+            self.marker_rate_hz = value
+        self.get_logger().info(f"{name} set to {value:g}")
 
     # ---- lockstep ------------------------------------------------------------------------------
     def _on_cmd(self, robot, msg):
@@ -161,7 +193,8 @@ class SimulatorNode(Node):
                               step_s=cfg.step_s, n_steps=cfg.n_steps, profile=cfg.profile)
         self.events_pub.publish(C.json_msg(start))
         self.target_pub.publish(C.target_msg(world.target, C.step_to_time(0, cfg.step_s)))
-        pose_every = max(1, int(round(1.0 / (self.pose_rate_hz * cfg.step_s)))) if self.pose_rate_hz > 0 else 0
+        self.clock_pub.publish(C.ClockMsg(clock=C.step_to_time(0, cfg.step_s)))
+        self.markers_new_trial = True
         stopped = np.zeros(cfg.robots, bool)
         found_before = np.zeros(cfg.robots, bool)
         status, missing = "completed", []
@@ -207,7 +240,7 @@ class SimulatorNode(Node):
                 missing = []
             modes = np.where(stopped, STOP, self.modes)
             world.step(modes)
-            self._publish_step(world, trial, found_before, pose_every)
+            self._publish_step(world, trial, found_before)
         elapsed = time.monotonic() - t0
         fp = world.first_passage_steps
         end = C.trial_event("end", trial=trial, seed=self.seed, evaluation=self.evaluation,
@@ -226,7 +259,7 @@ class SimulatorNode(Node):
                                f"{clock.slowest_s:.3g} s, reply timeout {clock.timeout_s:.3g} s")
         return end
 
-    def _publish_step(self, world, trial, found_before, pose_every):
+    def _publish_step(self, world, trial, found_before):
         step = world.step_index
         fp = world.first_passage_steps
         new = np.nonzero((fp >= 0) & ~found_before)[0]
@@ -236,10 +269,10 @@ class SimulatorNode(Node):
                 self.hits_pub.publish(C.hit_msg(trial, r, fp[r] * self.cfg.step_s,
                                                 poses[r, 0], poses[r, 1]))
             found_before[new] = True
-        if pose_every and (step % pose_every == 0 or world.done):
-            stamp = C.step_to_time(step, self.cfg.step_s)
+        stamp = C.step_to_time(step, self.cfg.step_s)
+        self.clock_pub.publish(C.ClockMsg(clock=stamp))
+        if step % self.pose_every == 0 or world.done:
             self.poses_pub.publish(C.poses_msg(world.poses(), stamp))
-            self.clock_pub.publish(C.ClockMsg(clock=stamp))
             self._publish_markers(world, stamp)
 
     def _publish_markers(self, world, stamp, force=False):
@@ -253,89 +286,13 @@ class SimulatorNode(Node):
         self.last_markers = now
         self.markers_pub.publish(M.markers_msg(self.cfg, world.target, world.poses(),
                                                world.body_centres(),
-                                               world.first_passage_steps >= 0, stamp))
+                                               world.first_passage_steps >= 0, stamp,
+                                               new_trial=self.markers_new_trial))
+        self.markers_new_trial = False
 
     def destroy_node(self):
         self.worker.stop()
         super().destroy_node()
-
-
-HEARTBEAT_S = 1.0
-_WORKERS: list = []  # this process's evaluate workers (main() ends at once if one is busy)
-
-
-class EvaluateWorker:
-    """The evaluate protocol's server (protocol.EvaluateServer) on this node's topics: the
-    server's replies go out on the reply topic, goals run one at a time on this object's thread
-    in chunks of trials (cancel is checked between chunks), and a timer sends the running goal's
-    heartbeat."""
-
-    def __init__(self, node, max_queued: int, max_robot_ticks: int, chunk_robot_ticks: int):
-        _WORKERS.append(self)
-        self.node, self.log = node, node.get_logger()
-        self.chunk_robot_ticks = chunk_robot_ticks
-        qos = C.evaluate_qos()
-        self.pub = node.create_publisher(C.EvaluateReplyMsg, C.TOPIC_EVALUATE_REPLY, qos)
-        self.server = EvaluateServer(self._send, self.log.warning, max_queued, max_robot_ticks)
-        node.create_subscription(C.EvaluateRequestMsg, C.TOPIC_EVALUATE_REQUEST,
-                                 self.on_request, qos)
-        self.thread = threading.Thread(target=self._serve, name="evaluate", daemon=True)
-        self.thread.start()
-        # a heartbeat while a goal runs: clients time out on silence, not on a long engine call
-        node.create_timer(HEARTBEAT_S, self.server.heartbeat)
-
-    def _send(self, text: str) -> None:
-        try:
-            self.pub.publish(C.EvaluateReplyMsg(data=text))
-        except Exception as exc:  # noqa: BLE001 - a shut-down context while stopping
-            if not self.server.stopping:
-                self.log.warning(f"could not publish a reply: {exc}")
-
-    def on_request(self, msg) -> None:
-        try:
-            self.server.on_request(msg.data)
-        except Exception as exc:  # noqa: BLE001 - no request may end the worker
-            self.log.error(f"request handling failed: {type(exc).__name__}: {exc}")
-
-    def _serve(self) -> None:
-        while (job := self.server.next_job()) is not None:
-            try:
-                text = self._run(job)
-            except Exception as exc:  # noqa: BLE001 - a failed run is a reply, not a crash
-                self.log.error(f"goal {job.id!r} failed: {type(exc).__name__}: {exc}")
-                text = E.reply_text(job.id, "failed", job.sha256,
-                                    reason=f"{type(exc).__name__}: {str(exc)[:300]}")
-            self.server.job_ended(job, text)
-
-    def _run(self, job) -> str:
-        import numba
-
-        from kilobot_sim.engine import TrialRecords, simulate
-        from kilobot_sim.survival import fit_records
-
-        per_trial = max(1, job.cfg.n_steps * job.cfg.robots)
-        chunk = max(numba.get_num_threads(), self.chunk_robot_ticks // per_trial, 1)
-        parts, t0, c0, n = [], time.perf_counter(), time.process_time(), job.trials.size
-        for start in range(0, n, chunk):
-            if self.server.should_stop():
-                self.log.info(f"goal {job.id!r} cancelled after {start} of {n} trials")
-                return E.reply_text(job.id, "cancelled", job.sha256, trials_done=start)
-            parts.append(simulate(job.cfg, job.spec, job.seed, job.trials[start:start + chunk],
-                                  job.evaluation, job.initial_states))
-            self.server.progress(job, min(n, start + chunk))
-        records = TrialRecords.concatenate(parts)
-        engine_s, engine_cpu_s = time.perf_counter() - t0, time.process_time() - c0
-        fit = fit_records(records, mle=False, at_risk_one_short=job.cfg.compat == "original-code")
-        return E.done_text(job, records, fit, engine_s, engine_cpu_s, numba.get_num_threads())
-
-    def stop(self) -> None:
-        self.server.stop()
-        # a daemon thread: a chunk in flight ends with the process (main() does not wait)
-        self.thread.join(timeout=0.1)
-
-    @property
-    def busy(self) -> bool:
-        return self.thread.is_alive()
 
 
 def main(args=None):
@@ -370,16 +327,9 @@ def main(args=None):
         node.events_pub.wait_for_all_acked(Duration(seconds=5.0))
         return 1 if failed else 0
 
-    rc = run_node("simulator", "kilobot_swarm simulator node: lockstep trials with controller "
-                  "nodes, and the evaluate service", body, args)
-    if any(w.busy for w in _WORKERS):
-        # an engine call is still running on its thread (it takes the CPU until its chunk
-        # ends, and the interpreter's exit would wait for numba's threads): the node has shut
-        # down cleanly, so end now, within a second of Ctrl-C or SIGTERM
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(rc)
-    return rc
+    return exit_now_if_busy(run_node("simulator", "kilobot_swarm simulator node: lockstep "
+                                     "trials with controller nodes, and the evaluate service",
+                                     body, args))
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -1,7 +1,8 @@
 """A pool of simulator workers reached through the evaluate protocol (msg_tools.evaluate); its
 state machine is protocol.PoolCore, this module its ROS side.
 
-It discovers the workers on the domain (those whose names start with `prefix`, if given), sends
+It discovers the workers on the domain (those whose names start with `prefix`, if given, and
+whose namespace is `namespace`, if given), sends
 each one goal at a time with an id of this pool's own (a fresh random client id and a serial
 number), takes only the replies that carry that id and the goal's sha256, and gathers the
 results in request order. A goal not acknowledged within resend_s is sent again with the same
@@ -25,10 +26,12 @@ class WorkerPool:
     subscription per discovered worker, the executor spun between its steps."""
 
     def __init__(self, node, executor, job_timeout_s: float = 120.0, worker_wait_s: float = 120.0,
-                 prefix: str = "", resend_s: float = 2.0, gone_s: float = 1.0):
+                 prefix: str = "", resend_s: float = 2.0, gone_s: float = 1.0,
+                 namespace: str | None = None):
         self.node, self.executor = node, executor
         self.worker_wait_s = worker_wait_s
         self.prefix = prefix.rstrip("/")
+        self.namespace = None if namespace is None else namespace.rstrip("/")
         self.core = PoolCore(f"{node.get_name()}-{uuid.uuid4().hex[:12]}", self._publish,
                              node.get_logger().warning, job_timeout_s, resend_s, gone_s)
         self.pubs: dict[str, object] = {}
@@ -50,6 +53,8 @@ class WorkerPool:
             base = name[: -len(C.EVALUATE_REQUEST_SUFFIX)]
             if self.prefix and not base.startswith(self.prefix):
                 continue
+            if self.namespace is not None and base.rpartition("/")[0] != self.namespace:
+                continue  # a worker of another namespace (another lab's swarm)
             if base not in self.core.workers and self.node.count_subscribers(name) > 0:
                 w = self.core.add_worker(base)
                 qos = C.evaluate_qos()

@@ -371,7 +371,7 @@ class ros_workers:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
 
-        from kilobot_sim.nodes.launcher import _params, new_group
+        from kilobot_sim.nodes.launcher import new_group
         from kilobot_sim import nodes as N
         from kilobot_sim.studies.runner import OverRos
         from kilobot_sim.nodes.worker_pool import WorkerPool
@@ -382,9 +382,8 @@ class ros_workers:
         # names of this run's own: two studies on one domain never share a worker
         prefix = f"study_{uuid.uuid4().hex[:10]}_worker"
         for w in range(self.count):
-            self.group.start(f"worker_{w}", N.SIMULATOR,
-                             [*_params(lockstep="false", profile=self.profile), "-r",
-                              f"__node:={prefix}_{w}"])
+            self.group.start(f"worker_{w}", N.WORKER, ["--ros-args", "-r",
+                                                         f"__node:={prefix}_{w}"])
         print(f"{self.count} ROS simulator workers on domain {domain}, logs in {self.group.log_dir}",
               file=sys.stderr)
         from rclpy.signals import SignalHandlerOptions

@@ -1,0 +1,179 @@
+"""Worker node: the evaluate protocol (msg_tools.evaluate) on the fast batch engine, and nothing
+else on the graph (no lockstep topic, no clock): `ros2 run kilobot_swarm worker`, what
+workers.launch.py, `kilobot-swarm launch workers|evolve` and the studies start.
+
+Goals with their ids arrive on the worker's request topic, wait in a queue, and run one at a time
+on a thread of their own in chunks of trials (cancel is checked between chunks), so the executor
+keeps answering requests, cancels and parameter calls while the engine runs. Each goal gives one
+log line when it is accepted and one when it ends. The simulator node serves the same protocol
+beside its lockstep trials (the same EvaluateWorker).
+"""
+from __future__ import annotations
+
+import os
+import sys
+import threading
+import time
+
+from rclpy.node import Node
+
+from kilobot_sim.nodes.protocol import EvaluateServer
+from msg_tools import contract as C
+from msg_tools import evaluate as E
+
+
+def steady_clock():
+    """rclpy's steady clock: a timer on it runs in wall time whatever use_sim_time says."""
+    from rclpy.clock import Clock, ClockType
+
+    return Clock(clock_type=ClockType.STEADY_TIME)
+
+
+def declare_worker_parameters(node):
+    """The evaluate protocol's parameters (max_queued_requests, max_request_robot_ticks,
+    chunk_robot_ticks), read-only; returns them in that order."""
+    def declared(name, default, description, lo, hi):
+        return C.declare_read_only(node, name, default, description, lo, hi)
+
+    big = 2**63 - 1
+    return (declared("max_queued_requests", 16, "evaluate goals a worker queues before it "
+                     "answers busy", 1, 10_000),
+            declared("max_request_robot_ticks", E.MAX_REQUEST_ROBOT_TICKS, "cost bound of one "
+                     "evaluate goal: trials x steps x robots", 1, big),
+            declared("chunk_robot_ticks", 20_000_000, "robot-ticks per engine call of an "
+                     "evaluate goal (cancel is checked between calls)", 1, big))
+
+
+HEARTBEAT_S = 1.0
+_WORKERS: list = []  # this process's evaluate workers (main() ends at once if one is busy)
+
+
+class EvaluateWorker:
+    """The evaluate protocol's server (protocol.EvaluateServer) on this node's topics: the
+    server's replies go out on the reply topic, goals run one at a time on this object's thread
+    in chunks of trials (cancel is checked between chunks), and a timer sends the running goal's
+    heartbeat."""
+
+    def __init__(self, node, max_queued: int, max_robot_ticks: int, chunk_robot_ticks: int):
+        _WORKERS.append(self)
+        self.node, self.log = node, node.get_logger()
+        self.chunk_robot_ticks = chunk_robot_ticks
+        qos = C.evaluate_qos()
+        self.pub = node.create_publisher(C.EvaluateReplyMsg, C.TOPIC_EVALUATE_REPLY, qos)
+        self.server = EvaluateServer(self._send, self.log.warning, max_queued, max_robot_ticks,
+                                     on_accepted=self._accepted)
+        node.create_subscription(C.EvaluateRequestMsg, C.TOPIC_EVALUATE_REQUEST,
+                                 self.on_request, qos)
+        self.thread = threading.Thread(target=self._serve, name="evaluate", daemon=True)
+        self.thread.start()
+        # a heartbeat while a goal runs: clients time out on silence, not on a long engine call;
+        # wall time whatever use_sim_time says (a worker's simulated time is no clock of the ROS
+        # graph's, and a client's patience is measured in seconds of its own)
+        node.create_timer(HEARTBEAT_S, self.server.heartbeat, clock=steady_clock())
+
+    def _send(self, text: str) -> None:
+        try:
+            self.pub.publish(C.EvaluateReplyMsg(data=text))
+        except Exception as exc:  # noqa: BLE001 - a shut-down context while stopping
+            if not self.server.stopping:
+                self.log.warning(f"could not publish a reply: {exc}")
+
+    def _accepted(self, job, ahead: int) -> None:
+        self.log.info(f"goal {job.id!r} accepted: {job.trials.size} trials of {job.cfg.robots} "
+                      f"robots, profile {job.cfg.profile}, {ahead} ahead of it")
+
+    def on_request(self, msg) -> None:
+        try:
+            self.server.on_request(msg.data)
+        except Exception as exc:  # noqa: BLE001 - no request may end the worker
+            self.log.error(f"request handling failed: {type(exc).__name__}: {exc}")
+
+    def _serve(self) -> None:
+        while (job := self.server.next_job()) is not None:
+            t0 = time.perf_counter()
+            try:
+                text = self._run(job)  # logs a cancel itself
+            except Exception as exc:  # noqa: BLE001 - a failed run is a reply, not a crash
+                self.log.error(f"goal {job.id!r} failed after {time.perf_counter() - t0:.2f} s: "
+                               f"{type(exc).__name__}: {exc}")
+                text = E.reply_text(job.id, "failed", job.sha256,
+                                    reason=f"{type(exc).__name__}: {str(exc)[:300]}")
+            self.server.job_ended(job, text)
+
+    def _run(self, job) -> str:
+        import numba
+
+        from kilobot_sim.engine import TrialRecords, simulate
+        from kilobot_sim.survival import fit_records
+
+        per_trial = max(1, job.cfg.n_steps * job.cfg.robots)
+        chunk = max(numba.get_num_threads(), self.chunk_robot_ticks // per_trial, 1)
+        parts, t0, c0, n = [], time.perf_counter(), time.process_time(), job.trials.size
+        for start in range(0, n, chunk):
+            if self.server.should_stop():
+                self.log.info(f"goal {job.id!r} cancelled after {start} of {n} trials")
+                return E.reply_text(job.id, "cancelled", job.sha256, trials_done=start)
+            parts.append(simulate(job.cfg, job.spec, job.seed, job.trials[start:start + chunk],
+                                  job.evaluation, job.initial_states))
+            self.server.progress(job, min(n, start + chunk))
+        records = TrialRecords.concatenate(parts)
+        engine_s, engine_cpu_s = time.perf_counter() - t0, time.process_time() - c0
+        fit = fit_records(records, mle=False, at_risk_one_short=job.cfg.compat == "original-code")
+        self.log.info(f"goal {job.id!r} done: {n} trials in {engine_s:.2f} s")
+        return E.done_text(job, records, fit, engine_s, engine_cpu_s, numba.get_num_threads())
+
+    def stop(self) -> None:
+        self.server.stop()
+        # a daemon thread: a chunk in flight ends with the process (main() does not wait)
+        self.thread.join(timeout=0.1)
+
+    @property
+    def busy(self) -> bool:
+        return self.thread.is_alive()
+
+
+class WorkerNode(Node):
+    """A batch worker: its evaluate request and reply topics, and rclpy's own (rosout,
+    parameter events, parameter services). It has no lockstep and reads no world profile: each
+    goal names its own. use_sim_time is unused: its only timer (the heartbeat) is wall time."""
+
+    def __init__(self, **kwargs):
+        super().__init__("kilobot_worker", **kwargs)
+        self.worker = EvaluateWorker(self, *declare_worker_parameters(self))
+        self.get_logger().info(f"serving the evaluate protocol on "
+                               f"{self.resolve_topic_name(C.TOPIC_EVALUATE_REQUEST)}")
+
+    def destroy_node(self):
+        self.worker.stop()
+        super().destroy_node()
+
+
+def exit_now_if_busy(rc: int) -> int:
+    """After a node's main(): if an engine call is still running on a worker's thread (it takes
+    the CPU until its chunk ends, and the interpreter's exit would wait for numba's threads),
+    the node has shut down cleanly, so end now, within a second of Ctrl-C or SIGTERM."""
+    if any(w.busy for w in _WORKERS):
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(rc)
+    return rc
+
+
+def main(args=None):
+    from rclpy.executors import SingleThreadedExecutor
+
+    from kilobot_sim.nodes import run_node
+
+    def body(opts, cleanup):
+        node = WorkerNode()
+        cleanup.append(node.destroy_node)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+
+    return exit_now_if_busy(run_node("worker", "kilobot_swarm worker node: serves evaluate "
+                                     "goals on the batch engine", body, args))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
