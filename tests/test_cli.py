@@ -732,7 +732,7 @@ def test_a_mistyped_command_option_or_key_gets_a_suggestion(argv, hint, tmp_path
 
 @pytest.mark.parametrize("module", ["kilobot_sim.cli", "kilobot_sim.nodes.simulator",
                                     "kilobot_sim.nodes.controller", "kilobot_sim.nodes.evaluator",
-                                    "kilobot_sim.nodes.ga_driver"])
+                                    "kilobot_sim.nodes.ga_driver", "kilobot_sim.nodes.worker"])
 def test_version_everywhere(module):
     from kilobot_sim._version import VERSION
 

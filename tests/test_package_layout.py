@@ -25,7 +25,7 @@ def test_install_into_a_prefix_gives_the_ros2_run_layout(tmp_path):
         assert (prefix / "share/kilobot_swarm" / rel).is_file(), rel
     # colcon's layout: every executable under lib/<pkg>/ (setup.cfg), nothing in bin/
     for exe in ("kilobot-swarm", "kilobot-simulator", "simulator", "controller", "evaluator",
-                "ga_driver"):
+                "ga_driver", "worker"):
         assert (prefix / "lib/kilobot_swarm" / exe).is_file(), exe
     assert not (prefix / "bin").exists()
     site = next((prefix / "lib").glob("python3*/site-packages"))

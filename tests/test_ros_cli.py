@@ -18,9 +18,9 @@ from kilobot_sim.engine import simulate
 from tests.ros_cli import ROOT, kit_environment, sourced
 from tests.ros_graph import collect_events, fresh_domain, listener, spin_until
 
-NODES = ("simulator", "controller", "evaluator", "ga_driver")
+NODES = ("simulator", "controller", "evaluator", "ga_driver", "worker")
 COMMANDS = ("kilobot-swarm", "kilobot-simulator", "kilobot-controller", "kilobot-evaluator",
-            "kilobot-ga-driver")
+            "kilobot-ga-driver", "kilobot-worker")
 SETUP_INSTALL = ["pip", "install", "-q", "--no-deps", "-e", "."]  # the README's last step
 
 
@@ -83,7 +83,8 @@ def test_ros2_pkg_and_run_find_the_venv_install(venv, ros2_kit):
     assert out.stdout.strip() == str(venv), out.stderr
     out = subprocess.run(["ros2", "pkg", "executables", "kilobot_swarm"], env=env,
                          capture_output=True, text=True, timeout=120)
-    assert sorted(out.stdout.split()) == sorted(["kilobot_swarm"] * 4 + list(NODES)), out.stderr
+    expected = sorted(["kilobot_swarm"] * len(NODES) + list(NODES))
+    assert sorted(out.stdout.split()) == expected, out.stderr
     out = subprocess.run(["ros2", "run", "kilobot_swarm", "controller", "--version"], env=env,
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 0 and out.stdout.startswith("controller 0."), out.stderr

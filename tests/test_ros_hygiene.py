@@ -170,7 +170,13 @@ def test_the_ga_driver_takes_workers_of_its_own_namespace_unless_told_otherwise(
 
 # ---- over DDS -----------------------------------------------------------------------------------
 def _published_by(node, name, namespace="/"):
-    return {topic for topic, _ in node.get_publisher_names_and_types_by_node(name, namespace)}
+    """The topics a node publishes, as this node's graph knows it (empty: node not yet seen)."""
+    from rclpy._rclpy_pybind11 import NodeNameNonExistentError
+
+    try:
+        return {topic for topic, _ in node.get_publisher_names_and_types_by_node(name, namespace)}
+    except NodeNameNonExistentError:
+        return set()
 
 
 @pytest.mark.ros
@@ -182,7 +188,9 @@ def test_a_worker_advertises_only_the_evaluate_protocol_and_logs_each_goal_once(
     with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
         worker = nodes.start("worker", N.WORKER, "--ros-args", "-r", "__node:=worker_7")
         client = EvaluateClient(node, ex, "/worker_7")
-        client.wait_ready(procs=[worker])  # its reply publisher is discovered
+        client.wait_ready(procs=[worker])
+        assert spin_until(ex, lambda: "/worker_7/evaluate/reply" in _published_by(node, "worker_7"),
+                          30, [worker])
         # rclpy's own topics and the reply: no /clock, no lockstep topic, no phantom publisher
         assert _published_by(node, "worker_7") == {"/worker_7/evaluate/reply", "/rosout",
                                                     "/parameter_events"}

@@ -26,7 +26,8 @@ NODES_YAML = ROOT / "config" / "nodes.yaml"
 NODE_CLASSES = (("kilobot_sim.nodes.simulator", "SimulatorNode"),
                 ("kilobot_sim.nodes.controller", "ControllerNode"),
                 ("kilobot_sim.nodes.evaluator", "EvaluatorNode"),
-                ("kilobot_sim.nodes.ga_driver", "GADriverNode"))
+                ("kilobot_sim.nodes.ga_driver", "GADriverNode"),
+                ("kilobot_sim.nodes.worker", "WorkerNode"))
 #: parameters that name one instance (or are rclpy's own), so the shared file cannot set them
 PER_INSTANCE = {"use_sim_time", "robot_id", "start_type_description_service"}
 
