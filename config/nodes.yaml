@@ -32,7 +32,7 @@
     event_subscribers: 0       # trial-event readers to discover before the first trial
     on_timeout: fail           # or stop_robot
     # settable while the simulator runs (ros2 param set /kilobot_simulator pose_rate_hz 5.0):
-    pose_rate_hz: 0.0          # poses per simulated second, the tick rate / a whole number; 0: every tick
+    pose_rate_hz: 0.0          # poses per simulated second: tick rate / a whole number; 0: every tick
     marker_rate_hz: 10.0       # RViz markers per wall-clock second, only while subscribed
     # the evaluate protocol (workers: lockstep:=false)
     max_queued_requests: 16    # goals waiting beyond this are answered busy
@@ -48,4 +48,4 @@
     fixed_trials: false        # true: one set of trials for the whole run
     job_timeout_s: 120.0       # a worker silent this long on a job loses it to another
     worker_wait_s: 120.0       # to wait for any worker
-    workers_in_any_namespace: false  # true: every worker on the domain (default: the driver's namespace)
+    workers_in_any_namespace: false  # true: every worker on the domain (false: its namespace's)

@@ -219,7 +219,7 @@ def quiet_subscription():
 
 
 def sensor_qos():
-    """Poses and markers: best effort, volatile, SENSOR_DEPTH deep (rclpy's sensor-data profile)."""
+    """Poses and markers: best effort, volatile, SENSOR_DEPTH deep (as rclpy's sensor data)."""
     return QoSProfile(depth=SENSOR_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT,
                       history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
 

@@ -189,8 +189,8 @@ def test_a_worker_advertises_only_the_evaluate_protocol_and_logs_each_goal_once(
         worker = nodes.start("worker", N.WORKER, "--ros-args", "-r", "__node:=worker_7")
         client = EvaluateClient(node, ex, "/worker_7")
         client.wait_ready(procs=[worker])
-        assert spin_until(ex, lambda: "/worker_7/evaluate/reply" in _published_by(node, "worker_7"),
-                          30, [worker])
+        reply = "/worker_7/evaluate/reply"
+        assert spin_until(ex, lambda: reply in _published_by(node, "worker_7"), 30, [worker])
         # rclpy's own topics and the reply: no /clock, no lockstep topic, no phantom publisher
         assert _published_by(node, "worker_7") == {"/worker_7/evaluate/reply", "/rosout",
                                                     "/parameter_events"}

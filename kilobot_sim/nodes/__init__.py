@@ -1,6 +1,6 @@
 """The ROS 2 shells: thin nodes around the model (simulator, controller, evaluator, GA driver,
-worker), the worker pool, the launcher, and `launch_files` (what the package's launch files share; it alone
-needs the `launch` packages). They may import rclpy and msg_tools; the model never imports them.
+worker), the worker pool, the launcher, and `launch_files` (what the package's launch files
+share; it alone needs the `launch` packages). They may import rclpy and msg_tools; the model never imports them.
 
 Each node module runs as `python -m <module>` (what the launcher starts) and as the executable of
 the same name under lib/kilobot_swarm/ (what `ros2 run kilobot_swarm <name>` starts).

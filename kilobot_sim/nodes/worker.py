@@ -160,16 +160,14 @@ def exit_now_if_busy(rc: int) -> int:
 
 
 def main(args=None):
-    from rclpy.executors import SingleThreadedExecutor
+    import rclpy
 
     from kilobot_sim.nodes import run_node
 
     def body(opts, cleanup):
         node = WorkerNode()
         cleanup.append(node.destroy_node)
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
+        rclpy.spin(node)
 
     return exit_now_if_busy(run_node("worker", "kilobot_swarm worker node: serves evaluate "
                                      "goals on the batch engine", body, args))
