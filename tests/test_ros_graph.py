@@ -335,7 +335,7 @@ GA = dict(nodes=6, population=6, trials_per_individual=2, seed=3, generations=2,
 
 
 def run_driver(nodes, tmp_path, name, workers, kill_one=False, **extra):
-    started = [nodes.start(f"{name}_worker{w}", SIM, *ros_args(lockstep=False), "-r",
+    started = [nodes.start(f"{name}_worker{w}", N.WORKER, "--ros-args", "-r",
                            f"__node:={name}_worker_{w}") for w in range(workers)]
     checkpoint = tmp_path / f"{name}.jsonl"
     driver = nodes.start(f"{name}_driver", N.GA_DRIVER,
@@ -699,7 +699,7 @@ def test_a_sigkilled_launcher_leaves_no_child_after_5_s(tmp_path, group):
                                "--population", "6", "--generations", "100",
                                "--trial-length-s", "600", "--checkpoint",
                                str(tmp_path / "ck.jsonl"))
-        modules = [N.SIMULATOR, N.GA_DRIVER]
+        modules = [N.WORKER, N.GA_DRIVER]
     try:
         cmds = _wait_for_children(launch, modules)
         children = list(cmds)
