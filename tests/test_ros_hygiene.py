@@ -317,3 +317,48 @@ def test_a_pool_kept_to_a_namespace_discovers_only_the_workers_there(tmp_path):
         anywhere.discover()
         assert set(own.core.workers) == {"/lab_a/worker_0"}
         assert set(anywhere.core.workers) == {"/lab_a/worker_0", "/lab_b/worker_0"}
+
+
+@pytest.mark.ros
+def test_a_pose_rate_set_during_a_lockstep_trial_is_used_from_then_on(tmp_path):
+    """ros2 param set's service call, answered while the trial runs: a refused rate leaves the
+    poses at every tick, an allowed one (argos: 2 Hz, every 5th tick) takes over for the rest."""
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+
+    from msg_tools import contract as C
+    from tests.ros_graph import collect_events
+
+    step_s = load_profile("argos").step_s
+    poses, replies = [], []
+
+    def rate(value):
+        value = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value)
+        return SetParameters.Request(parameters=[Parameter(name="pose_rate_hz", value=value)])
+
+    with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
+        node.create_subscription(C.PosesMsg, C.TOPIC_POSES,
+                                 lambda m: poses.append(C.time_to_step(m.header.stamp, step_s)),
+                                 C.sensor_qos())
+        procs = [nodes.start("controllers", N.CONTROLLER, "--robots", "0-2",
+                             *ros_args(controller="lmcrw")),
+                 nodes.start("simulator", N.SIMULATOR, *ros_args(
+                     robots=3, trials=1, trial_length_s=300.0, event_subscribers=1))]
+        client = node.create_client(SetParameters, "/kilobot_simulator/set_parameters")
+        assert spin_until(ex, client.service_is_ready, 60, procs)
+        events = collect_events(node)  # the simulator starts the trial once it sees this reader
+        assert spin_until(ex, lambda: len(poses) >= 3, 120, procs)
+        for value in (3.0, 2.0):
+            future = client.call_async(rate(value))
+            assert spin_until(ex, future.done, 60, procs)
+            replies.append((future.result().results[0], poses[-1]))
+        assert spin_until(ex, lambda: any(e["event"] == "end" for e in events), 300, procs)
+    refused, done = replies
+    assert not refused[0].successful and "10, 5, 3.33333" in refused[0].reason
+    assert done[0].successful
+    assert done[1] < 2995, "the trial ended before the rate was set"
+    before, later = poses[:poses.index(done[1]) + 1], poses[poses.index(done[1]) + 1:]
+    assert any(b - a == 1 for a, b in zip(before, before[1:]))  # every tick, the refusal too
+    odd = [i for i, step in enumerate(later) if step % 5]  # any still on their way at the reply
+    tail = later[odd[-1] + 1:] if odd else later
+    assert len(tail) >= 10 and all(step % 5 == 0 for step in tail)

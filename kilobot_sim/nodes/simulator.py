@@ -28,9 +28,8 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from kilobot_controllers.kernels import STOP
-from kilobot_sim.config import DEFAULT_PROFILE, PROFILES, load_profile, profile_note
+from kilobot_sim.config import DEFAULT_PROFILE, PROFILES, ConfigError, load_profile, profile_note
 from kilobot_sim.nodes.command_gate import command_gate
-from kilobot_sim.config import ConfigError
 from kilobot_sim.nodes.lockstep import ReplyClock
 from kilobot_sim.nodes.worker import EvaluateWorker, declare_worker_parameters, exit_now_if_busy
 from kilobot_sim.world import TrialWorld
@@ -51,6 +50,10 @@ def pose_interval(rate_hz: float, step_s: float) -> int:
         raise ConfigError("pose_rate_hz", rate_hz, f"0 (every tick) or the tick rate "
                           f"{tick_hz:g} Hz divided by a whole number: {allowed}, ... Hz")
     return every
+
+
+#: wall seconds between two executor rounds during a lockstep trial (parameter calls, requests)
+SERVICE_S = 0.1
 
 
 class SimulatorNode(Node):
@@ -201,7 +204,7 @@ class SimulatorNode(Node):
         self.replies[:] = -1
         clock = self.clock
         resends_before = clock.resends
-        t0 = time.monotonic()
+        t0 = next_service = time.monotonic()
         while not world.done:
             if not rclpy.ok():
                 raise KeyboardInterrupt
@@ -240,6 +243,11 @@ class SimulatorNode(Node):
                 missing = []
             modes = np.where(stopped, STOP, self.modes)
             world.step(modes)
+            if time.monotonic() >= next_service:
+                # a parameter call (a rate set now is used from the next tick) or an evaluate
+                # request, SERVICE_S apart: an executor round costs more than a tick
+                executor.spin_once(timeout_sec=0.0)
+                next_service = time.monotonic() + SERVICE_S
             self._publish_step(world, trial, found_before)
         elapsed = time.monotonic() - t0
         fp = world.first_passage_steps
