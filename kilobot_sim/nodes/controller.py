@@ -49,9 +49,11 @@ class ControllerNode(Node):
 
     def __init__(self, robot_id: int | None = None, subscribe_ticks: bool = True, **kwargs):
         name = C.robot_name(robot_id) if robot_id is not None else "kilobot_controller"
-        # parameter services answer `ros2 param get/list/describe` (every parameter but
-        # use_sim_time is read-only: each one changes the robot's commands; use_sim_time is
-        # unused, the node has no timer and its stamps are the ticks' simulated times)
+        # its parameter services are ParameterServices', on a helper node off the tick's
+        # executor (main() starts them); every parameter but use_sim_time is read-only (each
+        # one changes the robot's commands); use_sim_time is unused: the node has no timer
+        # and its stamps are the ticks' simulated times
+        kwargs.setdefault("start_parameter_services", False)
         super().__init__(name, **kwargs)
         declared = C.declare_read_only(self, "robot_id", -1 if robot_id is None else robot_id,
                                        "this robot's index (kilobot_<i>)")
@@ -108,6 +110,55 @@ class TickFanOut:
             robot.on_tick(msg)
 
 
+class ParameterServices:
+    """The parameter services of a process's robot nodes (`ros2 param get /kilobot_3 rho`), on
+    a helper node that a thread of its own spins. On the robots' own executor they would join
+    every tick's wait: 7 services a robot doubled an executor round with 20 robots in one
+    process (3.7 to 7.5 ms on the loaded 2-core VM). rclpy's own ParameterService answers each
+    call, on the robot's parameters, under the robot's name (/<namespace>/kilobot_<i>/...)."""
+
+    class _Named:
+        """A robot node as ParameterService sees it: its services are the helper's."""
+
+        def __init__(self, robot: Node, helper: Node):
+            self._robot, self._helper = robot, helper
+
+        def get_name(self) -> str:
+            return self._robot.get_fully_qualified_name()
+
+        def create_service(self, *args, **kwargs):
+            return self._helper.create_service(*args, **kwargs)
+
+        def __getattr__(self, name):
+            return getattr(self._robot, name)
+
+    def __init__(self, robots: list[Node]):
+        import threading
+
+        from rclpy.parameter_service import ParameterService
+
+        context = robots[0].context
+        self.node = Node(robots[0].get_name() + "_parameters", context=context,
+                         start_parameter_services=False, enable_rosout=False)
+        self._named = [self._Named(r, self.node) for r in robots]  # ParameterService's weakrefs
+        for named in self._named:
+            ParameterService(named)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self._spin, name="parameters", daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        try:
+            self.executor.spin()
+        except Exception:  # noqa: BLE001 - the context shut down under it: the process is ending
+            pass
+
+    def destroy(self) -> None:
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+
+
 def parse_robots(text: str) -> list[int]:
     """'3', '0-9' or '0,2,5-7'."""
     robots = []
@@ -140,6 +191,8 @@ def main(args=None):
         else:
             nodes.append(ControllerNode())
             cleanup.append(nodes[-1].destroy_node)
+        services = ParameterServices(nodes)
+        cleanup.append(services.destroy)  # before the robots' nodes (cleanup runs last to first)
         executor = SingleThreadedExecutor()
         for n in nodes:
             executor.add_node(n)
