@@ -12,6 +12,14 @@ GA_DRIVER = "kilobot_sim.nodes.ga_driver"
 WORKER = "kilobot_sim.nodes.worker"
 
 
+def steady_clock():
+    """rclpy's steady clock: a timer on it runs in wall time whatever use_sim_time says (the
+    nodes' timers are wall-time duties: fsync, refits, heartbeats)."""
+    from rclpy.clock import Clock, ClockType
+
+    return Clock(clock_type=ClockType.STEADY_TIME)
+
+
 def node_options(prog: str, description: str, argv: list[str], add_options=None):
     """A node's own command-line options (those outside --ros-args): --help, --version and
     whatever add_options(parser) adds. Exits for --help and --version, 2 for a bad option."""

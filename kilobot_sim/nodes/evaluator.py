@@ -143,7 +143,7 @@ class EvaluatorNode(Node):
         # events are logged as they arrive; the fit runs on this timer, not once per event
         self.dirty = False
         self.next_fit = 0.0
-        from kilobot_sim.nodes.worker import steady_clock
+        from kilobot_sim.nodes import steady_clock
 
         self.create_timer(min(SYNC_S, SUMMARY_S), self._tick, clock=steady_clock())
 

@@ -104,7 +104,8 @@ WORKERS_ARGS = (
     Arg("workers", int, 2, "batch simulator workers on this machine"),
     Arg("first_worker", int, 0, "number of the first worker (worker_<k>): give each machine "
         "its own range"),
-    Arg("profile", str, DEFAULT_PROFILE, "world profile", PROFILES),
+    Arg("profile", str, DEFAULT_PROFILE, "world profile (checked only: a worker has none of "
+        "its own, each goal names one)", PROFILES),
 )
 
 
@@ -202,8 +203,7 @@ def worker_nodes(o: dict) -> list[NodePlan]:
     if o["workers"] < 1 or o["workers"] > 64:
         raise ConfigError("workers", o["workers"], "an integer from 1 to 64")
     first = o.get("first_worker", 0)
-    # the worker executable has no world profile of its own (each goal names one): o["profile"]
-    # is the GA driver's, or (workers alone) checked only
+    # the worker executable has no world profile of its own (each goal names one)
     return [NodePlan(f"worker_{k}", "worker", N.WORKER, name=f"worker_{k}")
             for k in range(first, first + o["workers"])]
 

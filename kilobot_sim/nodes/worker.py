@@ -17,16 +17,10 @@ import time
 
 from rclpy.node import Node
 
+from kilobot_sim.nodes import steady_clock
 from kilobot_sim.nodes.protocol import EvaluateServer
 from msg_tools import contract as C
 from msg_tools import evaluate as E
-
-
-def steady_clock():
-    """rclpy's steady clock: a timer on it runs in wall time whatever use_sim_time says."""
-    from rclpy.clock import Clock, ClockType
-
-    return Clock(clock_type=ClockType.STEADY_TIME)
 
 
 def declare_worker_parameters(node):
