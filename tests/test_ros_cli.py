@@ -226,3 +226,42 @@ def test_evolve_launch_file_gives_the_local_evolution(colcon_workspace, ros2_kit
     for _ in range(2):
         ev.tell(*evaluate_locally(cfg, ev.ask()))
     assert [h["t_f"] for h in ev.history] == got
+
+
+def test_ros2_param_reads_every_robot_and_sets_only_the_rates(ros2_kit, tmp_path):
+    """The real `ros2 param` against a controller process and a simulator: each robot answers
+    get, list and describe; the simulator's pose rate is set, or refused in one line naming the
+    allowed rates; what changes results is read-only."""
+    import time
+
+    from kilobot_sim import nodes as N
+    from tests.ros_graph import node_processes
+
+    with node_processes(tmp_path) as nodes:
+        env = {**ros2_kit, "ROS_DOMAIN_ID": str(nodes.domain),
+               "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+        nodes.start("controllers", N.CONTROLLER, "--robots", "0-1",
+                    "--ros-args", "-p", "rho:=0.5")
+        nodes.start("simulator", N.SIMULATOR, "--ros-args", "-p", "robots:=2", "-p", "trials:=0")
+
+        def ros2(*args):
+            out = subprocess.run(["ros2", *args], env=env, capture_output=True, text=True,
+                                 timeout=120)
+            return out.stdout.strip() + out.stderr.strip()
+
+        deadline = time.monotonic() + 120
+        while not {"/kilobot_1", "/kilobot_simulator"} <= set(ros2("node", "list").split()):
+            assert time.monotonic() < deadline, "nodes not discovered"
+        assert ros2("param", "get", "/kilobot_1", "rho") == "Double value is: 0.5"
+        assert {"rho", "alpha", "robot_id"} <= set(ros2("param", "list", "/kilobot_0").split())
+        assert "Read only: true" in ros2("param", "describe", "/kilobot_0", "alpha")
+        refused = ros2("param", "set", "/kilobot_simulator", "pose_rate_hz", "3.0")
+        assert refused.startswith("Setting parameter failed: pose_rate_hz = 3.0 is not allowed")
+        assert "10, 5, 3.33333" in refused and "\n" not in refused
+        assert ros2("param", "set", "/kilobot_simulator", "pose_rate_hz", "5.0") == \
+            "Set parameter successful"
+        assert ros2("param", "get", "/kilobot_simulator", "pose_rate_hz") == \
+            "Double value is: 5.0"
+        for node, name, value in (("/kilobot_1", "rho", "0.3"),
+                                  ("/kilobot_simulator", "seed", "4")):
+            assert "read-only" in ros2("param", "set", node, name, value)
