@@ -249,19 +249,23 @@ def test_ros2_param_reads_every_robot_and_sets_only_the_rates(ros2_kit, tmp_path
                                  timeout=120)
             return out.stdout.strip() + out.stderr.strip()
 
-        deadline = time.monotonic() + 120
-        while not {"/kilobot_1", "/kilobot_simulator"} <= set(ros2("node", "list").split()):
-            assert time.monotonic() < deadline, "nodes not discovered"
-        assert ros2("param", "get", "/kilobot_1", "rho") == "Double value is: 0.5"
-        assert {"rho", "alpha", "robot_id"} <= set(ros2("param", "list", "/kilobot_0").split())
-        assert "Read only: true" in ros2("param", "describe", "/kilobot_0", "alpha")
-        refused = ros2("param", "set", "/kilobot_simulator", "pose_rate_hz", "3.0")
-        assert refused.startswith("Setting parameter failed: pose_rate_hz = 3.0 is not allowed")
-        assert "10, 5, 3.33333" in refused and "\n" not in refused
-        assert ros2("param", "set", "/kilobot_simulator", "pose_rate_hz", "5.0") == \
-            "Set parameter successful"
-        assert ros2("param", "get", "/kilobot_simulator", "pose_rate_hz") == \
-            "Double value is: 5.0"
-        for node, name, value in (("/kilobot_1", "rho", "0.3"),
-                                  ("/kilobot_simulator", "seed", "4")):
-            assert "read-only" in ros2("param", "set", node, name, value)
+        try:  # the CLI's daemon (of this domain) holds the graph between calls; stopped last
+            deadline = time.monotonic() + 120
+            while not {"/kilobot_1", "/kilobot_simulator"} <= set(ros2("node", "list").split()):
+                assert time.monotonic() < deadline, "nodes not discovered"
+            assert ros2("param", "get", "/kilobot_1", "rho") == "Double value is: 0.5"
+            assert {"rho", "alpha", "robot_id"} <= set(ros2("param", "list", "/kilobot_0").split())
+            assert "Read only: true" in ros2("param", "describe", "/kilobot_0", "alpha")
+            refused = ros2("param", "set", "/kilobot_simulator", "pose_rate_hz", "3.0")
+            assert refused.startswith("Setting parameter failed: pose_rate_hz = 3.0 is not "
+                                      "allowed") and "10, 5, 3.33333" in refused
+            assert "\n" not in refused
+            assert ros2("param", "set", "/kilobot_simulator", "pose_rate_hz", "5.0") == \
+                "Set parameter successful"
+            assert ros2("param", "get", "/kilobot_simulator", "pose_rate_hz") == \
+                "Double value is: 5.0"
+            for node, name, value in (("/kilobot_1", "rho", "0.3"),
+                                      ("/kilobot_simulator", "seed", "4")):
+                assert "read-only" in ros2("param", "set", node, name, value)
+        finally:
+            ros2("daemon", "stop")
