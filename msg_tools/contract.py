@@ -127,66 +127,6 @@ EVENT_DEPTH = 10_000
 SENSOR_DEPTH = 5
 
 
-def dds_environment(env: dict, domain: int | None = None) -> dict:
-    """Environment for node processes: discovery kept on this host and a domain of the run's
-    own, each unless the user already set it."""
-    env = dict(env)
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    if domain is not None:
-        env.setdefault("ROS_DOMAIN_ID", str(domain))
-    return env
-
-
-SHM_DIR = "/dev/shm"
-
-
-def fastdds_shm_files() -> set[str]:
-    """Fast DDS shared-memory segments and their locks (localhost discovery uses them)."""
-    import os
-
-    try:
-        return {f for f in os.listdir(SHM_DIR) if f.startswith(("fastrtps_", "sem.fastrtps_"))}
-    except OSError:
-        return set()
-
-
-def _mapped_shm_files() -> set[str]:
-    import os
-
-    used = set()
-    for pid in os.listdir("/proc"):
-        if not pid.isdigit():
-            continue
-        try:
-            with open(f"/proc/{pid}/maps") as fh:
-                for line in fh:
-                    if SHM_DIR in line:
-                        used.add(line.rsplit("/", 1)[-1].strip())
-        except OSError:
-            continue
-    return used
-
-
-def clean_fastdds_shm(before: set[str]) -> list[str]:
-    """Remove the Fast DDS segments that appeared since `before` and no live process maps
-    (what a killed participant leaves behind); return their names."""
-    import os
-
-    used = _mapped_shm_files()
-    removed = []
-    for name in sorted(fastdds_shm_files() - before):
-        base = name[4:] if name.startswith("sem.") else name
-        base = base[:-len("_mutex")] if base.endswith("_mutex") else base
-        if name in used or base in used or base.removesuffix("_el") in used:
-            continue
-        try:
-            os.unlink(os.path.join(SHM_DIR, name))
-            removed.append(name)
-        except OSError:
-            pass
-    return removed
-
-
 def robot_name(robot: int) -> str:
     return f"kilobot_{robot}"
 
@@ -260,20 +200,21 @@ def declare_read_only(node, name: str, default, description: str, lo=None, hi=No
     from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
     from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 
-    from kilobot_sim.config import ConfigError
+    from kilobot_sim.config import ConfigError, range_text
 
     desc = ParameterDescriptor(description=description, read_only=read_only)
     if choices:
         desc.additional_constraints = "one of " + ", ".join(map(str, choices))
-    if lo is not None and hi is not None and not isinstance(default, bool):
+    ranged = lo is not None and hi is not None and not isinstance(default, bool)
+    if ranged:
         if isinstance(default, int):
             desc.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
         elif isinstance(default, float):
             desc.floating_point_range = [FloatingPointRange(from_value=float(lo),
                                                             to_value=float(hi), step=0.0)]
-    kind = type(default).__name__
     allowed = ("one of " + ", ".join(map(str, choices)) if choices else
-               f"a {kind}" + (f" from {lo} to {hi}" if lo is not None and hi is not None else ""))
+               range_text(lo, hi, integer=isinstance(default, int)) if ranged else
+               f"a {type(default).__name__}")
     if isinstance(default, float) and not choices:
         allowed += ", written with a decimal point (e.g. 60.0: ROS refuses an integer here)"
     try:

@@ -17,6 +17,7 @@ import time
 
 from rclpy.node import Node
 
+from kilobot_sim.config import SEED_MAX
 from kilobot_sim.nodes import steady_clock
 from kilobot_sim.nodes.protocol import EvaluateServer
 from msg_tools import contract as C
@@ -29,7 +30,7 @@ def declare_worker_parameters(node):
     def declared(name, default, description, lo, hi):
         return C.declare_read_only(node, name, default, description, lo, hi)
 
-    big = 2**63 - 1
+    big = SEED_MAX  # the largest int64, as a ROS integer parameter holds it
     return (declared("max_queued_requests", 16, "evaluate goals a worker queues before it "
                      "answers busy", 1, 10_000),
             declared("max_request_robot_ticks", E.MAX_REQUEST_ROBOT_TICKS, "cost bound of one "
