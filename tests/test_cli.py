@@ -752,7 +752,7 @@ def test_a_mistyped_command_option_or_key_gets_a_suggestion(argv, hint, tmp_path
 
 @pytest.mark.parametrize("module", ["kilobot_sim.commands.main", "kilobot_sim.nodes.simulator",
                                     "kilobot_sim.nodes.controller", "kilobot_sim.nodes.evaluator",
-                                    "kilobot_sim.nodes.ga_driver"])
+                                    "kilobot_sim.nodes.ga_driver", "kilobot_sim.nodes.worker"])
 def test_version_everywhere(module, capsys):
     """Each executable's main() (in this process: the ROS layer starts the nodes as processes)."""
     import importlib

@@ -1,7 +1,7 @@
 """The evaluate protocol's two state machines (msg_tools.evaluate), without ROS: the worker's
 server (`EvaluateServer`) and the client's pool (`PoolCore`). Each takes plain callables to send
 a message and, for the pool, reads the time it is given, so that tests drive them with
-hand-built strings in milliseconds. The nodes (simulator.EvaluateWorker, worker_pool.WorkerPool)
+hand-built strings in milliseconds. The nodes (worker.EvaluateWorker, worker_pool.WorkerPool)
 only add publishers, subscriptions, the serving thread, timers and discovery around them.
 """
 from __future__ import annotations
@@ -26,8 +26,10 @@ class EvaluateServer:
     KEEP_FINISHED_CHARS = E.MAX_KEPT_REPLY_CHARS
 
     def __init__(self, send: Callable[[str], None], warn: Callable[[str], None], max_queued: int,
-                 max_robot_ticks: int):
+                 max_robot_ticks: int, on_accepted: Callable | None = None):
         self.send, self.warn = send, warn
+        #: on_accepted(job, ahead) for each new goal queued (not for a re-sent one)
+        self.on_accepted = on_accepted
         self.max_queued, self.max_robot_ticks = max_queued, max_robot_ticks
         self.cond = threading.Condition()
         self.queue: deque = deque()
@@ -85,6 +87,8 @@ class EvaluateServer:
                 self.send(E.reply_text(id, "accepted", sha, queued=ahead))
                 self.queue.append(job)
                 self.cond.notify()
+        if not busy and self.on_accepted is not None:
+            self.on_accepted(job, ahead)
         if busy:
             self.send(E.reply_text(id, "busy", sha, reason=f"{ahead} goals are queued or running "
                                    f"(at most {self.max_queued} wait): send it again later"))
