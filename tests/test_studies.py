@@ -25,6 +25,7 @@ def runner(path, **scale):
                        overrides=WORLD)
 
 
+@pytest.mark.slow  # every study and every figure, end to end (20 s on 2 idle cores)
 def test_every_study_stores_units_of_the_right_shape_and_the_report_has_every_figure(tmp_path):
     r = runner(tmp_path, networks=3)
     r.lmcrw_sweep()
@@ -102,6 +103,7 @@ def test_rerun_skips_done_units(tmp_path):
     assert {u["key"]: u["result"]["engine_s"] for u in r.store.units("lmcrw-sweep")} == stamp
 
 
+@pytest.mark.slow  # a study process killed and resumed (20 s on 2 idle cores)
 def test_resume_after_a_forced_kill_gives_identical_results(tmp_path):
     args = ["study", "rbn", "--scale", "tiny", "--set", "networks=4", "--world",
             "trial_length_s=600", "--no-progress"]
@@ -643,6 +645,7 @@ def test_the_shipped_reproduction_is_the_reference_scale_run():
         assert f"\n| {n} | {s.networks} | " in md  # a Table I row per N
 
 
+@pytest.mark.slow  # studies and a whole report where nothing is found (15 s on 2 idle cores)
 def test_the_report_is_made_when_no_strategy_has_a_finite_t_f(tmp_path, capsys):
     """3 s trials: no robot finds the target. Before, Fig. 5's log axis raised after every unit
     was stored, and the report could never be made."""
