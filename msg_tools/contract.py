@@ -28,8 +28,12 @@ Topics (all reliable unless noted; times are simulated seconds, lengths metres, 
   kilobot/hits              std_msgs/Float64MultiArray  a first passage: [trial, robot, time_s, x, y]
   kilobot/trial_events      std_msgs/String          JSON, schema kilobot-trial-event/1
   kilobot/summary           std_msgs/String          JSON, schema kilobot-summary/1
-  tf_static                 tf2_msgs/TFMessage       map -> arena (identity), only where tf2_msgs
-                                                    is importable (a full ROS install)
+  tf                        tf2_msgs/TFMessage       arena -> kilobot_<i>/base_link for every
+                                                    robot, one message per pose message (its stamp,
+                                                    its rate); as tf2_ros broadcasts (reliable,
+                                                    depth TF_DEPTH); only where tf2_msgs is
+                                                    importable (a ROS install, or the set-up's)
+  tf_static                 tf2_msgs/TFMessage       map -> arena (identity), only there too
 
 Motor commands on cmd_vel (the simulator maps them to wheels and adds the robot's bias):
   stop      linear.x = 0,            angular.z = 0
@@ -60,7 +64,12 @@ subscriber sees only the current value; the trial-event log is reliable and tran
 with depth EVENT_DEPTH on both sides, so a burst or a stalled evaluator loses nothing; poses and
 markers (what displays show) use sensor QoS: best effort, depth SENSOR_DEPTH, so a slow display
 never holds a writer back (a reliable reader of them matches nothing: read them best effort);
-every other topic is reliable with depth QUEUE_DEPTH.
+tf and tf_static keep tf2_ros's QoS (tf_qos, static_frame_qos); every other topic is reliable
+with depth QUEUE_DEPTH.
+
+TF is relative like every name: a namespaced swarm keeps its own tree on <ns>/tf and
+<ns>/tf_static with unprefixed frames, as a namespaced robot_state_publisher does; a tf2 tool
+reads it remapped (`--ros-args -r /tf:=/arena_a/tf -r /tf_static:=/arena_a/tf_static`).
 """
 from __future__ import annotations
 
@@ -69,7 +78,8 @@ import math
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Pose, PoseArray, PoseStamped, Quaternion, TwistStamped
+from geometry_msgs.msg import (Pose, PoseArray, PoseStamped, Quaternion, TransformStamped,
+                               TwistStamped)
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray, Int64MultiArray, String
@@ -104,6 +114,7 @@ TOPIC_MARKERS = "kilobot/markers"
 TOPIC_HITS = "kilobot/hits"
 TOPIC_TRIAL_EVENTS = "kilobot/trial_events"
 TOPIC_SUMMARY = "kilobot/summary"
+TOPIC_TF = "tf"
 TOPIC_TF_STATIC = "tf_static"
 TOPIC_EVALUATE_REQUEST = "~/evaluate/request"  # private: each worker's <worker>/evaluate/request
 TOPIC_EVALUATE_REPLY = "~/evaluate/reply"  # private: each worker's <worker>/evaluate/reply
@@ -128,6 +139,8 @@ QUEUE_DEPTH = 1000
 EVENT_DEPTH = 10_000
 #: depth of the sensor-like topics (poses, markers): a display wants the newest, not a backlog
 SENSOR_DEPTH = 5
+#: depth of tf, as tf2_ros's TransformBroadcaster and TransformListener use it
+TF_DEPTH = 100
 
 
 def robot_name(robot: int) -> str:
@@ -363,27 +376,55 @@ def parse_json(text: str, schema: str) -> dict:
     return data
 
 
-# ---- RViz: the markers' QoS (their content: msg_tools.markers) and the static frame -------------
+# ---- RViz and tf2: the markers' QoS (their content: msg_tools.markers), the TF tree -----------
 def markers_qos():
     """Sensor QoS (the shipped .rviz file's MarkerArray display reads them best effort)."""
     return sensor_qos()
 
 
-def static_frame_msg(stamp):
-    """tf2_msgs/TFMessage with WORLD_FRAME -> FRAME (identity), or None where tf2_msgs is not
-    importable (the PyPI wheel set has no tf2_msgs; the shipped .rviz file sets FRAME as the
-    fixed frame instead)."""
+def tf_message_type():
+    """tf2_msgs/TFMessage, or None where tf2_msgs is not importable (the PyPI wheel set has
+    none; the set-up builds it from interfaces/tf2_msgs): then no TF is published, and the
+    shipped .rviz file's fixed frame is FRAME, which needs none."""
     try:
-        from geometry_msgs.msg import TransformStamped
         from tf2_msgs.msg import TFMessage
     except ImportError:
         return None
+    return TFMessage
+
+
+def _transform(parent: str, child: str, stamp, x=0.0, y=0.0, yaw=0.0):
+    """parent -> child: a translation (x, y) and a rotation by yaw about z (as _quaternion_z)."""
     t = TransformStamped()
-    t.header.stamp = stamp
-    t.header.frame_id = WORLD_FRAME
-    t.child_frame_id = FRAME
-    t.transform.rotation.w = 1.0
-    return TFMessage(transforms=[t])
+    header, transform = t.header, t.transform
+    header.stamp, header.frame_id, t.child_frame_id = stamp, parent, child
+    transform.translation.x, transform.translation.y = x, y
+    transform.rotation.z, transform.rotation.w = math.sin(yaw / 2), math.cos(yaw / 2)
+    return t
+
+
+def static_frame_msg(stamp):
+    """tf2_msgs/TFMessage with WORLD_FRAME -> FRAME (identity), or None without tf2_msgs."""
+    TFMessage = tf_message_type()
+    if TFMessage is None:
+        return None
+    return TFMessage(transforms=[_transform(WORLD_FRAME, FRAME, stamp)])
+
+
+def robot_frames_msg(poses: np.ndarray, stamp):
+    """tf2_msgs/TFMessage with FRAME -> robot_frame(i) for every robot i: row i of poses
+    (robots x (x, y, yaw), as poses_msg takes it) as translation and yaw, the same floats as
+    pose i of poses_msg(poses, stamp); None without tf2_msgs."""
+    TFMessage = tf_message_type()
+    if TFMessage is None:
+        return None
+    return TFMessage(transforms=[_transform(FRAME, robot_frame(i), stamp, x, y, yaw)
+                                 for i, (x, y, yaw) in enumerate(poses.tolist())])
+
+
+def tf_qos():
+    """tf's QoS, tf2_ros's DynamicBroadcasterQoS: reliable, volatile, depth TF_DEPTH."""
+    return reliable_qos(TF_DEPTH)
 
 
 def static_frame_qos():

@@ -11,7 +11,9 @@ Batch: the evaluate protocol (msg_tools.evaluate) on the fast engine, as the wor
 none of the lockstep topics).
 
 /clock is published at every tick; poses at pose_rate_hz of simulated time, which must be the
-tick rate divided by a whole number; RViz markers at marker_rate_hz of wall time. Both rates
+tick rate divided by a whole number, and with each, while someone subscribes, every robot's
+frame on tf (arena -> kilobot_<i>/base_link, the same stamp); map -> arena once on tf_static;
+RViz markers at marker_rate_hz of wall time. Both rates
 can be set while the node runs (`ros2 param set /kilobot_simulator pose_rate_hz 5.0`), and are
 checked then as at start; every other parameter changes results and is read-only.
 use_sim_time is unused: the simulator is the source of /clock, and its one timer (the evaluate
@@ -119,11 +121,7 @@ class SimulatorNode(Node):
                                                  **quiet)
         self.last_markers = 0.0
         self.markers_new_trial = True  # the next marker array starts with a DELETEALL
-        frame = C.static_frame_msg(self.get_clock().now().to_msg())
-        if frame is not None:  # only where tf2_msgs exists; the .rviz file sets the fixed frame
-            self.tf_static_pub = self.create_publisher(type(frame), C.TOPIC_TF_STATIC,
-                                                       C.static_frame_qos(), **quiet)
-            self.tf_static_pub.publish(frame)
+        self.tf_pub = self._tf_publishers(quiet)
         self.replies = np.full(self.cfg.robots, -1, np.int64)  # step of each robot's last answer
         self.awaited_step = -1
         # the barrier's re-sends and its timeout, scaled by the reply times measured so far
@@ -133,6 +131,19 @@ class SimulatorNode(Node):
         self.gate = (command_gate(self, self.cfg.robots, self._on_cmd, self.public_command_gate)
                      if self.lockstep else None)
         self.worker = EvaluateWorker(self, *worker_parameters)
+
+    def _tf_publishers(self, quiet):
+        """map -> arena on tf_static, once; the publisher of the robots' frames on tf; None
+        (and a log line) where tf2_msgs is missing: the .rviz file's fixed frame needs no TF."""
+        TFMessage = C.tf_message_type()
+        if TFMessage is None:
+            self.get_logger().info("tf2_msgs is not importable: no TF is published (tf, "
+                                   "tf_static); build it with tools/build_interfaces.sh")
+            return None
+        self.tf_static_pub = self.create_publisher(TFMessage, C.TOPIC_TF_STATIC,
+                                                   C.static_frame_qos(), **quiet)
+        self.tf_static_pub.publish(C.static_frame_msg(self.get_clock().now().to_msg()))
+        return self.create_publisher(TFMessage, C.TOPIC_TF, C.tf_qos(), **quiet)
 
     def _pose_rate_refused(self, rate_hz: float) -> str | None:
         try:
@@ -281,7 +292,11 @@ class SimulatorNode(Node):
         stamp = C.step_to_time(step, self.cfg.step_s)
         self.clock_pub.publish(C.ClockMsg(clock=stamp))
         if step % self.pose_every == 0 or world.done:
-            self.poses_pub.publish(C.poses_msg(world.poses(), stamp))
+            poses = world.poses()
+            self.poses_pub.publish(C.poses_msg(poses, stamp))
+            # the robots' frames, only while someone subscribes: they cost as much as the poses
+            if self.tf_pub is not None and self.tf_pub.get_subscription_count() > 0:
+                self.tf_pub.publish(C.robot_frames_msg(poses, stamp))
             self._publish_markers(world, stamp)
 
     def _publish_markers(self, world, stamp, force=False):
