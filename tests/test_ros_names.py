@@ -140,14 +140,17 @@ def test_two_namespaced_swarms_on_one_domain_give_the_batch_engines_trials(tmp_p
         done = lambda: all(any(e["event"] == "end" for e in ev) for ev in events.values())  # noqa
         assert spin_until(ex, done, 300, procs)
         spin_until(ex, lambda: markers and markers[-1].markers[0].header.stamp.sec >= seconds, 10)
-        # nothing of either swarm in the root namespace, no tf_static without tf2_msgs
+        # nothing of either swarm in the root namespace, no TF without tf2_msgs; each swarm's
+        # tree in its own namespace
         names = {name for name, _ in node.get_topic_names_and_types()}
         assert not any(n.startswith("/kilobot") for n in names), sorted(names)
         assert ("/arena_a/kilobot/tick" in names) and ("/arena_b/kilobot/tick" in names)
         import importlib.util
 
         has_tf2 = importlib.util.find_spec("tf2_msgs") is not None
-        assert ("/arena_a/tf_static" in names) == has_tf2  # published only where it can be
+        for topic in ("tf_static", "tf"):  # published only where it can be
+            assert (f"/arena_a/{topic}" in names) == (f"/arena_b/{topic}" in names) == has_tf2
+        assert not {"/tf", "/tf_static"} & names
     cfg = load_profile(DEFAULT_PROFILE, trial_length_s=seconds)
     for ns, seed in seeds.items():
         end = next(e for e in events[ns] if e["event"] == "end")
