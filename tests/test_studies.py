@@ -362,7 +362,7 @@ def test_a_study_whose_worker_is_killed_goes_on_with_the_other(tmp_path):
             time.sleep(0.1)
         workers = [int(e) for e in os.listdir("/proc") if e.isdigit()
                    and _parent(int(e)) == study.pid
-                   and N.SIMULATOR in open(f"/proc/{e}/cmdline").read()]
+                   and N.WORKER in open(f"/proc/{e}/cmdline").read()]
         assert len(workers) == 2
         os.kill(workers[0], signal.SIGKILL)
         killed = time.monotonic()
