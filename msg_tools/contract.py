@@ -216,7 +216,7 @@ def declare_read_only(node, name: str, default, description: str, lo=None, hi=No
     from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
     from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 
-    from kilobot_sim.config import ConfigError, range_text
+    from kilobot_controllers.base import ConfigError, range_text
 
     desc = ParameterDescriptor(description=description, read_only=read_only)
     if choices:
