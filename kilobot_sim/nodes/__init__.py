@@ -20,6 +20,22 @@ def steady_clock():
     return Clock(clock_type=ClockType.STEADY_TIME)
 
 
+def spin_in_background(executor, name: str):
+    """Spin `executor` on a daemon thread of its own (a helper node kept off a node's main
+    executor); the thread ends quietly when the context shuts down under it."""
+    import threading
+
+    def spin() -> None:
+        try:
+            executor.spin()
+        except Exception:  # noqa: BLE001 - the context shut down under it: the process is ending
+            pass
+
+    thread = threading.Thread(target=spin, name=name, daemon=True)
+    thread.start()
+    return thread
+
+
 def node_options(prog: str, description: str, argv: list[str], add_options=None):
     """A node's own command-line options (those outside --ros-args): --help, --version and
     whatever add_options(parser) adds. Exits for --help and --version, 2 for a bad option."""

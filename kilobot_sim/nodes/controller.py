@@ -133,9 +133,9 @@ class ParameterServices:
             return getattr(self._robot, name)
 
     def __init__(self, robots: list[Node]):
-        import threading
-
         from rclpy.parameter_service import ParameterService
+
+        from kilobot_sim.nodes import spin_in_background
 
         context = robots[0].context
         self.node = Node(robots[0].get_name() + "_parameters", context=context,
@@ -145,14 +145,7 @@ class ParameterServices:
             ParameterService(named)
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self._spin, name="parameters", daemon=True)
-        self.thread.start()
-
-    def _spin(self) -> None:
-        try:
-            self.executor.spin()
-        except Exception:  # noqa: BLE001 - the context shut down under it: the process is ending
-            pass
+        self.thread = spin_in_background(self.executor, "parameters")
 
     def destroy(self) -> None:
         self.executor.shutdown(timeout_sec=1.0)

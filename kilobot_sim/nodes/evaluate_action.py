@@ -18,6 +18,7 @@ from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 
+from kilobot_sim.nodes import spin_in_background
 from msg_tools import contract as C
 from msg_tools import evaluate as E
 
@@ -62,14 +63,7 @@ class EvaluateActionServer:
                                           callback_group=ReentrantCallbackGroup())
         self.executor = MultiThreadedExecutor(num_threads=max_queued + 3, context=node.context)
         self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self._spin, name="evaluate-action", daemon=True)
-        self.thread.start()
-
-    def _spin(self) -> None:
-        try:
-            self.executor.spin()
-        except Exception:  # noqa: BLE001 - the context shut down under the executor
-            pass
+        self.thread = spin_in_background(self.executor, "evaluate-action")
 
     def _route(self, text: str) -> None:
         reply = E.parse_reply(text)
