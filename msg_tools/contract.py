@@ -669,11 +669,19 @@ def evaluate_goal_request(goal, id: str) -> dict:
     return request
 
 
+def evaluate_goal_text(goal, id: str) -> str:
+    """The text a worker reads of an Evaluate.Goal (the string protocol's goal, with id): its
+    sha256 is the result's, so a client that computes it of the goal it sent knows the worker
+    ran that goal."""
+    return json.dumps(evaluate_goal_request(goal, id))
+
+
 def evaluate_result_msg(reply: dict):
     """Evaluate.Result of a final reply of the string protocol (done, refused, busy, cancelled
     or failed; msg_tools.evaluate): a done reply's first passage steps and segments row-major,
-    its fit (simulated seconds) as a FirstPassageFit."""
-    result = evaluate_action().Result(status=reply["status"], reason=reply.get("reason", ""))
+    its fit (simulated seconds) as a FirstPassageFit, and the goal's sha256."""
+    result = evaluate_action().Result(status=reply["status"], reason=reply.get("reason", ""),
+                                      sha256=reply.get("request_sha256", ""))
     if reply["status"] == "done":
         steps = np.asarray(reply["first_passage_steps"], np.int64)
         result.trial_indices = list(reply["trials"])
@@ -692,8 +700,8 @@ def evaluate_result_msg(reply: dict):
 def evaluate_result_fields(result) -> dict:
     """An Evaluate.Result as the fields of the string protocol's final reply (status, reason
     or, for done, trials, first_passage_steps trials x robots, step_s, n_steps, segments, fit,
-    engine_s, engine_cpu_s, threads)."""
-    out = {"status": result.status}
+    engine_s, engine_cpu_s, threads), with the goal's sha256 as request_sha256."""
+    out = {"status": result.status, "request_sha256": result.sha256}
     if result.status != "done":
         if result.status != "cancelled":
             out["reason"] = result.reason
@@ -712,6 +720,8 @@ def evaluate_result_fields(result) -> dict:
 
 #: the Evaluate action of a worker: <worker>/evaluate (kilobot_interfaces/action/Evaluate)
 ACTION_EVALUATE_SUFFIX = "/evaluate"
+#: its type as the ROS graph names it
+EVALUATE_ACTION_TYPE = "kilobot_interfaces/action/Evaluate"
 
 
 def evaluate_action_name(worker: str) -> str:

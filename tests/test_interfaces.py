@@ -187,9 +187,9 @@ def test_an_evaluate_result_carries_the_done_replys_result_bit_for_bit():
     result = over_the_wire(C.evaluate_result_msg(reply))
     assert result.status == "done" and result.robots == 5
     fields = C.evaluate_result_fields(result)
-    assert fields == {"status": "done", "trials": reply["trials"],
+    assert fields == {"status": "done", "trials": reply["trials"], "request_sha256": "ab",
                       **{k: reply[k] for k in E.RESULT_FIELDS}}
     refused = over_the_wire(C.evaluate_result_msg(json.loads(
         E.reply_text("r", "refused", "ab", reason="seed = -1 is not allowed"))))
-    assert C.evaluate_result_fields(refused) == {"status": "refused",
+    assert C.evaluate_result_fields(refused) == {"status": "refused", "request_sha256": "ab",
                                                  "reason": "seed = -1 is not allowed"}

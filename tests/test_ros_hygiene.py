@@ -307,16 +307,15 @@ def test_a_pool_kept_to_a_namespace_discovers_only_the_workers_there(tmp_path):
     """What the GA driver's pool does by default: of two workers on the domain, one in its
     namespace and one in another, it takes only the first; without a namespace, both."""
     from kilobot_sim.nodes.worker_pool import WorkerPool
-    from msg_tools import contract as C
 
     with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
         procs = [nodes.start(f"worker_{ns}", N.WORKER, "--ros-args", "-r", f"__ns:=/{ns}",
                              "-r", "__node:=worker_0") for ns in ("lab_a", "lab_b")]
-        requests = [C.evaluate_request_topic(f"/{ns}/worker_0") for ns in ("lab_a", "lab_b")]
-        assert spin_until(ex, lambda: all(node.count_subscribers(t) for t in requests), 60, procs)
         own, anywhere = WorkerPool(node, ex, namespace="/lab_a"), WorkerPool(node, ex)
-        own.discover()
-        anywhere.discover()
+        both = {"/lab_a/worker_0", "/lab_b/worker_0"}
+        assert spin_until(ex, lambda: own.discover() or anywhere.discover()
+                          or set(anywhere.core.workers) == both, 60, procs)
+        own.discover()  # after both servers answer
         assert set(own.core.workers) == {"/lab_a/worker_0"}
         assert set(anywhere.core.workers) == {"/lab_a/worker_0", "/lab_b/worker_0"}
 

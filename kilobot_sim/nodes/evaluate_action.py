@@ -5,12 +5,15 @@ A typed goal becomes the string protocol's goal (msg_tools.contract.evaluate_goa
 the goal's request_id, or one made of the action's goal id) and goes through the same checks,
 queue, busy bound, cost bound, cancel and re-send; the server's replies to that id become the
 goal's feedback (progress) and its result (the final reply: done succeeds, cancelled is
-canceled, refused, busy and failed abort, with the reason in the result). `ros2 action
+canceled, refused, busy and failed abort, with the reason in the result; every result carries
+the sha256 of the goal's text, msg_tools.contract.evaluate_goal_text, for the client to check).
+A goal re-sent with a request_id the server holds (a client that heard no answer in time sends
+it again) is one goal on the server: it runs once, and every action goal of that id ends with
+its one result. `ros2 action
 send_goal <worker>/evaluate kilobot_interfaces/action/Evaluate "{...}"` works from the CLI.
 """
 from __future__ import annotations
 
-import json
 import threading
 
 from rclpy.action import ActionServer, CancelResponse
@@ -42,7 +45,9 @@ class EvaluateActionServer:
         self.server = server
         self.action = C.evaluate_action()
         self.lock = threading.Lock()
-        self.goals: dict[str, list] = {}  # id -> [goal handle, final reply or None, Event]
+        # id -> the action goals of that id (a re-sent goal is a second one), each
+        # [goal handle, final reply or None, Event]
+        self.goals: dict[str, list[list]] = {}
         self.ids: dict[bytes, str] = {}  # the action's goal id -> the protocol's id
         send = server.send
 
@@ -70,27 +75,28 @@ class EvaluateActionServer:
         if reply is None:
             return
         with self.lock:
-            held = self.goals.get(reply["id"])
-        if held is None:
-            return
-        handle, _, ended = held
-        if reply["status"] == "progress":
-            handle.publish_feedback(self.action.Feedback(trials_done=reply["trials_done"],
-                                                         trials=reply["trials"]))
-        elif reply["status"] in E.FINAL and not ended.is_set():
-            held[1] = reply
-            ended.set()
+            helds = list(self.goals.get(reply["id"], ()))
+        for held in helds:
+            handle, _, ended = held
+            if reply["status"] == "progress":
+                handle.publish_feedback(self.action.Feedback(trials_done=reply["trials_done"],
+                                                             trials=reply["trials"]))
+            elif reply["status"] in E.FINAL and not ended.is_set():
+                held[1] = reply
+                ended.set()
 
     def _execute(self, handle):
         key = bytes(handle.goal_id.uuid)
         id = handle.request.request_id or "action-" + key.hex()
         held = [handle, None, threading.Event()]
         with self.lock:
-            self.goals[id] = held
+            self.goals.setdefault(id, []).append(held)
             self.ids[key] = id
         try:
             self.log.info(f"goal {id!r} received")
-            self.server.on_request(json.dumps(C.evaluate_goal_request(handle.request, id)))
+            # a re-sent id the server holds: its current status (accepted, or the stored final
+            # reply, which ends this goal too), never a second run
+            self.server.on_request(C.evaluate_goal_text(handle.request, id))
             cancel_sent = False
             while not held[2].wait(CANCEL_POLL_S):
                 if not self.node.context.ok():
@@ -103,7 +109,11 @@ class EvaluateActionServer:
                     cancel_sent = True
         finally:
             with self.lock:
-                self.goals.pop(id, None)
+                same = [h for h in self.goals.get(id, ()) if h is not held]
+                if same:
+                    self.goals[id] = same
+                else:
+                    self.goals.pop(id, None)
                 self.ids.pop(key, None)
         reply = held[1]
         status = reply["status"]

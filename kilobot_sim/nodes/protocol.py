@@ -32,6 +32,9 @@ class EvaluateServer:
         self.on_accepted = on_accepted
         self.max_queued, self.max_robot_ticks = max_queued, max_robot_ticks
         self.cond = threading.Condition()
+        # one request at a time: two threads of the action server with the same id (a re-sent
+        # goal) would both find it new and queue it twice
+        self.request_lock = threading.Lock()
         self.queue: deque = deque()
         self.running = None
         self.cancel_running = False
@@ -42,7 +45,12 @@ class EvaluateServer:
 
     # ---- what the client sends ----------------------------------------------------------------
     def on_request(self, text) -> None:
-        """Answer one message from a client (a goal, a re-sent goal or a cancel)."""
+        """Answer one message from a client (a goal, a re-sent goal or a cancel); callable
+        from any thread."""
+        with self.request_lock:
+            self._on_request(text)
+
+    def _on_request(self, text) -> None:
         # the sha256 of whatever text came, so that even a refusal of it can be checked
         sha = E.text_sha256(text) if isinstance(text, str) else ""
         try:
@@ -187,14 +195,17 @@ class PoolCore:
     A goal not acknowledged within resend_s is sent again with the same id (the worker never
     runs an id twice). A worker that leaves the graph for gone_s, or is silent (no acceptance,
     progress or result) for job_timeout_s, is dropped and its goal goes to another; a busy
-    worker is asked again half a second later. send(worker, text) publishes to a worker;
-    warn(line) logs a dropped worker. The caller gives the time (`now`) and whether each worker
-    has a subscriber on its request topic (`ready`)."""
+    worker is asked again half a second later. send(worker, text) sends a goal or a cancel to a
+    worker; warn(line) logs a dropped worker; digest(text) is the sha256 a worker's replies to
+    that goal text carry (the transport's: the Evaluate action's is that of the goal as the worker
+    reads it, msg_tools.contract.evaluate_goal_text). The caller gives the time (`now`) and
+    whether each worker can be reached (`ready`)."""
 
     def __init__(self, client: str, send: Callable[[PoolWorker, str], None],
                  warn: Callable[[str], None], job_timeout_s: float = 120.0,
-                 resend_s: float = 2.0, gone_s: float = 1.0):
-        self.client, self.send, self.warn = client, send, warn
+                 resend_s: float = 2.0, gone_s: float = 1.0,
+                 digest: Callable[[str], str] = E.text_sha256):
+        self.client, self.send, self.warn, self.digest = client, send, warn, digest
         self.job_timeout_s, self.resend_s, self.gone_s = job_timeout_s, resend_s, gone_s
         self.serial = 0
         self.workers: dict[str, PoolWorker] = {}
@@ -239,7 +250,7 @@ class PoolCore:
             if self.pending and ready and now >= w.retry_at:
                 w.job = self.pending.popleft()
                 w.text = self.texts[w.job]
-                w.id, w.sha = json.loads(w.text)["id"], E.text_sha256(w.text)
+                w.id, w.sha = json.loads(w.text)["id"], self.digest(w.text)
                 w.accepted, w.heard = False, now
                 self._send(w, now)
             return
@@ -255,9 +266,13 @@ class PoolCore:
             self._drop(w, f"did not answer job {w.job} within {self.job_timeout_s:g} s")
 
     def on_reply(self, w: PoolWorker, text: str, now: float) -> None:
-        """A reply heard on worker w's reply topic (a RuntimeError if the worker refused or
-        failed one of this client's goals)."""
-        data = E.parse_reply(text)
+        """A reply text heard from worker w (see on_answer)."""
+        self.on_answer(w, E.parse_reply(text), now)
+
+    def on_answer(self, w: PoolWorker, data: dict | None, now: float) -> None:
+        """A reply from worker w, as a dict (id, status, request_sha256 and the status's fields;
+        None for one that could not be read): a RuntimeError if the worker refused or failed one
+        of this client's goals."""
         if data is None or w.id is None or data["id"] != w.id or data.get("request_sha256") != w.sha:
             self.ignored += 1
             return
