@@ -51,10 +51,14 @@ Evaluate protocol (an action on two standard topics per worker; payloads in msg_
                                                with the goal's id and sha256; reliable, depth 1000
   <worker>/evaluate          kilobot_interfaces/action/Evaluate  the same goals as a typed action
                                                (kilobot_sim.nodes.evaluate_action), served by
-                                               the same server, where kilobot_interfaces is built
+                                               the same server, where kilobot_interfaces is built;
+                                               the worker pool's (kilobot_sim.nodes.worker_pool)
   A request and its id travel in one message; a worker queues goals (up to its
   `max_queued_requests`, then it answers busy), runs them one at a time off its executor thread,
-  in chunks of trials with a cancel check between chunks, and never dies of a request.
+  in chunks of trials with a cancel check between chunks, and never dies of a request. Over the
+  action the id is the goal's request_id (a re-sent one runs once, and every goal of that id ends
+  with its result), and each result's sha256 is that of evaluate_goal_text(goal, request_id),
+  which the client checks.
 
 Services:
   kilobot_evaluator/summary std_srvs/Trigger  the evaluator's current summary as JSON

@@ -115,6 +115,9 @@ def test_a_busy_worker_is_asked_again_until_it_takes_the_goal(tmp_path):
 
 
 def test_a_stopping_pool_cancels_the_goals_it_still_has_out(tmp_path):
+    from action_msgs.msg import GoalStatus
+    from rclpy.action import ActionClient
+
     with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
         workers = [nodes.start(f"w{k}", N.WORKER, "--ros-args", "-r", f"__node:=stop_w{k}",
                                "-p", "chunk_robot_ticks:=100000") for k in range(2)]
@@ -130,7 +133,18 @@ def test_a_stopping_pool_cancels_the_goals_it_still_has_out(tmp_path):
         long_id = f"{pool.core.client}/2"
         assert spin_until(ex, lambda: any(_log_lines(w, long_id, "cancelled") for w in workers),
                           60, workers)
+        # a cancel sent the moment the goal is accepted (its execute callback may not have begun)
+        client = ActionClient(node, C.evaluate_action(), C.evaluate_action_name("/stop_w0"))
+        assert spin_until(ex, client.server_is_ready, 60, workers)
+        sent = client.send_goal_async(C.evaluate_goal_msg(json.loads(
+            E.request_text("at-once", LMCRW, seed=3, trials=1000,
+                           overrides={"trial_length_s": 600.0}))))
+        assert spin_until(ex, sent.done, 60, workers) and sent.result().accepted
+        sent.result().cancel_goal_async()
+        end = sent.result().get_result_async()
+        assert spin_until(ex, end.done, 60, workers)
     assert not any(_log_lines(w, long_id, "done") for w in workers)
+    assert end.result().status == GoalStatus.STATUS_CANCELED
 
 
 def test_a_result_of_another_goal_than_the_one_sent_is_never_taken(tmp_path):

@@ -48,7 +48,6 @@ class EvaluateActionServer:
         # id -> the action goals of that id (a re-sent goal is a second one), each
         # [goal handle, final reply or None, Event]
         self.goals: dict[str, list[list]] = {}
-        self.ids: dict[bytes, str] = {}  # the action's goal id -> the protocol's id
         send = server.send
 
         def send_and_route(text: str) -> None:
@@ -91,7 +90,6 @@ class EvaluateActionServer:
         held = [handle, None, threading.Event()]
         with self.lock:
             self.goals.setdefault(id, []).append(held)
-            self.ids[key] = id
         try:
             self.log.info(f"goal {id!r} received")
             # a re-sent id the server holds: its current status (accepted, or the stored final
@@ -114,7 +112,6 @@ class EvaluateActionServer:
                     self.goals[id] = same
                 else:
                     self.goals.pop(id, None)
-                self.ids.pop(key, None)
         reply = held[1]
         status = reply["status"]
         if status == "done":
@@ -127,11 +124,10 @@ class EvaluateActionServer:
         return C.evaluate_result_msg(reply)
 
     def _cancel(self, handle) -> CancelResponse:
-        """Accept a cancel of a goal this server holds; its execute callback passes it on once
-        the goal is canceling."""
-        with self.lock:
-            known = bytes(handle.goal_id.uuid) in self.ids
-        return CancelResponse.ACCEPT if known else CancelResponse.REJECT
+        """Accept a cancel of any goal the action holds (rclpy offers none that has ended): its
+        execute callback passes it on once the goal is canceling, even one whose callback has
+        not started yet (a cancel sent right after the acceptance)."""
+        return CancelResponse.ACCEPT
 
     def destroy(self) -> None:
         self.executor.shutdown(timeout_sec=1.0)

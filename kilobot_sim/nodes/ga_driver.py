@@ -1,6 +1,6 @@
 """GA driver node: evolves Boolean networks, evaluating each generation on every simulator worker
 it discovers in its own namespace (in any, with workers_in_any_namespace:=true), in parallel,
-through their `evaluate` services.
+through their Evaluate actions (worker_pool.WorkerPool).
 
 Each job is one genome on the generation's trials; its seeds come from the generation, never
 from the worker, so any number of workers gives the same run. A worker that times out is dropped

@@ -1,8 +1,9 @@
 """The evaluate protocol's two state machines (msg_tools.evaluate), without ROS: the worker's
 server (`EvaluateServer`) and the client's pool (`PoolCore`). Each takes plain callables to send
 a message and, for the pool, reads the time it is given, so that tests drive them with
-hand-built strings in milliseconds. The nodes (worker.EvaluateWorker, worker_pool.WorkerPool)
-only add publishers, subscriptions, the serving thread, timers and discovery around them.
+hand-built strings in milliseconds. The nodes (worker.EvaluateWorker, evaluate_action's server,
+worker_pool.WorkerPool) only add publishers, subscriptions, the action, the serving thread,
+timers and discovery around them.
 """
 from __future__ import annotations
 

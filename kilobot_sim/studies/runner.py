@@ -357,7 +357,7 @@ class Local:
 
 
 class OverRos:
-    """Units on simulator workers through their evaluate services (a WorkerPool)."""
+    """Units on simulator workers through their Evaluate actions (a WorkerPool)."""
 
     def __init__(self, pool):
         self.pool = pool
