@@ -264,3 +264,17 @@ def test_outstanding_goals_are_cancelled_by_id():
     assert sent[-1][1] == {"schema": SCHEMA_EVALUATE_REQUEST, "op": "cancel",
                            "id": sent[0][1]["id"]}
     assert a.job is None
+
+
+def test_the_pool_checks_the_digest_its_transport_gives():
+    """Over the Evaluate action the sha256 is that of the goal as the worker reads it, not of
+    the pool's text: a reply with the text's own sha256 is then someone else's."""
+    core, sent, _ = pool(digest=lambda text: "d" + E.text_sha256(text)[1:])
+    a = core.add_worker("/a")
+    core.start([goal("x")])
+    core.advance(a, True, 0.0)
+    core.on_reply(a, reply(a.text, "done", n=1), 0.1)
+    assert core.ignored == 1 and not core.complete
+    core.on_answer(a, {"id": a.id, "status": "done", "request_sha256": core.digest(a.text), "n": 1},
+                   0.2)
+    assert core.complete and core.ordered_results()[0]["n"] == 1
