@@ -148,3 +148,30 @@ class EvaluateClient:
         assert spin_until(self.executor, lambda: any(r["status"] in FINAL for r in self.of(id)),
                           timeout, procs), f"no final reply for {id}"
         return next(r for r in self.of(id) if r["status"] in FINAL)
+
+
+def action_client(node, executor, worker: str, procs=()):
+    """An ActionClient of a worker's Evaluate action (fully qualified worker name), once its
+    server answers."""
+    from rclpy.action import ActionClient
+
+    from msg_tools import contract as C
+
+    client = ActionClient(node, C.evaluate_action(), C.evaluate_action_name(worker))
+    assert spin_until(executor, client.server_is_ready, 60, procs), f"{worker}'s action not found"
+    return client
+
+
+def accepted_goal(executor, client, goal, procs=(), feedback=None):
+    """The handle of an Evaluate goal, once the worker has accepted it."""
+    sent = client.send_goal_async(goal, feedback_callback=feedback)
+    assert spin_until(executor, sent.done, 60, procs)
+    assert sent.result().accepted
+    return sent.result()
+
+
+def goal_result(executor, handle, procs=(), timeout=300):
+    """(the goal's final status code, its result)."""
+    done = handle.get_result_async()
+    assert spin_until(executor, done.done, timeout, procs)
+    return done.result().status, done.result().result

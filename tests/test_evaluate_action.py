@@ -9,7 +9,8 @@ from kilobot_sim import nodes as N
 from kilobot_sim.config import DEFAULT_PROFILE, load_profile
 from kilobot_sim.engine import simulate
 from msg_tools import contract as C
-from tests.ros_graph import listener, node_processes, spin_until
+from tests.ros_graph import (accepted_goal, action_client, goal_result, listener,
+                              node_processes, spin_until)
 
 pytestmark = pytest.mark.ros
 
@@ -24,41 +25,25 @@ def _goal(**fields):
     return goal
 
 
-def _accepted(ex, client, goal, procs, feedback=None):
-    sent = client.send_goal_async(goal, feedback_callback=feedback)
-    assert spin_until(ex, sent.done, 60, procs)
-    assert sent.result().accepted
-    return sent.result()
-
-
-def _finished(ex, handle, procs, timeout=300):
-    """(the goal's final status code, its result)."""
-    done = handle.get_result_async()
-    assert spin_until(ex, done.done, timeout, procs)
-    return done.result().status, done.result().result
-
-
 def _run(ex, client, goal, procs, feedback=None):
-    return _finished(ex, _accepted(ex, client, goal, procs, feedback), procs)
+    return goal_result(ex, accepted_goal(ex, client, goal, procs, feedback), procs)
 
 
 def test_a_typed_goal_runs_on_the_string_protocols_server(tmp_path):
     from action_msgs.msg import GoalStatus
-    from rclpy.action import ActionClient
 
     with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
         worker = nodes.start("worker", N.SIMULATOR, "--ros-args", "-p", "lockstep:=false",
                              "-p", "chunk_robot_ticks:=10000", "-r", "__node:=worker_1")
-        client = ActionClient(node, C.evaluate_action(), C.evaluate_action_name("/worker_1"))
-        assert spin_until(ex, client.server_is_ready, 60, [worker])
+        client = action_client(node, ex, "/worker_1", [worker])
         feedback = []
         status, result = _run(ex, client, _goal(trials=3, request_id="t1"), [worker],
                               lambda f: feedback.append(f.feedback.trials_done))
         again = _run(ex, client, _goal(trials=3, request_id="t1"), [worker])
         bad = _run(ex, client, _goal(rho=1.5, trials=1), [worker])
-        long = _accepted(ex, client, _goal(trials=10, overrides=[]), [worker])
+        long = accepted_goal(ex, client, _goal(trials=10, overrides=[]), [worker])
         long.cancel_goal_async()
-        cancelled = _finished(ex, long, [worker])
+        cancelled = goal_result(ex, long, [worker])
         assert worker.poll() is None
     batch = simulate(load_profile(DEFAULT_PROFILE, trial_length_s=60.0), LMCRWSpec(0.75, 1.8), 4, 3)
     assert status == GoalStatus.STATUS_SUCCEEDED and result.status == "done"

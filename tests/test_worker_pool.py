@@ -15,7 +15,8 @@ from kilobot_sim.engine import simulate
 from kilobot_sim.nodes.worker_pool import WorkerPool
 from msg_tools import contract as C
 from msg_tools import evaluate as E
-from tests.ros_graph import listener, node_processes, spin_until
+from tests.ros_graph import (accepted_goal, action_client, goal_result, listener,
+                              node_processes, spin_until)
 
 pytestmark = pytest.mark.ros
 
@@ -25,6 +26,12 @@ LMCRW = {"name": "lmcrw", "rho": 0.75, "alpha": 1.8}
 def _request(seed, trials=2, trial_length_s=30.0):
     return E.request_text("r", LMCRW, seed=seed, trials=trials,
                           overrides={"trial_length_s": trial_length_s})
+
+
+def _goal(id, seed, trials, trial_length_s=600.0):
+    """An Evaluate goal with its request_id."""
+    return C.evaluate_goal_msg(json.loads(E.request_text(
+        id, LMCRW, seed=seed, trials=trials, overrides={"trial_length_s": trial_length_s})))
 
 
 def _steps(seed, trials=2, trial_length_s=30.0):
@@ -43,14 +50,11 @@ def _log_lines(proc, id, what):
 
 def test_a_re_sent_goal_runs_once_and_every_goal_of_its_id_ends_with_its_result(tmp_path):
     from action_msgs.msg import GoalStatus
-    from rclpy.action import ActionClient
 
     with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
         worker = nodes.start("worker", N.WORKER, "--ros-args", "-r", "__node:=resend_worker")
-        client = ActionClient(node, C.evaluate_action(), C.evaluate_action_name("/resend_worker"))
-        assert spin_until(ex, client.server_is_ready, 60, [worker])
-        goal = C.evaluate_goal_msg(json.loads(E.request_text(
-            "twice", LMCRW, seed=3, trials=3, overrides={"trial_length_s": 60.0})))
+        client = action_client(node, ex, "/resend_worker", [worker])
+        goal = _goal("twice", 3, 3, 60.0)
         # the second goal before the first's answer, as a client that heard nothing re-sends
         sent = [client.send_goal_async(goal), client.send_goal_async(goal)]
         assert spin_until(ex, lambda: all(s.done() for s in sent), 60, [worker])
@@ -87,20 +91,12 @@ def _pool_in_thread(domain, prefix, requests, out):
 
 def test_a_busy_worker_is_asked_again_until_it_takes_the_goal(tmp_path):
     with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
-        from rclpy.action import ActionClient
-
         worker = nodes.start("worker", N.WORKER, "--ros-args", "-r", "__node:=busy_worker",
                              "-p", "max_queued_requests:=1", "-p", "chunk_robot_ticks:=100000")
-        client = ActionClient(node, C.evaluate_action(), C.evaluate_action_name("/busy_worker"))
-        assert spin_until(ex, client.server_is_ready, 60, [worker])
+        client = action_client(node, ex, "/busy_worker", [worker])
         # one goal running (long) and one queued: the queue is full
-        held = []
-        for id, trials in (("long", 1000), ("queued", 1)):
-            goal = C.evaluate_goal_msg(json.loads(E.request_text(
-                id, LMCRW, seed=1, trials=trials, overrides={"trial_length_s": 600.0})))
-            sent = client.send_goal_async(goal)
-            assert spin_until(ex, sent.done, 60, [worker]) and sent.result().accepted
-            held.append(sent.result())
+        held = [accepted_goal(ex, client, _goal(id, 1, trials), [worker])
+                for id, trials in (("long", 1000), ("queued", 1))]
         assert spin_until(ex, lambda: _log_lines(worker, "queued", "accepted:"), 60, [worker])
         out = {}
         thread = _pool_in_thread(nodes.domain, "/busy_worker", [_request(5)], out)
@@ -116,7 +112,6 @@ def test_a_busy_worker_is_asked_again_until_it_takes_the_goal(tmp_path):
 
 def test_a_stopping_pool_cancels_the_goals_it_still_has_out(tmp_path):
     from action_msgs.msg import GoalStatus
-    from rclpy.action import ActionClient
 
     with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
         workers = [nodes.start(f"w{k}", N.WORKER, "--ros-args", "-r", f"__node:=stop_w{k}",
@@ -134,17 +129,12 @@ def test_a_stopping_pool_cancels_the_goals_it_still_has_out(tmp_path):
         assert spin_until(ex, lambda: any(_log_lines(w, long_id, "cancelled") for w in workers),
                           60, workers)
         # a cancel sent the moment the goal is accepted (its execute callback may not have begun)
-        client = ActionClient(node, C.evaluate_action(), C.evaluate_action_name("/stop_w0"))
-        assert spin_until(ex, client.server_is_ready, 60, workers)
-        sent = client.send_goal_async(C.evaluate_goal_msg(json.loads(
-            E.request_text("at-once", LMCRW, seed=3, trials=1000,
-                           overrides={"trial_length_s": 600.0}))))
-        assert spin_until(ex, sent.done, 60, workers) and sent.result().accepted
-        sent.result().cancel_goal_async()
-        end = sent.result().get_result_async()
-        assert spin_until(ex, end.done, 60, workers)
+        handle = accepted_goal(ex, action_client(node, ex, "/stop_w0", workers),
+                               _goal("at-once", 3, 1000), workers)
+        handle.cancel_goal_async()
+        end = goal_result(ex, handle, workers, 60)
     assert not any(_log_lines(w, long_id, "done") for w in workers)
-    assert end.result().status == GoalStatus.STATUS_CANCELED
+    assert end[0] == GoalStatus.STATUS_CANCELED and end[1].status == "cancelled"
 
 
 def test_a_result_of_another_goal_than_the_one_sent_is_never_taken(tmp_path):
