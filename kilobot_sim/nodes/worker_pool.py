@@ -81,6 +81,11 @@ class WorkerPool:
                 # an action's name is on the graph while any client of it is (this one too):
                 # a worker is one whose server answers
                 self.clients[base] = ActionClient(self.node, self.action, name)
+        self._take_ready()
+
+    def _take_ready(self) -> None:
+        """Add the workers whose server has come to answer (checked between discoveries: a new
+        client matches its server a moment after it is made)."""
         for base, client in self.clients.items():
             if base not in self.core.workers and client.server_is_ready():
                 self.core.add_worker(base)
@@ -145,6 +150,8 @@ class WorkerPool:
                 if now - last_discovery > 1.0:
                     self.discover()
                     last_discovery = now
+                elif len(self.clients) > len(core.workers):
+                    self._take_ready()
                 alive = [w for w in core.workers.values() if w.alive]
                 if alive:
                     waiting_since = now
