@@ -67,7 +67,8 @@ def test_a_re_sent_goal_runs_once_and_every_goal_of_its_id_ends_with_its_result(
         ids = [f"{pool.core.client}/{k}" for k in (1, 2, 3)]
     assert [e.result().status for e in ends] == [GoalStatus.STATUS_SUCCEEDED] * 2
     first, second = (e.result().result for e in ends)
-    assert first.first_passage_steps == second.first_passage_steps and first.engine_s == second.engine_s
+    assert first.first_passage_steps == second.first_passage_steps
+    assert first.engine_s == second.engine_s  # one run's engine time: the same result
     assert C.evaluate_result_fields(first)["first_passage_steps"] == _steps(3, 3, 60.0)
     assert len(_log_lines(worker, "twice", "received")) == 2
     assert len(_log_lines(worker, "twice", "accepted:")) == 1

@@ -141,7 +141,7 @@ class WorkerPool:
     def run(self, requests: list[str], on_result=None) -> list[dict]:
         """Results (the `done` replies) of the requests (goal texts), in their order."""
         core = self.core
-        self._goals = {}
+        self._goals, self._sent = {}, {}  # a dropped worker's goals of the last batch too
         core.start(requests, on_result)
         last_discovery, waiting_since = 0.0, time.monotonic()
         try:
