@@ -47,19 +47,20 @@ def burst(events: int, robots: int, domain: int, timeout: float) -> dict:
         ex.add_node(node)
         summaries = []
         node.create_subscription(C.SummaryMsg, C.TOPIC_SUMMARY,
-                                 lambda m: summaries.append(json.loads(m.data)), C.latched_qos())
+                                 lambda m: summaries.append(C.summary_fields(m)), C.latched_qos())
         pub = node.create_publisher(C.EventMsg, C.TOPIC_TRIAL_EVENTS, C.events_qos())
         group.start("evaluator", N.EVALUATOR, _params(log_path=str(log)))
         deadline = time.monotonic() + 120
         while not (pub.get_subscription_count() > 0 and summaries):
             assert time.monotonic() < deadline, "the evaluator was not discovered"
             ex.spin_once(timeout_sec=0.05)
-        msgs = [C.json_msg(C.trial_event(
+        msgs = [C.trial_event_msg(C.trial_event(
             "end", trial=t, seed=1, evaluation=0, status="completed", robots=robots,
-            n_steps=96_000, step_s=1 / 32,
+            steps_done=96_000, n_steps=96_000, step_s=1 / 32,
             first_passage_steps=[(t * 7919 + r * 104_729) % 120_000 - 24_000
                                  for r in range(robots)],
-            final_poses=[[0.0, 0.0, 0.0]] * robots)) for t in range(events)]
+            final_poses=[[0.0, 0.0, 0.0]] * robots, failed_robots=[], stopped_robots=[],
+            wall_s=0.0)) for t in range(events)]
         t0 = time.monotonic()
         for m in msgs:
             pub.publish(m)

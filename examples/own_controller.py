@@ -1,9 +1,10 @@
 """Bring your own controller: a minimal node that drives kilobot_swarm robots through the contract.
 
-It knows nothing of the project's controllers: it subscribes to the simulator's tick and answers
-each one with a cmd_vel per robot (the tick's step in the stamp), as msg_tools/contract.py
-specifies. Its rule is deliberately simple: go straight for STRAIGHT_TICKS ticks, then pivot left
-for TURN_TICKS ticks, each robot starting its cycle `robot` ticks later than robot 0.
+It knows nothing of the project's controllers: it subscribes to the simulator's tick (a
+kilobot_interfaces/Tick: seed, evaluation, trial, step) and answers each one with a cmd_vel per
+robot (the tick's step in the stamp), as msg_tools/contract.py specifies. Its rule is
+deliberately simple: go straight for STRAIGHT_TICKS ticks, then pivot left for TURN_TICKS ticks,
+each robot starting its cycle `robot` ticks later than robot 0.
 
   python examples/own_controller.py --robots 20          # then start a simulator:
   ros2 run kilobot_swarm simulator --ros-args -p trial_length_s:=60.0

@@ -1,8 +1,11 @@
 """The ROS contract: every topic and service name, message type, QoS, unit and conversion.
 
-No other module spells a topic name. Only standard message types are used; where a payload needs
-more structure than they offer it is JSON in std_msgs/String with a versioned schema name, or a
-std_msgs multi-array whose element order is fixed here.
+No other module spells a topic name. The lockstep's own payloads (tick, hits, trial events,
+summary) are the typed messages of kilobot_interfaces (interfaces/, built by the README's set-up
+or colcon), so `ros2 topic echo` and `ros2 interface show` see their fields; everything else is a
+standard message type. The lockstep nodes need kilobot_interfaces: where it is missing, the first
+use of a typed name (TickMsg, tick_msg, ...) raises InterfacesMissing, one line saying how to
+build it, and a node's main() ends with that line.
 
 Every name is relative, so `--ros-args -r __ns:=/arena_a` (or a launch file's namespace) moves a
 whole swarm, simulator, controllers and evaluator, under /arena_a; below, names are shown as they
@@ -12,7 +15,8 @@ Topics (all reliable unless noted; times are simulated seconds, lengths metres, 
   clock                     rosgraph_msgs/Clock     simulated time at every tick (each trial starts
                                                     again at 0), for use_sim_time tools (not a
                                                     barrier: rclpy reads it best effort, depth 1)
-  kilobot/tick              std_msgs/Int64MultiArray  lockstep tick: [seed, evaluation, trial, step]
+  kilobot/tick              kilobot_interfaces/Tick  lockstep tick: seed, evaluation, trial (PING_TRIAL
+                                                    for the readiness ping) and step
   kilobot_<i>/cmd_vel       geometry_msgs/TwistStamped  robot i's motor command for a tick, in the
                                                     robot's frame kilobot_<i>/base_link; its
                                                     header.stamp is the simulated time of that
@@ -25,9 +29,13 @@ Topics (all reliable unless noted; times are simulated seconds, lengths metres, 
                                                     as a disk with a heading arrow, green once it
                                                     has found the target; the first array of a
                                                     trial starts with a DELETEALL; sensor QoS
-  kilobot/hits              std_msgs/Float64MultiArray  a first passage: [trial, robot, time_s, x, y]
-  kilobot/trial_events      std_msgs/String          JSON, schema kilobot-trial-event/1
-  kilobot/summary           std_msgs/String          JSON, schema kilobot-summary/1
+  kilobot/hits              kilobot_interfaces/Hit   a first passage: trial, robot, time_s, x, y
+  kilobot/trial_events      kilobot_interfaces/TrialEvent  a trial's START (set-up: profile,
+                                                    target) or END (status, steps done, first
+                                                    passage steps, final poses, failed and
+                                                    stopped robots, wall_s)
+  kilobot/summary           kilobot_interfaces/Summary  the evaluator's fits over every completed
+                                                    trial it logged (a FirstPassageFit)
   tf                        tf2_msgs/TFMessage       arena -> kilobot_<i>/base_link for every
                                                     robot, one message per pose message (its stamp,
                                                     its rate); as tf2_ros broadcasts (reliable,
@@ -57,7 +65,18 @@ Evaluate protocol (an action on two standard topics per worker; payloads in msg_
   in chunks of trials with a cancel check between chunks, and never dies of a request.
 
 Services:
-  kilobot_evaluator/summary std_srvs/Trigger  the evaluator's current summary as JSON
+  kilobot_evaluator/summary std_srvs/Trigger  refit now, and answer the summary as JSON (the dict
+                                               of summary_fields, schema kilobot-summary/1); the
+                                               typed summary is the latched topic. It stays a
+                                               Trigger so that `ros2 service call` and any client
+                                               without kilobot_interfaces can read it, and the
+                                               JSON keeps the evaluator log's names (t_f, lambda,
+                                               k, ...), as `kilobot-swarm launch swarm --json`
+                                               prints them
+
+The dict forms of a trial event and the summary (trial_event_fields, summary_fields) are the
+evaluator's log records and the launcher's output: the evaluator's log stays JSON lines, so a log
+written before the typed topics still resumes.
 
 QoS: state topics (target, summary) are latched (transient local) with depth 1, so a late
 subscriber sees only the current value; the trial-event log is reliable and transient local
@@ -73,7 +92,6 @@ reads it remapped (`--ros-args -r /tf:=/arena_a/tf -r /tf_static:=/arena_a/tf_st
 """
 from __future__ import annotations
 
-import json
 import math
 
 import numpy as np
@@ -82,20 +100,19 @@ from geometry_msgs.msg import (Pose, PoseArray, PoseStamped, Quaternion, Transfo
                                TwistStamped)
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
-from std_msgs.msg import Float64MultiArray, Int64MultiArray, String
+from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
 from kilobot_controllers.kernels import LEFT, RIGHT, STOP, STRAIGHT
 
-# message and service types of each topic and service below
-TickMsg = Int64MultiArray
+# message and service types of each topic and service below; TickMsg, HitMsg, EventMsg and
+# SummaryMsg are kilobot_interfaces' Tick, Hit, TrialEvent and Summary, looked up on first use
+# (__getattr__ below): a module that imports this one runs where the interfaces are not built
+# until it uses one of them
 CmdMsg = TwistStamped
 PosesMsg = PoseArray
 TargetMsg = PoseStamped
-HitMsg = Float64MultiArray
-EventMsg = String
-SummaryMsg = String
 ClockMsg = Clock
 EvaluateRequestMsg = String
 EvaluateReplyMsg = String
@@ -289,12 +306,15 @@ def time_to_step(stamp, step_s: float) -> int:
 
 # ---- ticks --------------------------------------------------------------------------------------
 def tick_msg(seed: int, evaluation: int, trial: int, step: int):
-    return TickMsg(data=[seed, evaluation, trial, step])
+    """kilobot_interfaces/Tick: the tick's seed, evaluation, trial (PING_TRIAL for the
+    handshake) and step (its start is step * step_s simulated seconds)."""
+    return typed_interfaces().Tick(seed=int(seed), evaluation=int(evaluation), trial=int(trial),
+                                   step=int(step))
 
 
 def tick_fields(msg) -> tuple[int, int, int, int]:
-    seed, evaluation, trial, step = (int(v) for v in msg.data)
-    return seed, evaluation, trial, step
+    """(seed, evaluation, trial, step) of a kilobot_interfaces/Tick."""
+    return msg.seed, msg.evaluation, msg.trial, msg.step
 
 
 # ---- motor commands -----------------------------------------------------------------------------
@@ -348,32 +368,22 @@ def target_msg(target, stamp):
 
 
 def hit_msg(trial: int, robot: int, time_s: float, x: float, y: float):
-    return HitMsg(data=[float(trial), float(robot), float(time_s), float(x), float(y)])
+    """kilobot_interfaces/Hit: robot's first passage in trial at time_s simulated seconds from
+    the trial's start, at (x, y) metres in frame FRAME."""
+    return typed_interfaces().Hit(trial=int(trial), robot=int(robot), time_s=float(time_s),
+                                  x=float(x), y=float(y))
 
 
 def hit_fields(msg) -> dict:
-    trial, robot, time_s, x, y = msg.data
-    return {"trial": int(trial), "robot": int(robot), "time_s": float(time_s), "x_m": x, "y_m": y}
-
-
-# ---- JSON payloads ------------------------------------------------------------------------------
-def json_msg(payload: dict):
-    return String(data=json.dumps(payload))
+    """A kilobot_interfaces/Hit as the evaluator logs it: trial, robot, time_s (s), x_m and
+    y_m (m)."""
+    return {"trial": int(msg.trial), "robot": int(msg.robot), "time_s": float(msg.time_s),
+            "x_m": float(msg.x), "y_m": float(msg.y)}
 
 
 def trial_event(event: str, **fields) -> dict:
+    """A trial event's dict (schema SCHEMA_TRIAL_EVENT): what trial_event_msg sends."""
     return {"schema": SCHEMA_TRIAL_EVENT, "event": event, **fields}
-
-
-def parse_json(text: str, schema: str) -> dict:
-    """Parse a payload and check its schema; raise ValueError with a one-line reason."""
-    try:
-        data = json.loads(text)
-    except (json.JSONDecodeError, TypeError) as exc:
-        raise ValueError(f"not valid JSON ({exc})") from None
-    if not isinstance(data, dict) or data.get("schema") != schema:
-        raise ValueError(f"expected a JSON object with schema {schema!r}")
-    return data
 
 
 # ---- RViz and tf2: the markers' QoS (their content: msg_tools.markers), the TF tree -----------
@@ -434,44 +444,36 @@ def static_frame_qos():
 
 
 # ---- typed messages: kilobot_interfaces (interfaces/, built by tools/build_interfaces.sh) -------
-# The typed forms of the tick, the hits, the trial events, the summary and the evaluate protocol.
-# Imported here only, and only where called: the model never sees them, and a node that uses
-# none of them runs where the package is not built.
+# The tick, the hits, the trial events, the summary and the evaluate action. Imported here only,
+# and only where used: the model never sees them.
+class InterfacesMissing(ImportError):
+    """kilobot_interfaces is not importable; the message says how to build it (one line)."""
+
+
+_interfaces = None
+#: the typed topics' message types, as kilobot_interfaces names them
+_TYPED = {"TickMsg": "Tick", "HitMsg": "Hit", "EventMsg": "TrialEvent", "SummaryMsg": "Summary"}
+
+
 def typed_interfaces():
-    """The kilobot_interfaces message module; ImportError saying how to build it if absent."""
-    try:
-        import kilobot_interfaces.msg
-    except ImportError as exc:
-        raise ImportError(f"kilobot_interfaces is not built in this environment ({exc}): run "
-                          "`bash tools/build_interfaces.sh .venv`, or build interfaces/ with "
-                          "colcon (docs/ros.md)") from None
-    return kilobot_interfaces.msg
+    """The kilobot_interfaces message module; InterfacesMissing saying how to build it."""
+    global _interfaces
+    if _interfaces is None:
+        try:
+            import kilobot_interfaces.msg
+        except ImportError as exc:
+            raise InterfacesMissing(f"kilobot_interfaces is not built in this environment "
+                                    f"({exc}): run `bash tools/build_interfaces.sh .venv`, or "
+                                    "build interfaces/ with colcon (docs/ros.md)") from None
+        _interfaces = kilobot_interfaces.msg
+    return _interfaces
 
 
-def typed_tick_msg(seed: int, evaluation: int, trial: int, step: int):
-    """kilobot_interfaces/Tick: the tick's seed, evaluation, trial (PING_TRIAL for the
-    handshake) and step (its start is step * step_s simulated seconds)."""
-    return typed_interfaces().Tick(seed=int(seed), evaluation=int(evaluation), trial=int(trial),
-                                   step=int(step))
-
-
-def typed_tick_fields(msg) -> tuple[int, int, int, int]:
-    """(seed, evaluation, trial, step) of a kilobot_interfaces/Tick, as tick_fields gives them."""
-    return int(msg.seed), int(msg.evaluation), int(msg.trial), int(msg.step)
-
-
-def typed_hit_msg(trial: int, robot: int, time_s: float, x: float, y: float):
-    """kilobot_interfaces/Hit: robot's first passage in trial at time_s simulated seconds from
-    the trial's start, at (x, y) metres in frame FRAME."""
-    return typed_interfaces().Hit(trial=int(trial), robot=int(robot), time_s=float(time_s),
-                                  x=float(x), y=float(y))
-
-
-def typed_hit_fields(msg) -> dict:
-    """A kilobot_interfaces/Hit as hit_fields gives a hit: trial, robot, time_s (s), x_m and
-    y_m (m)."""
-    return {"trial": int(msg.trial), "robot": int(msg.robot), "time_s": float(msg.time_s),
-            "x_m": float(msg.x), "y_m": float(msg.y)}
+def __getattr__(name: str):
+    """TickMsg, HitMsg, EventMsg, SummaryMsg: the typed messages, imported on first use."""
+    if name in _TYPED:
+        return getattr(typed_interfaces(), _TYPED[name])
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 #: a first-passage fit's keys (FirstPassageFit.summary) as kilobot_interfaces/FirstPassageFit

@@ -98,13 +98,39 @@ def spin_until(executor, predicate, timeout: float, procs=()):
     return predicate()
 
 
-def collect_events(node):
+def collect_events(node, topic: str | None = None, qos=None) -> list[dict]:
+    """The trial events on topic (kilobot/trial_events), as their dicts, as they arrive."""
     from msg_tools import contract as C
 
     events = []
-    node.create_subscription(C.EventMsg, C.TOPIC_TRIAL_EVENTS,
-                             lambda m: events.append(json.loads(m.data)), C.events_qos())
+    node.create_subscription(C.EventMsg, topic or C.TOPIC_TRIAL_EVENTS,
+                             lambda m: events.append(C.trial_event_fields(m)),
+                             qos or C.events_qos())
     return events
+
+
+def collect_summaries(node, topic: str | None = None) -> list[dict]:
+    """The evaluator's summaries on topic (kilobot/summary, latched), as their dicts."""
+    from msg_tools import contract as C
+
+    summaries = []
+    node.create_subscription(C.SummaryMsg, topic or C.TOPIC_SUMMARY,
+                             lambda m: summaries.append(C.summary_fields(m)), C.latched_qos())
+    return summaries
+
+
+def end_event(trial: int, first_passage_steps: list[int], n_steps: int = 100,
+              step_s: float = 1.0, seed: int = 1, evaluation: int = 0):
+    """A completed trial's typed END event, as the simulator sends it, for an evaluator to log
+    (robots at the arena's centre, none stopped)."""
+    from msg_tools import contract as C
+
+    robots = len(first_passage_steps)
+    return C.trial_event_msg(C.trial_event(
+        "end", trial=trial, seed=seed, evaluation=evaluation, status="completed", robots=robots,
+        steps_done=n_steps, n_steps=n_steps, step_s=step_s,
+        first_passage_steps=first_passage_steps, final_poses=[[0.0, 0.0, 0.0]] * robots,
+        failed_robots=[], stopped_robots=[], wall_s=0.0))
 
 
 def call(node, executor, srv_type, name, request, timeout=60.0):

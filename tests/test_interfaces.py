@@ -1,6 +1,7 @@
 """The typed interfaces (interfaces/kilobot_interfaces, interfaces/tf2_msgs): each conversion in
-msg_tools.contract gives back, bit for bit, what today's JSON and MultiArray payloads carry, also
-after the message went through its wire format (CDR). No DDS is started: generated message
+msg_tools.contract gives back, bit for bit, what the topics' earlier JSON and MultiArray payloads
+carried (and the evaluator's log still holds), also after the message went through its wire
+format (CDR). No DDS is started: generated message
 classes and rclpy.serialization need no context.
 
 The README's set-up builds the packages (tools/build_interfaces.sh); where they are missing these
@@ -33,19 +34,21 @@ def test_the_typed_interfaces_are_built_into_this_environment():
 
 
 @pytest.mark.parametrize("fields", [(1, 0, 3, 17), (2**63 - 1, 5, C.PING_TRIAL, 0)])
-def test_a_tick_round_trips_as_the_multiarray_carries_it(fields):
-    msg = over_the_wire(C.typed_tick_msg(*fields))
-    assert C.typed_tick_fields(msg) == C.tick_fields(C.tick_msg(*fields)) == fields
+def test_a_tick_round_trips_on_its_typed_message(fields):
+    msg = over_the_wire(C.tick_msg(*fields))
+    assert type(msg) is C.TickMsg is C.typed_interfaces().Tick
+    assert C.tick_fields(msg) == fields
     assert C.typed_interfaces().Tick.PING_TRIAL == C.PING_TRIAL
 
 
-def test_a_hit_round_trips_as_the_multiarray_carries_it():
+def test_a_hit_round_trips_on_its_typed_message_as_the_evaluator_logs_it():
     rng = np.random.default_rng(3)
     trial, robot = 12, 19
     time_s, x, y = rng.uniform(0, 3000), rng.uniform(-0.47, 0.47), rng.uniform(-0.47, 0.47)
-    typed = C.typed_hit_fields(over_the_wire(C.typed_hit_msg(trial, robot, time_s, x, y)))
-    assert typed == C.hit_fields(C.hit_msg(trial, robot, time_s, x, y))
-    assert typed == {"trial": trial, "robot": robot, "time_s": time_s, "x_m": x, "y_m": y}
+    msg = over_the_wire(C.hit_msg(trial, robot, time_s, x, y))
+    assert type(msg) is C.HitMsg
+    assert C.hit_fields(msg) == {"trial": trial, "robot": robot, "time_s": time_s, "x_m": x,
+                                 "y_m": y}
 
 
 def _events():
@@ -193,3 +196,27 @@ def test_an_evaluate_result_carries_the_done_replys_result_bit_for_bit():
         E.reply_text("r", "refused", "ab", reason="seed = -1 is not allowed"))))
     assert C.evaluate_result_fields(refused) == {"status": "refused",
                                                  "reason": "seed = -1 is not allowed"}
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize("module, prog, args", [
+    ("kilobot_sim.nodes.controller", "controller", ["--robots", "0-1"]),
+    ("kilobot_sim.nodes.simulator", "simulator", [])])
+def test_a_lockstep_node_without_the_interfaces_ends_with_one_line_saying_how_to_build_them(
+        module, prog, args):
+    """The typed topics need kilobot_interfaces: where it cannot be imported, the node's first
+    use of a typed message ends it with exit 1 and one line, no traceback."""
+    import subprocess
+    import sys
+
+    from tests.ros_graph import fresh_domain, ros_env
+
+    code = ("import runpy, sys; sys.modules['kilobot_interfaces'] = None; "
+            f"sys.argv = {[prog, *args]!r}; runpy.run_module({module!r}, run_name='__main__')")
+    proc = subprocess.run([sys.executable, "-c", code], env=ros_env(fresh_domain()), cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1, proc.stderr[-3000:]
+    assert "Traceback" not in proc.stderr, proc.stderr[-3000:]
+    errors = [line for line in proc.stderr.splitlines() if line.startswith(f"{prog}: error:")]
+    assert len(errors) == 1 and "kilobot_interfaces is not built" in errors[0] \
+        and "tools/build_interfaces.sh" in errors[0], proc.stderr[-3000:]

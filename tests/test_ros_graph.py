@@ -16,7 +16,8 @@ from kilobot_controllers.specs import LMCRWSpec, rbn_spec
 from kilobot_sim import nodes as N
 from kilobot_sim.config import DEFAULT_PROFILE, load_profile
 from kilobot_sim.engine import simulate
-from tests.ros_graph import call, collect_events, listener, node_processes, spin_until
+from tests.ros_graph import (call, collect_events, collect_summaries, end_event, listener,
+                             node_processes, spin_until)
 
 SIM = N.SIMULATOR
 CTRL = N.CONTROLLER
@@ -301,18 +302,14 @@ def test_evaluator_log_survives_a_restart(tmp_path):
     from msg_tools import contract as C
 
     log = tmp_path / "log.jsonl"
-    ends = [C.trial_event("end", trial=t, seed=1, evaluation=0, status="completed", robots=2,
-                          n_steps=100, step_s=1.0, first_passage_steps=[10 * (t + 1), -1])
-            for t in range(3)]
+    ends = [end_event(t, [10 * (t + 1), -1]) for t in range(3)]
     with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
         events_pub = node.create_publisher(C.EventMsg, C.TOPIC_TRIAL_EVENTS, C.events_qos())
-        summaries = []
-        node.create_subscription(C.SummaryMsg, C.TOPIC_SUMMARY,
-                                 lambda m: summaries.append(json.loads(m.data)), C.latched_qos())
+        summaries = collect_summaries(node)
         ev = nodes.start("evaluator", N.EVALUATOR, *ros_args(log_path=str(log)))
         assert spin_until(ex, lambda: events_pub.get_subscription_count() > 0, 60, [ev])
         for end in ends[:2]:
-            events_pub.publish(C.json_msg(end))
+            events_pub.publish(end)
         assert spin_until(ex, lambda: summaries and summaries[-1]["trials"] == 2, 60, [ev])
         nodes.stop(ev, signal.SIGKILL)  # a crash
         node.destroy_publisher(events_pub)
@@ -324,7 +321,7 @@ def test_evaluator_log_survives_a_restart(tmp_path):
         assert json.loads(reply.message)["trials"] == 2
         events_pub = node.create_publisher(C.EventMsg, C.TOPIC_TRIAL_EVENTS, C.events_qos())
         assert spin_until(ex, lambda: events_pub.get_subscription_count() > 0, 60, [ev2])
-        events_pub.publish(C.json_msg(ends[2]))
+        events_pub.publish(ends[2])
         summaries.clear()
         assert spin_until(ex, lambda: summaries and summaries[-1]["trials"] == 3, 60, [ev2])
     assert summaries[-1]["n"] == 6 and summaries[-1]["fraction_found"] == 0.5
@@ -567,11 +564,7 @@ def cpu_hog(processes: int = 2):
 
 
 def _end_event(t, robots=2):
-    from msg_tools import contract as C
-
-    return C.json_msg(C.trial_event("end", trial=t, seed=1, evaluation=0, status="completed",
-                                    robots=robots, n_steps=100, step_s=1.0,
-                                    first_passage_steps=[1 + t % 90] + [-1] * (robots - 1)))
+    return end_event(t, [1 + t % 90] + [-1] * (robots - 1))
 
 
 def test_the_evaluator_logs_a_2000_event_burst_and_every_event_sent_while_it_was_stalled(tmp_path):
@@ -581,16 +574,10 @@ def test_the_evaluator_logs_a_2000_event_burst_and_every_event_sent_while_it_was
 
     log = tmp_path / "log.jsonl"
 
-    def end(t):
-        return C.json_msg(C.trial_event("end", trial=t, seed=1, evaluation=0, status="completed",
-                                        robots=2, n_steps=100, step_s=1.0,
-                                        first_passage_steps=[1 + t % 90, -1]))
-
+    end = _end_event
     with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
         pub = node.create_publisher(C.EventMsg, C.TOPIC_TRIAL_EVENTS, C.events_qos())
-        summaries = []
-        node.create_subscription(C.SummaryMsg, C.TOPIC_SUMMARY,
-                                 lambda m: summaries.append(json.loads(m.data)), C.latched_qos())
+        summaries = collect_summaries(node)
         ev = nodes.start("evaluator", N.EVALUATOR, *ros_args(log_path=str(log)))
         assert spin_until(ex, lambda: pub.get_subscription_count() > 0 and summaries, 60, [ev])
         with cpu_hog():
@@ -625,9 +612,7 @@ def test_events_the_evaluators_reader_holds_are_logged_when_it_stops(tmp_path, s
     log = tmp_path / "log.jsonl"
     with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
         pub = node.create_publisher(C.EventMsg, C.TOPIC_TRIAL_EVENTS, C.events_qos())
-        summaries = []
-        node.create_subscription(C.SummaryMsg, C.TOPIC_SUMMARY,
-                                 lambda m: summaries.append(json.loads(m.data)), C.latched_qos())
+        summaries = collect_summaries(node)
         ev = nodes.start("evaluator", N.EVALUATOR, *ros_args(log_path=str(log)))
         assert spin_until(ex, lambda: pub.get_subscription_count() > 0 and summaries, 60, [ev])
         os.kill(ev.pid, signal.SIGSTOP)  # its executor takes nothing while the burst arrives

@@ -12,8 +12,8 @@ import yaml
 from kilobot_sim import nodes as N
 from kilobot_sim.config import ConfigError, load_profile
 from tests.ros_cli import ROOT
-from tests.ros_graph import EvaluateClient, call, fresh_domain, listener, node_processes, \
-    spin_until
+from tests.ros_graph import EvaluateClient, call, collect_summaries, end_event, fresh_domain, \
+    listener, node_processes, spin_until
 
 
 def ros_args(**params):
@@ -217,22 +217,18 @@ def test_two_evaluators_in_two_namespaces_started_from_one_folder_keep_two_logs(
     work.mkdir()
     monkeypatch.chdir(work)
     monkeypatch.setenv("ROS_LOG_DIR", str(ros_logs))
-    summaries = {"arena_a": [], "arena_b": []}
+    summaries = {}
     with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
         procs = []
         for ns, sim_time in (("arena_a", True), ("arena_b", False)):
             procs.append(nodes.start(f"evaluator_{ns}", N.EVALUATOR,
                                      *ros_args(use_sim_time=sim_time), "-r", f"__ns:=/{ns}"))
-            node.create_subscription(C.SummaryMsg, f"/{ns}/{C.TOPIC_SUMMARY}",
-                                     lambda m, ns=ns: summaries[ns].append(json.loads(m.data)),
-                                     C.latched_qos())
+            summaries[ns] = collect_summaries(node, f"/{ns}/{C.TOPIC_SUMMARY}")
         assert spin_until(ex, lambda: all(summaries.values()), 120, procs)
         events = node.create_publisher(C.EventMsg, f"/arena_a/{C.TOPIC_TRIAL_EVENTS}",
                                        C.events_qos())
         assert spin_until(ex, lambda: events.get_subscription_count() == 1, 30, procs)
-        events.publish(C.json_msg(C.trial_event(
-            "end", trial=0, seed=1, evaluation=0, status="completed", robots=2,
-            first_passage_steps=[5, -1], n_steps=10, step_s=0.1, failed_robots=[])))
+        events.publish(end_event(0, [5, -1], n_steps=10, step_s=0.1))
         assert spin_until(ex, lambda: summaries["arena_a"][-1]["trials"] == 1, 30, procs)
         for p in procs:
             nodes.stop(p, signal.SIGINT)

@@ -18,7 +18,7 @@ from kilobot_sim.config import DEFAULT_PROFILE, load_profile
 from kilobot_sim.engine import simulate
 from kilobot_sim.world import TrialWorld
 from tests.ros_cli import ROOT
-from tests.ros_graph import fresh_domain, listener, node_processes, spin_until
+from tests.ros_graph import collect_events, fresh_domain, listener, node_processes, spin_until
 
 NODES_YAML = ROOT / "config" / "nodes.yaml"
 
@@ -115,12 +115,9 @@ def test_two_namespaced_swarms_on_one_domain_give_the_batch_engines_trials(tmp_p
     seconds = 30.0
     seeds = {"/arena_a": 3, "/arena_b": 4}
     with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
-        events = {ns: [] for ns in seeds}
+        events = {ns: collect_events(node, f"{ns}/{C.TOPIC_TRIAL_EVENTS}", C.latched_qos())
+                  for ns in seeds}
         markers, cmds = [], []
-        for ns in seeds:
-            node.create_subscription(C.EventMsg, f"{ns}/{C.TOPIC_TRIAL_EVENTS}",
-                                     lambda m, ns=ns: events[ns].append(json.loads(m.data)),
-                                     C.latched_qos())
         _sub(node, C.MarkersMsg, f"/arena_a/{C.TOPIC_MARKERS}", markers, C.markers_qos())
         cmd_sub = _sub(node, C.CmdMsg, f"/arena_a/{C.cmd_vel_topic(7)}", cmds)
         procs = []
@@ -195,9 +192,7 @@ def test_a_controller_of_ones_own_drives_a_lockstep_trial(tmp_path):
 
     seconds, seed = 20.0, 2
     with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
-        events = []
-        node.create_subscription(C.EventMsg, C.TOPIC_TRIAL_EVENTS,
-                                 lambda m: events.append(json.loads(m.data)), C.latched_qos())
+        events = collect_events(node, qos=C.latched_qos())
         own = nodes.start("own", "examples.own_controller", "--robots", "20")
         sim = nodes.start("sim", N.SIMULATOR, "--ros-args", "-p", f"seed:={seed}",
                           "-p", f"trial_length_s:={seconds}", "-p", "reply_timeout_s:=30.0",

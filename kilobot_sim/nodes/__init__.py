@@ -104,7 +104,8 @@ def run_node(prog: str, description: str, body, args=None, add_options=None, sto
              one_line_errors: tuple = ()) -> int:
     """Every node's main(): its own options, rclpy.init, body(opts, cleanup) -> exit code (None
     is 0), and the same ending for all. A ConfigError or a parameter of the wrong type is one
-    line and exit 2; an exception in one_line_errors is one line and exit 1; Ctrl-C, SIGTERM, or
+    line and exit 2; an exception in one_line_errors, or kilobot_interfaces missing (the typed
+    topics' messages, contract.InterfacesMissing), is one line and exit 1; Ctrl-C, SIGTERM, or
     the context shut down under a call is a clean stop (exit `stopped`). The body appends
     callables to `cleanup` (its nodes' destroy_node); they run last to first."""
     import sys
@@ -114,6 +115,7 @@ def run_node(prog: str, description: str, body, args=None, add_options=None, sto
     from rclpy.executors import ExternalShutdownException
 
     from kilobot_sim.config import ConfigError
+    from msg_tools.contract import InterfacesMissing
 
     argv = sys.argv if args is None else args
     opts = node_options(prog, description, argv, add_options)
@@ -128,7 +130,7 @@ def run_node(prog: str, description: str, body, args=None, add_options=None, sto
     except ConfigError as exc:
         sys.stderr.write(f"{prog}: error: {exc}\n")
         return 2
-    except one_line_errors as exc:
+    except (InterfacesMissing, *one_line_errors) as exc:
         if interrupted or not rclpy.ok():  # Ctrl-C or SIGTERM stopped the node under a call
             return stopped
         sys.stderr.write(f"{prog}: error: {exc}\n")

@@ -7,8 +7,10 @@ its log back, so a restarted evaluator carries on. Trials are pooled as they arr
 incremental Kaplan-Meier, survival.PooledFirstPassage), and the summary (Kaplan-Meier and the
 Weibull fits over all completed trials) is refitted on a timer, at most every SUMMARY_S and
 never taking more than a fifth of the node's time, so the node keeps up with any rate of trial
-events; it is published and served by the summary service. Failed trials are logged but not
-counted. Events still queued in the reader when the node stops are logged before it ends.
+events; it is published (kilobot_interfaces/Summary, latched) and served by the summary service
+(its JSON). Hits and trial events arrive typed (kilobot_interfaces/Hit, TrialEvent) and are logged
+as their dicts (contract.hit_fields, trial_event_fields), so the log's JSON lines are those of
+earlier versions and an old log resumes. Failed trials are logged but not counted. Events still queued in the reader when the node stops are logged before it ends.
 
 The log's default place is keyed by the node's fully qualified name, never the working folder,
 so two evaluators in two namespaces keep two logs: <ROS log folder>/kilobot_swarm/<namespace>/
@@ -137,7 +139,7 @@ class EvaluatorNode(Node):
                                                    self.on_event, C.events_qos())
         self.create_service(C.SummarySrv, C.SERVICE_SUMMARY, self.on_summary)
         self.get_logger().info(f"log {log_path}: {self.log.completed()} completed trials so far")
-        self.summary_pub.publish(C.json_msg(self.summary))
+        self.summary_pub.publish(C.summary_msg(self.summary))
         # events are logged as they arrive; the fit runs on this timer, not once per event
         self.dirty = False
         self.next_fit = 0.0
@@ -186,9 +188,8 @@ class EvaluatorNode(Node):
 
     def on_event(self, msg):
         try:
-            event = C.parse_json(msg.data, C.SCHEMA_TRIAL_EVENT)
-            self._on_event(event)
-        except (ValueError, KeyError, TypeError, RecursionError) as exc:
+            self._on_event(C.trial_event_fields(msg))
+        except ValueError as exc:  # an event kind of neither START nor END
             self.get_logger().warning(f"ignored a trial event: {type(exc).__name__}: {exc}")
 
     def _on_event(self, event):
@@ -198,9 +199,6 @@ class EvaluatorNode(Node):
         if key in self.log.trials:
             return  # a latched event seen again after a restart
         steps, n_steps, step_s = event["first_passage_steps"], event["n_steps"], event["step_s"]
-        if not (isinstance(steps, list) and all(isinstance(s, int) for s in steps)
-                and isinstance(n_steps, int) and isinstance(step_s, (int, float))):
-            raise ValueError("first_passage_steps, n_steps and step_s must be numbers")
         found = [s >= 0 for s in steps]
         times = [(s if s >= 0 else n_steps) * step_s for s in steps]
         heard = self.hits.pop(event["trial"], {})
@@ -210,7 +208,7 @@ class EvaluatorNode(Node):
         record = {"seed": event["seed"], "evaluation": event["evaluation"],
                   "trial": event["trial"], "status": event["status"],
                   "first_passage_s": times, "found": found, "horizon_s": n_steps * step_s,
-                  "failed_robots": event.get("failed_robots", [])}
+                  "failed_robots": event["failed_robots"]}
         self.log.add_trial(record)
         self.dirty = True
         self.get_logger().debug(f"trial {event['trial']} {event['status']} logged")
@@ -229,7 +227,7 @@ class EvaluatorNode(Node):
         # the next refit waits so that fitting takes at most FIT_SHARE of the time
         took = time.monotonic() - t0
         self.next_fit = time.monotonic() + max(SUMMARY_S, took * (1 - FIT_SHARE) / FIT_SHARE)
-        self.summary_pub.publish(C.json_msg(self.summary))
+        self.summary_pub.publish(C.summary_msg(self.summary))
         t_f = self.summary.get("t_f")
         self.get_logger().info(f"over {self.summary['trials']} trials t_f = "
                                + (f"{t_f:.1f} s" if t_f is not None else "n/a"))

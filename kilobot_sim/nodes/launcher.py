@@ -471,9 +471,9 @@ def run_swarm(args) -> int:
     executor.add_node(node)
     summaries, events, latest_step = [], [], [0]
     node.create_subscription(C.SummaryMsg, C.TOPIC_SUMMARY,
-                             lambda m: summaries.append(json.loads(m.data)), C.latched_qos())
+                             lambda m: summaries.append(C.summary_fields(m)), C.latched_qos())
     node.create_subscription(C.EventMsg, C.TOPIC_TRIAL_EVENTS,
-                             lambda m: events.append(json.loads(m.data)), C.events_qos())
+                             lambda m: events.append(C.trial_event_fields(m)), C.events_qos())
     # progress from the simulated clock, keeping only the newest: never a backlog to catch up on
     node.create_subscription(C.ClockMsg, C.TOPIC_CLOCK,
                              lambda m: latest_step.__setitem__(0, C.time_to_step(m.clock, cfg.step_s)),

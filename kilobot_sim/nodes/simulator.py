@@ -206,7 +206,7 @@ class SimulatorNode(Node):
         start = C.trial_event("start", trial=trial, seed=self.seed, evaluation=self.evaluation,
                               robots=cfg.robots, target=world.target.tolist(),
                               step_s=cfg.step_s, n_steps=cfg.n_steps, profile=cfg.profile)
-        self.events_pub.publish(C.json_msg(start))
+        self.events_pub.publish(C.trial_event_msg(start))
         self.target_pub.publish(C.target_msg(world.target, C.step_to_time(0, cfg.step_s)))
         self.clock_pub.publish(C.ClockMsg(clock=C.step_to_time(0, cfg.step_s)))
         self.markers_new_trial = True
@@ -271,7 +271,7 @@ class SimulatorNode(Node):
                             failed_robots=[C.robot_name(r) for r in missing],
                             stopped_robots=[C.robot_name(r) for r in np.nonzero(stopped)[0]],
                             wall_s=elapsed)
-        self.events_pub.publish(C.json_msg(end))
+        self.events_pub.publish(C.trial_event_msg(end))
         rate = world.step_index / elapsed if elapsed > 0 else float("inf")
         self.get_logger().info(f"trial {trial} {status}: {int((fp >= 0).sum())}/{cfg.robots} found "
                                f"the target, {world.step_index} steps at {rate:.0f} ticks/s, "
