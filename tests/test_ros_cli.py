@@ -144,6 +144,49 @@ def test_ros2_action_send_goal_runs_a_typed_goal_on_a_worker(ros2_kit, tmp_path)
     assert shown == batch.first_passage_steps[0].tolist(), out.stdout
 
 
+def test_ros2_topic_echo_shows_a_typed_trial_event_and_the_evaluators_summary(ros2_kit,
+                                                                               tmp_path):
+    """`ros2 topic echo` of the trial events and of the summary an evaluator made of them shows
+    their fields (they were JSON strings, cut at 128 characters)."""
+    from tests.ros_graph import collect_summaries, end_event
+
+    domain = fresh_domain()
+    env = _ros_env(kit_environment(ros2_kit["KILOBOT_KIT_PREFIX"], sys.prefix), domain)
+    log = open(tmp_path / "evaluator.log", "w")
+    evaluator = subprocess.Popen([sys.executable, "-m", "kilobot_sim.nodes.evaluator",
+                                  "--ros-args", "-p", f"log_path:={tmp_path / 'log.jsonl'}"],
+                                 env=env, stdout=log, stderr=subprocess.STDOUT,
+                                 start_new_session=True)
+
+    def echo(topic, msg_type):  # both are transient local: echo reads what was sent before
+        out = subprocess.run(["ros2", "topic", "echo", "--once", "--qos-durability",
+                              "transient_local", "--qos-reliability", "reliable", topic,
+                              msg_type], env=env, capture_output=True, text=True, timeout=120)
+        assert out.returncode == 0, out.stdout + out.stderr
+        return out.stdout
+
+    try:
+        with listener(domain) as (node, ex):
+            from msg_tools import contract as C
+
+            summaries = collect_summaries(node)
+            events = node.create_publisher(C.EventMsg, C.TOPIC_TRIAL_EVENTS, C.events_qos())
+            assert spin_until(ex, lambda: events.get_subscription_count() > 0, 120, [evaluator])
+            events.publish(end_event(4, [5, -1, 17], n_steps=100, step_s=0.1))
+            assert spin_until(ex, lambda: summaries and summaries[-1]["trials"] == 1, 120,
+                              [evaluator])
+            event = echo("/kilobot/trial_events", "kilobot_interfaces/msg/TrialEvent")
+            summary = echo("/kilobot/summary", "kilobot_interfaces/msg/Summary")
+    finally:
+        _stop([evaluator])
+    assert "event: 2\n" in event and "trial: 4\n" in event and "status: completed\n" in event
+    assert "first_passage_steps:\n- 5\n- -1\n- 17\n" in event, event
+    assert "trials: 1\n" in summary and "has_fit: true\n" in summary, summary
+    assert "n: 3\n" in summary and "n_found: 2\n" in summary and "least_squares:\n" in summary
+    fraction = re.search(r"fraction_found: (\S+)", summary)
+    assert fraction and float(fraction.group(1)) == summaries[-1]["fraction_found"], summary
+
+
 def test_colcon_build_then_ros2_run_gives_the_batch_engines_trial(colcon_workspace, ros2_kit,
                                                                   tmp_path):
     install = colcon_workspace
