@@ -211,7 +211,8 @@ def evaluate_reply_topic(worker: str) -> str:
 def declare_read_only(node, name: str, default, description: str, lo=None, hi=None,
                       choices=None, read_only: bool = True):
     """Declare a read-only parameter with its description and, for numbers, its range; return
-    its value. A value of the wrong type or outside the range raises ConfigError (one line).
+    its value (one declared already is read and checked again). A value of the wrong type or
+    outside the range raises ConfigError (one line).
     With read_only=False it is settable at run time (declare_settable)."""
     from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
     from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
@@ -234,7 +235,9 @@ def declare_read_only(node, name: str, default, description: str, lo=None, hi=No
     if isinstance(default, float) and not choices:
         allowed += ", written with a decimal point (e.g. 60.0: ROS refuses an integer here)"
     try:
-        value = node.declare_parameter(name, default, desc).value
+        # declared already: a lifecycle node configured again after a cleanup reads it again
+        value = (node.get_parameter(name).value if node.has_parameter(name) else
+                 node.declare_parameter(name, default, desc).value)
     except (InvalidParameterTypeException, InvalidParameterValueException):
         raise ConfigError(name, "the value given", allowed) from None
     if choices is not None and value not in choices:
@@ -717,3 +720,29 @@ ACTION_EVALUATE_SUFFIX = "/evaluate"
 def evaluate_action_name(worker: str) -> str:
     """/<worker>/evaluate for a worker's fully qualified node name."""
     return worker.rstrip("/") + ACTION_EVALUATE_SUFFIX
+
+
+# ---- lifecycle (the simulator and the workers are managed nodes: rclpy.lifecycle) -------------
+#: the lifecycle nodes' names (a worker started by a launch is renamed worker_<k>)
+SIMULATOR_NODE = "kilobot_simulator"
+WORKER_NODE = "kilobot_worker"
+SERVICE_CHANGE_STATE_SUFFIX = "/change_state"  # lifecycle_msgs/srv/ChangeState
+SERVICE_GET_STATE_SUFFIX = "/get_state"  # lifecycle_msgs/srv/GetState
+
+
+def lifecycle_types():
+    """(ChangeState, GetState, Transition, State) of lifecycle_msgs."""
+    from lifecycle_msgs.msg import State, Transition
+    from lifecycle_msgs.srv import ChangeState, GetState
+
+    return ChangeState, GetState, Transition, State
+
+
+def change_state_service(node: str) -> str:
+    """<node>/change_state for a node's fully qualified name (what `ros2 lifecycle set` calls)."""
+    return node.rstrip("/") + SERVICE_CHANGE_STATE_SUFFIX
+
+
+def get_state_service(node: str) -> str:
+    """<node>/get_state for a node's fully qualified name (what `ros2 lifecycle get` calls)."""
+    return node.rstrip("/") + SERVICE_GET_STATE_SUFFIX

@@ -338,3 +338,79 @@ def test_ros2_param_reads_every_robot_and_sets_only_the_rates(ros2_kit, tmp_path
                 assert "read-only" in ros2("param", "set", node, name, value)
         finally:
             ros2("daemon", "stop")
+
+
+def _ros2_lifecycle(env):
+    """`ros2 lifecycle ...` against the domain of env: its output, stdout and stderr."""
+    def lifecycle(*args):
+        out = subprocess.run(["ros2", "lifecycle", *args], env=env, capture_output=True,
+                             text=True, timeout=120)
+        return (out.stdout + out.stderr).strip()
+
+    return lifecycle
+
+
+def _wait_for_state(lifecycle, node: str, state: str, procs) -> None:
+    """`ros2 lifecycle get` until it names `state` (discovery: the CLI's daemon learns the
+    graph), failing at once if a process ends."""
+    import time
+
+    deadline = time.monotonic() + 120
+    while (got := lifecycle("get", node)) != state:
+        assert all(p.poll() is None for p in procs), got
+        assert time.monotonic() < deadline, got
+
+
+def test_ros2_lifecycle_drives_the_simulator_of_a_ros2_launch_swarm(colcon_workspace, ros2_kit,
+                                                                   tmp_path):
+    """swarm.launch.py configures and activates the simulator by its lifecycle events; the real
+    `ros2 lifecycle` then lists it, reads its state, deactivates and activates it."""
+    domain = fresh_domain()
+    env = _ros_env(ros2_kit, domain)
+    lifecycle = _ros2_lifecycle(env)
+    cmd = (f"ros2 launch kilobot_swarm swarm.launch.py processes:=1 trials:=3 "
+           f"log:={tmp_path / 'log.jsonl'}")  # 3000 s trials: still running at the end
+    with listener(domain) as (node, ex):
+        events = collect_events(node)
+        launch = subprocess.Popen(sourced(colcon_workspace, cmd), env=env, stdout=subprocess.PIPE,
+                                  stderr=subprocess.STDOUT, text=True, start_new_session=True)
+        try:
+            # the launch activated it: its first trial runs
+            assert spin_until(ex, lambda: any(e["event"] == "start" for e in events), 300)
+            _wait_for_state(lifecycle, "/kilobot_simulator", "active [3]", [launch])
+            assert "/kilobot_simulator" in lifecycle("nodes").split()
+            assert "- deactivate [4]" in lifecycle("list", "/kilobot_simulator")
+            assert lifecycle("set", "/kilobot_simulator", "deactivate") == \
+                "Transitioning successful"
+            assert lifecycle("get", "/kilobot_simulator") == "inactive [2]"
+            assert lifecycle("set", "/kilobot_simulator", "activate") == \
+                "Transitioning successful"
+            assert lifecycle("get", "/kilobot_simulator") == "active [3]"
+        finally:
+            subprocess.run(["ros2", "daemon", "stop"], env=env, capture_output=True, timeout=120)
+            _stop([launch])
+        out = launch.stdout.read()
+    assert "Traceback" not in out, out[-3000:]
+
+
+def test_ros2_lifecycle_drives_a_worker_started_by_ros2_run_from_the_venv(ros2_kit, tmp_path):
+    """`ros2 run kilobot_swarm worker` of the README venv with autostart:=false waits
+    unconfigured; `ros2 lifecycle set` configures, activates and shuts it down (exit 0)."""
+    domain = fresh_domain()
+    env = _ros_env(kit_environment(ros2_kit["KILOBOT_KIT_PREFIX"], sys.prefix), domain)
+    lifecycle = _ros2_lifecycle(env)
+    log = open(tmp_path / "worker.log", "w")
+    worker = subprocess.Popen(["ros2", "run", "kilobot_swarm", "worker", "--ros-args", "-p",
+                               "autostart:=false"], env=env, stdout=log,
+                              stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        _wait_for_state(lifecycle, "/kilobot_worker", "unconfigured [1]", [worker])
+        for transition, state in (("configure", "inactive [2]"), ("activate", "active [3]"),
+                                  ("deactivate", "inactive [2]")):
+            assert lifecycle("set", "/kilobot_worker", transition) == "Transitioning successful"
+            assert lifecycle("get", "/kilobot_worker") == state
+        assert lifecycle("set", "/kilobot_worker", "shutdown") == "Transitioning successful"
+        assert worker.wait(60) == 0, (tmp_path / "worker.log").read_text()[-3000:]
+    finally:
+        subprocess.run(["ros2", "daemon", "stop"], env=env, capture_output=True, timeout=120)
+        _stop([worker])

@@ -21,7 +21,10 @@ from msg_tools import contract as C
 
 
 def _helper_node(node: Node) -> Node:
-    return Node(node.get_name() + "_commands", context=node.context,
+    # not the process's --ros-args: a `-r __node:=...` (launch_ros names a lifecycle node so)
+    # would give it the simulator's own name
+    return Node(node.get_name() + "_commands", namespace=node.get_namespace(),
+                context=node.context, use_global_arguments=False,
                 start_parameter_services=False, enable_rosout=False)
 
 

@@ -13,6 +13,11 @@ and this launcher take the same arguments, from the tables below, and start the 
 the same plans (swarm_nodes, evolve_nodes, worker_nodes); both load config/nodes.yaml first and
 let the arguments override it. This launcher needs no `launch` package (the PyPI wheel set has
 none): it starts each node as `python -m <module>`.
+
+The simulator and the workers are lifecycle nodes (nodes/lifecycle.py): both ways start them
+with autostart:=false and then configure and activate them, the launch files by launch's
+lifecycle events, this launcher through each node's lifecycle services (activate), once
+discovery shows them.
 """
 from __future__ import annotations
 
@@ -124,6 +129,15 @@ class NodePlan:
     arguments: list = field(default_factory=list)
     parameters: dict = field(default_factory=dict)
     name: str | None = None  # a new node name (one node per process only)
+    managed: bool = False  # a lifecycle node, started unconfigured and driven by the launch
+
+    @property
+    def node_name(self) -> str:
+        """The node's name: the new one, or the executable's own (a lifecycle node's)."""
+        from msg_tools import contract as C
+
+        return self.name or {"simulator": C.SIMULATOR_NODE, "worker": C.WORKER_NODE}[
+            self.executable]
 
 
 def params_file() -> str:
@@ -189,7 +203,7 @@ def swarm_nodes(o: dict) -> list[NodePlan]:
     plans.append(NodePlan("simulator", "simulator", N.SIMULATOR, parameters=dict(
         profile=o["profile"], robots=robots, seed=o["seed"], trials=o["trials"],
         trial_length_s=o["trial_length_s"], reply_timeout_s=o["reply_timeout_s"],
-        event_subscribers=1)))  # the evaluator
+        event_subscribers=1), managed=True))  # the evaluator
     return plans
 
 
@@ -197,7 +211,7 @@ def worker_nodes(o: dict) -> list[NodePlan]:
     check_int("workers", o["workers"], 1, 64)
     first = o.get("first_worker", 0)
     # the worker executable has no world profile of its own (each goal names one)
-    return [NodePlan(f"worker_{k}", "worker", N.WORKER, name=f"worker_{k}")
+    return [NodePlan(f"worker_{k}", "worker", N.WORKER, name=f"worker_{k}", managed=True)
             for k in range(first, first + o["workers"])]
 
 
@@ -410,9 +424,59 @@ def _start(group, plan: NodePlan, log: bool = True):
         from kilobot_sim.nodes.controller import parse_robots
 
         robots = parse_robots(plan.arguments[plan.arguments.index("--robots") + 1])
-    return group.start(plan.label, plan.module,
-                       [*plan.arguments, *_params(params_file(), **plan.parameters), *rename],
+    parameters = {**plan.parameters, **({"autostart": False} if plan.managed else {})}
+    proc = group.start(plan.label, plan.module,
+                       [*plan.arguments, *_params(params_file(), **parameters), *rename],
                        robots=robots, log=log)
+    proc.plan = plan
+    return proc
+
+
+def activate(node, executor, group, procs, timeout_s: float = 120.0) -> None:
+    """Configure, then activate, the lifecycle nodes of `procs` (started by _start) through
+    their lifecycle services (lifecycle_msgs/srv/ChangeState), each call once discovery shows
+    the service; a refused transition or a node that dies raises RuntimeError naming it."""
+    from msg_tools import contract as C
+
+    ChangeState, _, Transition, _ = C.lifecycle_types()
+    clients = [(p, node.create_client(ChangeState, C.change_state_service(
+        "/" + p.plan.node_name))) for p in procs]
+    try:
+        for p, client in clients:
+            _wait(executor, client.service_is_ready, timeout_s, group,
+                  f"{p.name}'s lifecycle service")
+        for transition, label in ((Transition.TRANSITION_CONFIGURE, "configure"),
+                                  (Transition.TRANSITION_ACTIVATE, "activate")):
+            calls = [(p, client.call_async(ChangeState.Request(
+                transition=Transition(id=transition)))) for p, client in clients]
+            for p, future in calls:
+                _wait(executor, future.done, timeout_s, group, f"{p.name}'s {label}")
+                if not future.result().success:
+                    raise RuntimeError(f"{p.name} refused to {label}; see {p.log_path}")
+    finally:
+        for _, client in clients:
+            node.destroy_client(client)
+
+
+def activate_alone(domain: int, group, procs) -> None:
+    """activate() from a ROS context of its own, gone afterwards: the launchers of workers
+    keep none (their nodes do the ROS work)."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    ctx = rclpy.Context()
+    # Ctrl-C must reach this code (to stop the children), not only rclpy's own handler
+    rclpy.init(context=ctx, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node("kilobot_launcher", context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    try:
+        activate(node, executor, group, procs)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
 
 
 def _say_profile(profile: str) -> None:
@@ -488,6 +552,7 @@ def run_swarm(args) -> int:
         for plan in controllers:
             _start(group, plan)
         sim = _start(group, simulator)
+        activate(node, executor, group, [sim])
         total = args.trials * cfg.n_steps
         with tqdm(total=total, unit="tick", desc="lockstep", disable=True if args.no_progress else None,
                   file=sys.stderr) as bar:
@@ -581,8 +646,7 @@ def run_workers(args) -> int:
     print(f"domain {domain}, logs in {group.log_dir}", file=sys.stderr)
     rc = 0
     try:
-        for plan in plans:
-            _start(group, plan)
+        activate_alone(domain, group, [_start(group, plan) for plan in plans])
         print(f"{len(plans)} simulator workers ({', '.join(p.name for p in plans)}) serving the "
               f"evaluate protocol on domain {domain}; Ctrl-C stops them", file=sys.stderr,
               flush=True)
@@ -594,6 +658,9 @@ def run_workers(args) -> int:
     except KeyboardInterrupt:
         print("stopping every worker", file=sys.stderr)
         rc = 0
+    except RuntimeError as exc:  # a worker died or refused its lifecycle transitions
+        print(f"kilobot-swarm: error: {exc}", file=sys.stderr)
+        rc = 1
     finally:
         group.stop()
         clean_fastdds_shm(shm_before)
@@ -610,10 +677,10 @@ def run_evolve(args) -> int:
     print(f"domain {domain}, logs in {log_dir}", file=sys.stderr)
     rc = 0
     try:
-        for plan in workers:
-            _start(group, plan)
+        started = [_start(group, plan) for plan in workers]
         Path(args.checkpoint).parent.mkdir(parents=True, exist_ok=True)
         driver = _start(group, driver_plan, log=False)
+        activate_alone(domain, group, started)  # the driver meanwhile discovers them
         reported = set()
         while driver.poll() is None:
             for p in group.failed():
@@ -632,6 +699,9 @@ def run_evolve(args) -> int:
         print("interrupted: stopping every node; run again to resume from the checkpoint",
               file=sys.stderr)
         rc = 130
+    except RuntimeError as exc:  # a node died or refused its lifecycle transitions
+        print(f"kilobot-swarm: error: {exc}", file=sys.stderr)
+        rc = 1
     finally:
         group.stop()
         clean_fastdds_shm(shm_before)

@@ -39,6 +39,9 @@ class EvaluateServer:
         self.finished_chars = 0
         self.stopping = False
         self.trials_done = 0
+        #: while set, every new goal is answered busy with this reason (a lifecycle worker that
+        #: is not active); queued and running goals go on, re-sent and cancelled ones are answered
+        self.refusing: str | None = None
 
     # ---- what the client sends ----------------------------------------------------------------
     def on_request(self, text) -> None:
@@ -81,7 +84,7 @@ class EvaluateServer:
             return
         with self.cond:
             ahead = len(self.queue) + (self.running is not None)
-            busy = len(self.queue) >= self.max_queued
+            busy = self.refusing is not None or len(self.queue) >= self.max_queued
             if not busy:
                 # acknowledged before the serving thread can take it (and the engine the CPU)
                 self.send(E.reply_text(id, "accepted", sha, queued=ahead))
@@ -90,8 +93,9 @@ class EvaluateServer:
         if not busy and self.on_accepted is not None:
             self.on_accepted(job, ahead)
         if busy:
-            self.send(E.reply_text(id, "busy", sha, reason=f"{ahead} goals are queued or running "
-                                   f"(at most {self.max_queued} wait): send it again later"))
+            self.send(E.reply_text(id, "busy", sha, reason=self.refusing or f"{ahead} goals are "
+                                   f"queued or running (at most {self.max_queued} wait): send it "
+                                   "again later"))
 
     def cancel(self, id: str, sha: str = "") -> None:
         with self.cond:

@@ -18,6 +18,12 @@ can be set while the node runs (`ros2 param set /kilobot_simulator pose_rate_hz 
 checked then as at start; every other parameter changes results and is read-only.
 use_sim_time is unused: the simulator is the source of /clock, and its one timer (the evaluate
 heartbeat) is wall time.
+
+A lifecycle node (nodes/lifecycle.py, SimulatorNode): configure reads the parameters and loads
+the world, activate starts the trials (after the ping handshake), deactivate pauses between two
+trials, and `ros2 lifecycle get/set /kilobot_simulator ...` drives it. Its lifecycle, parameter
+and evaluate services are served during a trial too, every SERVICE_S of wall time, also while
+it waits for a late robot. With autostart:=true (the default) it starts by itself, as before.
 """
 from __future__ import annotations
 
@@ -27,12 +33,12 @@ import time
 import numpy as np
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.node import Node
 
 from kilobot_controllers.kernels import STOP
 from kilobot_sim.config import (DEFAULT_PROFILE, PROFILES, SEED_MAX, ConfigError, load_profile,
                                 profile_note)
 from kilobot_sim.nodes.command_gate import command_gate
+from kilobot_sim.nodes.lifecycle import ManagedNode
 from kilobot_sim.nodes.lockstep import ReplyClock
 from kilobot_sim.nodes.worker import EvaluateWorker, declare_worker_parameters, exit_now_if_busy
 from kilobot_sim.world import TrialWorld
@@ -59,9 +65,25 @@ def pose_interval(rate_hz: float, step_s: float) -> int:
 SERVICE_S = 0.1
 
 
-class SimulatorNode(Node):
+class SimulatorNode(ManagedNode):
+    """The simulator as a lifecycle node (nodes/lifecycle.py); its main loop is run().
+
+    configure: reads and checks every parameter, loads the world profile, creates the lockstep
+    publishers, the command gate and the evaluate server (a bad value fails the transition, its
+    one line in the log); activate: the main loop runs the ping handshake, then the trials, and
+    the evaluate server accepts goals; deactivate: the running trial ends, and the next one waits
+    until the node is activated again (new evaluate goals are answered busy); cleanup (refused
+    during a trial): the topics go; shutdown: a running trial stops at once, as on Ctrl-C, and
+    the process exits 0. With autostart (the default) it configures and activates itself."""
+
     def __init__(self, **kwargs):
-        super().__init__("kilobot_simulator", **kwargs)
+        super().__init__(C.SIMULATOR_NODE, **kwargs)
+        self.cfg = self.gate = self.worker = None
+        self.trial_running: int | None = None  # the trial under way (cleanup waits for it)
+        self.rates_watched = False
+        self.entities: list = []  # publishers created by configure, destroyed by cleanup
+
+    def configure_node(self) -> None:
         def p(name, default, description, lo=None, hi=None, choices=None):
             return C.declare_read_only(self, name, default, description, lo, hi, choices)
 
@@ -98,30 +120,36 @@ class SimulatorNode(Node):
         overrides = {"trial_length_s": self.trial_length_s} if self.trial_length_s > 0 else {}
         if self.robots > 0:
             overrides["robots"] = self.robots
-        self.cfg = load_profile(self.profile, **overrides)
+        cfg = load_profile(self.profile, **overrides)
+        self.pose_every = pose_interval(self.pose_rate_hz, cfg.step_s)
+        self.cfg = cfg  # every value is checked: from here on nothing is refused
         self.get_logger().info(f"profile {self.profile}: {self.cfg.robots} robots, "
                                f"{self.cfg.trial_length_s:g} s trials, step {self.cfg.step_s:g} s")
         if profile_note(self.profile):
             self.get_logger().info(profile_note(self.profile))
-        self.pose_every = pose_interval(self.pose_rate_hz, self.cfg.step_s)
-        C.on_parameters_set(self, {"pose_rate_hz": self._pose_rate_refused,
-                                   "marker_rate_hz": None}, self._apply_rate)
+        if not self.rates_watched:  # once: a configure after a cleanup finds them declared
+            C.on_parameters_set(self, {"pose_rate_hz": self._pose_rate_refused,
+                                       "marker_rate_hz": None}, self._apply_rate)
+            self.rates_watched = True
 
         qos = C.reliable_qos()
-        self.tick_pub = self.create_publisher(C.TickMsg, C.TOPIC_TICK, qos,
-                                              event_callbacks=C.quiet_publisher())
         quiet = {"event_callbacks": C.quiet_publisher()}
-        self.clock_pub = self.create_publisher(C.ClockMsg, C.TOPIC_CLOCK, 10, **quiet)
-        self.poses_pub = self.create_publisher(C.PosesMsg, C.TOPIC_POSES, C.sensor_qos(), **quiet)
-        self.target_pub = self.create_publisher(C.TargetMsg, C.TOPIC_TARGET, C.latched_qos(), **quiet)
-        self.hits_pub = self.create_publisher(C.HitMsg, C.TOPIC_HITS, qos, **quiet)
-        self.events_pub = self.create_publisher(C.EventMsg, C.TOPIC_TRIAL_EVENTS, C.events_qos(),
-                                                **quiet)
-        self.markers_pub = self.create_publisher(C.MarkersMsg, C.TOPIC_MARKERS, C.markers_qos(),
-                                                 **quiet)
+
+        def publisher(msg_type, topic, topic_qos):
+            pub = self.create_publisher(msg_type, topic, topic_qos, **quiet)
+            self.entities.append(pub)
+            return pub
+
+        self.tick_pub = publisher(C.TickMsg, C.TOPIC_TICK, qos)
+        self.clock_pub = publisher(C.ClockMsg, C.TOPIC_CLOCK, 10)
+        self.poses_pub = publisher(C.PosesMsg, C.TOPIC_POSES, C.sensor_qos())
+        self.target_pub = publisher(C.TargetMsg, C.TOPIC_TARGET, C.latched_qos())
+        self.hits_pub = publisher(C.HitMsg, C.TOPIC_HITS, qos)
+        self.events_pub = publisher(C.EventMsg, C.TOPIC_TRIAL_EVENTS, C.events_qos())
+        self.markers_pub = publisher(C.MarkersMsg, C.TOPIC_MARKERS, C.markers_qos())
         self.last_markers = 0.0
         self.markers_new_trial = True  # the next marker array starts with a DELETEALL
-        self.tf_pub = self._tf_publishers(quiet)
+        self.tf_pub = self._tf_publishers(publisher)
         self.replies = np.full(self.cfg.robots, -1, np.int64)  # step of each robot's last answer
         self.awaited_step = -1
         # the barrier's re-sends and its timeout, scaled by the reply times measured so far
@@ -132,7 +160,25 @@ class SimulatorNode(Node):
                      if self.lockstep else None)
         self.worker = EvaluateWorker(self, *worker_parameters)
 
-    def _tf_publishers(self, quiet):
+    def release(self) -> None:
+        """What configure created: the evaluate server, the command gate, the publishers."""
+        if self.worker is not None:
+            self.worker.destroy()
+        if self.gate is not None:
+            self.gate.destroy()
+        for pub in self.entities:
+            self.destroy_publisher(pub)
+        self.entities.clear()
+        self.cfg = self.gate = self.worker = None
+
+    def on_active(self, active: bool) -> None:
+        if self.worker is not None:
+            self.worker.accept(active)
+
+    def in_use(self) -> str | None:
+        return None if self.trial_running is None else f"trial {self.trial_running} is running"
+
+    def _tf_publishers(self, publisher):
         """map -> arena on tf_static, once; the publisher of the robots' frames on tf; None
         (and a log line) where tf2_msgs is missing: the .rviz file's fixed frame needs no TF."""
         TFMessage = C.tf_message_type()
@@ -140,10 +186,9 @@ class SimulatorNode(Node):
             self.get_logger().info("tf2_msgs is not importable: no TF is published (tf, "
                                    "tf_static); build it with tools/build_interfaces.sh")
             return None
-        self.tf_static_pub = self.create_publisher(TFMessage, C.TOPIC_TF_STATIC,
-                                                   C.static_frame_qos(), **quiet)
+        self.tf_static_pub = publisher(TFMessage, C.TOPIC_TF_STATIC, C.static_frame_qos())
         self.tf_static_pub.publish(C.static_frame_msg(self.get_clock().now().to_msg()))
-        return self.create_publisher(TFMessage, C.TOPIC_TF, C.tf_qos(), **quiet)
+        return publisher(TFMessage, C.TOPIC_TF, C.tf_qos())
 
     def _pose_rate_refused(self, rate_hz: float) -> str | None:
         try:
@@ -187,7 +232,7 @@ class SimulatorNode(Node):
             if self.tick_pub.get_subscription_count() > 0 and time.monotonic() - last_ping > 0.25:
                 self.tick_pub.publish(C.tick_msg(self.seed, self.evaluation, C.PING_TRIAL, 0))
                 last_ping = time.monotonic()
-            if not self.context.ok():
+            if not self.context.ok() or self.finalized:  # a lifecycle shutdown stops it too
                 raise ExternalShutdownException()
             executor.spin_once(timeout_sec=0.0)
             self.gate.poll(0.05)
@@ -230,11 +275,16 @@ class SimulatorNode(Node):
                 if not waiting.any():
                     clock.answered(time.monotonic())
                     break
-                if not self.context.ok():  # Ctrl-C or SIGTERM: stop now, publish nothing
+                if not self.context.ok() or self.finalized:
+                    # Ctrl-C, SIGTERM or a lifecycle shutdown: stop now, publish nothing
                     raise ExternalShutdownException()
                 if not rclpy.ok():
                     raise KeyboardInterrupt
                 now = time.monotonic()
+                if now >= next_service:  # a stalled robot keeps no service call waiting
+                    executor.spin_once(timeout_sec=0.0)
+                    now = next_service = time.monotonic()
+                    next_service += SERVICE_S
                 due = clock.due(now)
                 if due == "expired":
                     missing = np.nonzero(waiting)[0].tolist()
@@ -315,8 +365,53 @@ class SimulatorNode(Node):
         self.markers_new_trial = False
 
     def destroy_node(self):
-        self.worker.stop()
+        if self.worker is not None:
+            self.worker.stop()
         super().destroy_node()
+
+    # ---- the main loop ---------------------------------------------------------------------------
+    def run(self, executor) -> int:
+        """Serve until active, then the ping handshake and the trials, each trial started only
+        while the node is active (a deactivated node waits between two); 0 once the trials are
+        done or the node is shut down, 1 if a trial failed or the robots were not found."""
+        handshake, failed, trial = False, False, None
+        while True:
+            if not self.spin_until_active(executor):
+                return 0  # shut down (lifecycle)
+            if not (self.lockstep and self.trials > 0):
+                self.spin_until_finalized(executor)  # serve evaluate only
+                return 0
+            if trial is None:
+                trial = self.first_trial
+            if trial >= self.first_trial + self.trials:
+                break
+            if not handshake:
+                if not self.wait_for_robots(executor):
+                    return 1
+                handshake = True
+                continue  # deactivated during the handshake: the first trial waits
+            self.trial_running = trial
+            try:
+                end = self.run_trial(executor, trial)
+            finally:
+                self.trial_running = None
+            trial += 1
+            if end["status"] != "completed":
+                failed = True
+                if self.on_timeout == "fail":
+                    break
+            if not self.active and trial < self.first_trial + self.trials:
+                self.get_logger().info(f"inactive: trial {trial} waits until the node is "
+                                       "activated")
+        # let late readers match and take the last events (transient local), then wait until
+        # every matched reader (the evaluator) has acknowledged them before this node leaves
+        from rclpy.duration import Duration
+
+        flush_until = time.monotonic() + 0.5
+        while time.monotonic() < flush_until:
+            executor.spin_once(timeout_sec=0.05)
+        self.events_pub.wait_for_all_acked(Duration(seconds=5.0))
+        return 1 if failed else 0
 
 
 def main(args=None):
@@ -325,31 +420,13 @@ def main(args=None):
     def body(opts, cleanup):
         node = SimulatorNode()
         cleanup.append(node.destroy_node)
-        if node.gate is not None:
-            cleanup.append(node.gate.destroy)  # before its node (cleanup runs last to first)
+        # the command gate before its node (cleanup runs last to first), whichever configure
+        # made it
+        cleanup.append(lambda: node.gate is not None and node.gate.destroy())
+        node.start()  # autostart: configured (a bad value: one line, exit 2) and active now
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        if not (node.lockstep and node.trials > 0):
-            executor.spin()
-            return 0
-        if not node.wait_for_robots(executor):
-            return 1
-        failed = False
-        for trial in range(node.first_trial, node.first_trial + node.trials):
-            end = node.run_trial(executor, trial)
-            if end["status"] != "completed":
-                failed = True
-                if node.on_timeout == "fail":
-                    break
-        # let late readers match and take the last events (transient local), then wait until
-        # every matched reader (the evaluator) has acknowledged them before this node leaves
-        from rclpy.duration import Duration
-
-        flush_until = time.monotonic() + 0.5
-        while time.monotonic() < flush_until:
-            executor.spin_once(timeout_sec=0.05)
-        node.events_pub.wait_for_all_acked(Duration(seconds=5.0))
-        return 1 if failed else 0
+        return node.run(executor)
 
     return exit_now_if_busy(run_node("simulator", "kilobot_swarm simulator node: lockstep "
                                      "trials with controller nodes, and the evaluate service",

@@ -7,6 +7,11 @@ on a thread of their own in chunks of trials (cancel is checked between chunks),
 keeps answering requests, cancels and parameter calls while the engine runs. Each goal gives one
 log line when it is accepted and one when it ends. The simulator node serves the same protocol
 beside its lockstep trials (the same EvaluateWorker).
+
+A lifecycle node (nodes/lifecycle.py): configure reads the parameters and creates the evaluate
+topics and action; only an active worker accepts goals: an inactive one answers each new goal
+busy, saying it is inactive (a pool sends it again later), and lets the goals it holds finish.
+With autostart (the default) it configures and activates itself at start.
 """
 from __future__ import annotations
 
@@ -15,10 +20,9 @@ import sys
 import threading
 import time
 
-from rclpy.node import Node
-
 from kilobot_sim.config import SEED_MAX
 from kilobot_sim.nodes import steady_clock
+from kilobot_sim.nodes.lifecycle import ManagedNode
 from kilobot_sim.nodes.protocol import EvaluateServer
 from msg_tools import contract as C
 from msg_tools import evaluate as E
@@ -47,7 +51,10 @@ class EvaluateWorker:
     """The evaluate protocol's server (protocol.EvaluateServer) on this node's topics: the
     server's replies go out on the reply topic, goals run one at a time on this object's thread
     in chunks of trials (cancel is checked between chunks), and a timer sends the running goal's
-    heartbeat."""
+    heartbeat. It accepts goals once activated (accept(True)); until then, and after
+    accept(False), new goals are answered busy."""
+
+    INACTIVE = "the worker is inactive (lifecycle): send it again once it is activated"
 
     def __init__(self, node, max_queued: int, max_robot_ticks: int, chunk_robot_ticks: int):
         _WORKERS.append(self)
@@ -57,14 +64,15 @@ class EvaluateWorker:
         self.pub = node.create_publisher(C.EvaluateReplyMsg, C.TOPIC_EVALUATE_REPLY, qos)
         self.server = EvaluateServer(self._send, self.log.warning, max_queued, max_robot_ticks,
                                      on_accepted=self._accepted)
-        node.create_subscription(C.EvaluateRequestMsg, C.TOPIC_EVALUATE_REQUEST,
-                                 self.on_request, qos)
+        self.server.refusing = self.INACTIVE
+        self.sub = node.create_subscription(C.EvaluateRequestMsg, C.TOPIC_EVALUATE_REQUEST,
+                                            self.on_request, qos)
         self.thread = threading.Thread(target=self._serve, name="evaluate", daemon=True)
         self.thread.start()
         # a heartbeat while a goal runs: clients time out on silence, not on a long engine call;
         # wall time whatever use_sim_time says (a worker's simulated time is no clock of the ROS
         # graph's, and a client's patience is measured in seconds of its own)
-        node.create_timer(HEARTBEAT_S, self.server.heartbeat, clock=steady_clock())
+        self.timer = node.create_timer(HEARTBEAT_S, self.server.heartbeat, clock=steady_clock())
         # the same goals as a typed action, where kilobot_interfaces is built
         self.action = None
         try:
@@ -125,31 +133,70 @@ class EvaluateWorker:
         self.log.info(f"goal {job.id!r} done: {n} trials in {engine_s:.2f} s")
         return E.done_text(job, records, fit, engine_s, engine_cpu_s, numba.get_num_threads())
 
+    def accept(self, accepting: bool) -> None:
+        """New goals are accepted (an active node) or answered busy (an inactive one)."""
+        self.server.refusing = None if accepting else self.INACTIVE
+
+    def holding(self) -> str | None:
+        """Which goal is queued or running, if any (a lifecycle cleanup waits for it)."""
+        job = self.server.running or next(iter(self.server.queue), None)
+        return None if job is None else f"goal {job.id!r} is queued or running"
+
     def stop(self) -> None:
         self.server.stop()
         if self.action is not None:
             self.action.destroy()
+            self.action = None
         # a daemon thread: a chunk in flight ends with the process (main() does not wait)
         self.thread.join(timeout=0.1)
+
+    def destroy(self) -> None:
+        """stop(), and the worker's topics and timer off its node (a lifecycle cleanup)."""
+        self.stop()
+        self.node.destroy_timer(self.timer)
+        self.node.destroy_subscription(self.sub)
+        self.node.destroy_publisher(self.pub)
 
     @property
     def busy(self) -> bool:
         return self.thread.is_alive()
 
 
-class WorkerNode(Node):
+class WorkerNode(ManagedNode):
     """A batch worker: its evaluate request and reply topics, and rclpy's own (rosout,
-    parameter events, parameter services). It has no lockstep and reads no world profile: each
-    goal names its own. use_sim_time is unused: its only timer (the heartbeat) is wall time."""
+    parameter events, parameter services, the lifecycle services). It has no lockstep and reads
+    no world profile: each goal names its own. use_sim_time is unused: its only timer (the
+    heartbeat) is wall time.
+
+    configure: reads max_queued_requests, max_request_robot_ticks, chunk_robot_ticks and creates
+    the evaluate topics and action; activate: goals are accepted; deactivate: new goals are
+    answered busy (inactive), those held finish; cleanup (refused while a goal is held): the
+    topics go; shutdown: main() returns, exit 0."""
 
     def __init__(self, **kwargs):
-        super().__init__("kilobot_worker", **kwargs)
+        super().__init__(C.WORKER_NODE, **kwargs)
+        self.worker = None
+
+    def configure_node(self) -> None:
         self.worker = EvaluateWorker(self, *declare_worker_parameters(self))
         self.get_logger().info(f"serving the evaluate protocol on "
                                f"{self.resolve_topic_name(C.TOPIC_EVALUATE_REQUEST)}")
 
+    def release(self) -> None:
+        if self.worker is not None:
+            self.worker.destroy()
+            self.worker = None
+
+    def on_active(self, active: bool) -> None:
+        if self.worker is not None:
+            self.worker.accept(active)
+
+    def in_use(self) -> str | None:
+        return None if self.worker is None else self.worker.holding()
+
     def destroy_node(self):
-        self.worker.stop()
+        if self.worker is not None:
+            self.worker.stop()
         super().destroy_node()
 
 
@@ -165,14 +212,17 @@ def exit_now_if_busy(rc: int) -> int:
 
 
 def main(args=None):
-    import rclpy
-
     from kilobot_sim.nodes import run_node
 
     def body(opts, cleanup):
+        from rclpy.executors import SingleThreadedExecutor
+
         node = WorkerNode()
         cleanup.append(node.destroy_node)
-        rclpy.spin(node)
+        node.start()  # autostart: configured and active now
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        node.spin_until_finalized(executor)  # a lifecycle shutdown ends it
 
     return exit_now_if_busy(run_node("worker", "kilobot_swarm worker node: serves evaluate "
                                      "goals on the batch engine", body, args))
