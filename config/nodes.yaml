@@ -38,6 +38,8 @@
     max_queued_requests: 16    # goals waiting beyond this are answered busy
     max_request_robot_ticks: 2000000000  # cost bound of one goal: trials x steps x robots
     chunk_robot_ticks: 20000000          # per engine call; cancel is checked between calls
+    # the lifecycle nodes (simulator, workers)
+    autostart: true            # configure and activate at start (false: wait for ros2 lifecycle set)
     # evaluator
     log_path: ""               # "": <ROS log folder>/kilobot_swarm/<namespace>/<node>/log.jsonl
     # GA driver

@@ -728,6 +728,8 @@ SIMULATOR_NODE = "kilobot_simulator"
 WORKER_NODE = "kilobot_worker"
 SERVICE_CHANGE_STATE_SUFFIX = "/change_state"  # lifecycle_msgs/srv/ChangeState
 SERVICE_GET_STATE_SUFFIX = "/get_state"  # lifecycle_msgs/srv/GetState
+#: each lifecycle node publishes its transitions (lifecycle_msgs/msg/TransitionEvent) there
+TOPIC_TRANSITION_EVENT_SUFFIX = "/transition_event"
 
 
 def lifecycle_types():

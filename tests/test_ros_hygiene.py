@@ -11,6 +11,7 @@ import yaml
 
 from kilobot_sim import nodes as N
 from kilobot_sim.config import ConfigError, load_profile
+from msg_tools import contract as C
 from tests.ros_cli import ROOT
 from tests.ros_graph import EvaluateClient, call, fresh_domain, listener, node_processes, \
     spin_until
@@ -191,9 +192,11 @@ def test_a_worker_advertises_only_the_evaluate_protocol_and_logs_each_goal_once(
         client.wait_ready(procs=[worker])
         reply = "/worker_7/evaluate/reply"
         assert spin_until(ex, lambda: reply in _published_by(node, "worker_7"), 30, [worker])
-        # rclpy's own topics and the reply: no /clock, no lockstep topic, no phantom publisher
-        assert _published_by(node, "worker_7") == {"/worker_7/evaluate/reply", "/rosout",
-                                                    "/parameter_events"}
+        # rclpy's own topics (a lifecycle node's transitions among them) and the reply: no
+        # /clock, no lockstep topic, no phantom publisher
+        assert _published_by(node, "worker_7") == {
+            "/worker_7/evaluate/reply", "/rosout", "/parameter_events",
+            "/worker_7" + C.TOPIC_TRANSITION_EVENT_SUFFIX}
         assert node.count_publishers("/clock") == 0
         assert node.count_publishers("/kilobot/tick") == 0
         client.send(goal)

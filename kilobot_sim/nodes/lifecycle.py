@@ -105,7 +105,8 @@ class ManagedNode(LifecycleNode):
 
     # ---- for main() ------------------------------------------------------------------------------
     def start(self) -> None:
-        """With autostart: configure (a failure raises its error: one line and exit 2 in
+        """With autostart, at the end of a subclass's constructor: configure (a failure raises
+        its error, as a node's constructor did before lifecycle: one line and exit 2 in
         run_node) and activate."""
         if not self.autostart:
             return

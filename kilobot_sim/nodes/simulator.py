@@ -82,6 +82,7 @@ class SimulatorNode(ManagedNode):
         self.trial_running: int | None = None  # the trial under way (cleanup waits for it)
         self.rates_watched = False
         self.entities: list = []  # publishers created by configure, destroyed by cleanup
+        self.start()  # autostart: configured (a bad value raises its ConfigError) and active
 
     def configure_node(self) -> None:
         def p(name, default, description, lo=None, hi=None, choices=None):
@@ -423,7 +424,6 @@ def main(args=None):
         # the command gate before its node (cleanup runs last to first), whichever configure
         # made it
         cleanup.append(lambda: node.gate is not None and node.gate.destroy())
-        node.start()  # autostart: configured (a bad value: one line, exit 2) and active now
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         return node.run(executor)

@@ -176,6 +176,7 @@ class WorkerNode(ManagedNode):
     def __init__(self, **kwargs):
         super().__init__(C.WORKER_NODE, **kwargs)
         self.worker = None
+        self.start()  # autostart: configured (a bad value raises its ConfigError) and active
 
     def configure_node(self) -> None:
         self.worker = EvaluateWorker(self, *declare_worker_parameters(self))
@@ -219,7 +220,6 @@ def main(args=None):
 
         node = WorkerNode()
         cleanup.append(node.destroy_node)
-        node.start()  # autostart: configured and active now
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         node.spin_until_finalized(executor)  # a lifecycle shutdown ends it
