@@ -166,3 +166,27 @@ def test_an_inactive_worker_answers_busy_and_lets_its_goal_finish(tmp_path):
         assert lc.set(Transition.TRANSITION_CLEANUP) and lc.get() == "unconfigured"
         assert lc.set(Transition.TRANSITION_UNCONFIGURED_SHUTDOWN)
         assert worker.wait(60) == 0
+
+
+def test_a_simulator_cleaned_up_and_configured_again_runs_its_trial(tmp_path):
+    """cleanup destroys the lockstep topics; configure reads the same parameters again (no
+    second declaration), pings the robot again and the trial runs to its end."""
+    seconds = 2.0
+    cfg = load_profile(DEFAULT_PROFILE, robots=1, trial_length_s=seconds)
+    with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
+        events = collect_events(node)
+        robot = HeldRobot(node, cfg)
+        sim = nodes.start("sim", N.SIMULATOR, *ros_args(
+            autostart=False, robots=1, trials=1, trial_length_s=seconds, event_subscribers=1,
+            reply_timeout_s=3600.0))
+        lc = Lifecycle(node, ex, "/" + C.SIMULATOR_NODE)
+        assert lc.set(Transition.TRANSITION_CONFIGURE)
+        assert spin_until(ex, lambda: robot.sub.get_publisher_count() == 1, 60, [sim])
+        assert lc.set(Transition.TRANSITION_CLEANUP) and lc.get() == "unconfigured"
+        assert spin_until(ex, lambda: robot.sub.get_publisher_count() == 0, 60, [sim])
+        assert lc.set(Transition.TRANSITION_CONFIGURE) and lc.set(Transition.TRANSITION_ACTIVATE)
+        assert spin_until(ex, lambda: any(e["event"] == "end" for e in events), 120, [sim])
+        assert sim.wait(60) == 0
+    end = next(e for e in events if e["event"] == "end")
+    assert end["status"] == "completed" and end["n_steps"] == cfg.n_steps
+    assert (C.PING_TRIAL, 0) in robot.ticks

@@ -160,6 +160,26 @@ def test_a_full_queue_answers_busy_and_takes_the_goal_later(server):
     assert sent[-1]["status"] == "accepted" and sent[-1]["queued"] == 2
 
 
+def test_a_refusing_server_answers_new_goals_busy_and_keeps_those_it_holds(server):
+    """An inactive lifecycle worker: each new goal busy with the reason, the queued one still
+    runs, a re-sent or cancelled goal it holds is answered as before; then it accepts again."""
+    w, sent = server
+    w.on_request(goal("a"))
+    w.on_request(goal("b"))
+    w.refusing = "the worker is inactive"
+    w.on_request(goal("c"))
+    assert sent[-1]["status"] == "busy" and sent[-1]["reason"] == "the worker is inactive"
+    w.on_request(goal("a"))  # re-sent while queued: acknowledged, not refused
+    assert sent[-1]["status"] == "accepted" and [j.id for j in w.queue] == ["a", "b"]
+    w.on_request(E.cancel_text("b"))
+    assert sent[-1]["status"] == "cancelled"
+    job = w.next_job()
+    assert job.id == "a"  # accepted before: it runs
+    w.refusing = None
+    w.on_request(goal("c"))
+    assert sent[-1]["status"] == "accepted" and [j.id for j in w.queue] == ["c"]
+
+
 def test_progress_and_heartbeat_name_the_running_goal(server):
     w, sent = server
     w.on_request(goal("a", trials=4))

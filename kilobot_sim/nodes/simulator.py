@@ -79,7 +79,8 @@ class SimulatorNode(ManagedNode):
     def __init__(self, **kwargs):
         super().__init__(C.SIMULATOR_NODE, **kwargs)
         self.cfg = self.gate = self.worker = None
-        self.trial_running: int | None = None  # the trial under way (cleanup waits for it)
+        self.running: str | None = None  # the handshake or trial under way (cleanup waits)
+        self.robots_found = False  # the ping handshake of this configuration is done
         self.rates_watched = False
         self.entities: list = []  # publishers created by configure, destroyed by cleanup
         self.start()  # autostart: configured (a bad value raises its ConfigError) and active
@@ -156,6 +157,7 @@ class SimulatorNode(ManagedNode):
         # the barrier's re-sends and its timeout, scaled by the reply times measured so far
         self.clock = ReplyClock(self.reply_timeout_s)
         self.modes = np.zeros(self.cfg.robots, np.int64)
+        self.robots_found = False  # new publishers: the robots are pinged again
         self.pinged = np.zeros(self.cfg.robots, bool)
         self.gate = (command_gate(self, self.cfg.robots, self._on_cmd, self.public_command_gate)
                      if self.lockstep else None)
@@ -177,7 +179,7 @@ class SimulatorNode(ManagedNode):
             self.worker.accept(active)
 
     def in_use(self) -> str | None:
-        return None if self.trial_running is None else f"trial {self.trial_running} is running"
+        return None if self.running is None else f"{self.running} is running"
 
     def _tf_publishers(self, publisher):
         """map -> arena on tf_static, once; the publisher of the robots' frames on tf; None
@@ -375,7 +377,7 @@ class SimulatorNode(ManagedNode):
         """Serve until active, then the ping handshake and the trials, each trial started only
         while the node is active (a deactivated node waits between two); 0 once the trials are
         done or the node is shut down, 1 if a trial failed or the robots were not found."""
-        handshake, failed, trial = False, False, None
+        failed, trial = False, None
         while True:
             if not self.spin_until_active(executor):
                 return 0  # shut down (lifecycle)
@@ -386,16 +388,20 @@ class SimulatorNode(ManagedNode):
                 trial = self.first_trial
             if trial >= self.first_trial + self.trials:
                 break
-            if not handshake:
-                if not self.wait_for_robots(executor):
-                    return 1
-                handshake = True
+            if not self.robots_found:
+                self.running = "the ping handshake"
+                try:
+                    if not self.wait_for_robots(executor):
+                        return 1
+                finally:
+                    self.running = None
+                self.robots_found = True
                 continue  # deactivated during the handshake: the first trial waits
-            self.trial_running = trial
+            self.running = f"trial {trial}"
             try:
                 end = self.run_trial(executor, trial)
             finally:
-                self.trial_running = None
+                self.running = None
             trial += 1
             if end["status"] != "completed":
                 failed = True

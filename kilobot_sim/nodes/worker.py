@@ -139,7 +139,8 @@ class EvaluateWorker:
 
     def holding(self) -> str | None:
         """Which goal is queued or running, if any (a lifecycle cleanup waits for it)."""
-        job = self.server.running or next(iter(self.server.queue), None)
+        with self.server.cond:
+            job = self.server.running or next(iter(self.server.queue), None)
         return None if job is None else f"goal {job.id!r} is queued or running"
 
     def stop(self) -> None:
