@@ -196,6 +196,12 @@ def test_colcon_builds_the_interface_packages_that_ros2_interface_shows(colcon_w
     assert out.stdout.startswith(str(install / "kilobot_interfaces")), out.stdout + out.stderr
 
 
+def _ros2_launch(install, cmd: str, env: dict) -> subprocess.Popen:
+    """`ros2 launch ...` of the workspace in a session of its own, its output on a pipe."""
+    return subprocess.Popen(sourced(install, cmd), env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+
+
 def _stop(procs, sig=signal.SIGINT):
     for p in procs:
         if p.poll() is None:
@@ -220,8 +226,7 @@ def test_swarm_launch_file_runs_the_batch_engines_trial_and_its_arguments_win(co
            f"processes:=2 reply_timeout_s:=30 log:={tmp_path / 'evaluator.jsonl'}")
     with listener(domain) as (node, ex):
         events = collect_events(node)
-        launch = subprocess.Popen(sourced(colcon_workspace, cmd), env=env, stdout=subprocess.PIPE,
-                                  stderr=subprocess.STDOUT, text=True, start_new_session=True)
+        launch = _ros2_launch(colcon_workspace, cmd, env)
         try:
             assert spin_until(ex, lambda: any(e["event"] == "end" for e in events), 300)
             out, _ = launch.communicate(timeout=120)
@@ -246,8 +251,7 @@ def test_ctrl_c_ends_ros2_launch_without_a_traceback(colcon_workspace, ros2_kit,
     cmd = f"ros2 launch kilobot_swarm swarm.launch.py processes:=1 log:={tmp_path / 'log.jsonl'}"
     with listener(domain) as (node, ex):
         events = collect_events(node)
-        launch = subprocess.Popen(sourced(colcon_workspace, cmd), env=env, stdout=subprocess.PIPE,
-                                  stderr=subprocess.STDOUT, text=True, start_new_session=True)
+        launch = _ros2_launch(colcon_workspace, cmd, env)
         try:
             assert spin_until(ex, lambda: any(e["event"] == "start" for e in events), 300)
             os.killpg(launch.pid, signal.SIGINT)  # what Ctrl-C sends to the terminal's group
@@ -281,9 +285,7 @@ def test_evolve_launch_file_gives_the_local_evolution(colcon_workspace, ros2_kit
     cmd = (f"ros2 launch kilobot_swarm evolve.launch.py nodes:=6 population:=6 "
            f"trials_per_individual:=2 seed:=3 generations:=2 profile:=argos trial_length_s:=120 "
            f"workers:=2 checkpoint:={checkpoint}")
-    launch = subprocess.Popen(sourced(colcon_workspace, cmd), env=_ros_env(ros2_kit, domain),
-                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                              start_new_session=True)
+    launch = _ros2_launch(colcon_workspace, cmd, _ros_env(ros2_kit, domain))
     try:
         out, _ = launch.communicate(timeout=400)
     finally:
@@ -372,8 +374,7 @@ def test_ros2_lifecycle_drives_the_simulator_of_a_ros2_launch_swarm(colcon_works
            f"log:={tmp_path / 'log.jsonl'}")  # 3000 s trials: still running at the end
     with listener(domain) as (node, ex):
         events = collect_events(node)
-        launch = subprocess.Popen(sourced(colcon_workspace, cmd), env=env, stdout=subprocess.PIPE,
-                                  stderr=subprocess.STDOUT, text=True, start_new_session=True)
+        launch = _ros2_launch(colcon_workspace, cmd, env)
         try:
             # the launch activated it: its first trial runs
             assert spin_until(ex, lambda: any(e["event"] == "start" for e in events), 300)
