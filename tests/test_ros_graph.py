@@ -405,6 +405,12 @@ def test_launch_workers_serves_goals_until_sighup_and_keeps_logs_only_on_request
                               env=ros_env(domain), stdout=subprocess.PIPE,
                               stderr=subprocess.STDOUT, text=True)
     try:
+        # its line says the workers are active (configured and activated through their
+        # lifecycle services): a goal sent before could be answered busy
+        head = []
+        while not (head and "serving the evaluate protocol" in head[-1]):
+            head.append(launch.stdout.readline())
+            assert head[-1], "".join(head)
         with listener(domain) as (node, ex):
             client = EvaluateClient(node, ex, "/worker_3")
             client.wait_ready(120, [launch])
@@ -414,6 +420,7 @@ def test_launch_workers_serves_goals_until_sighup_and_keeps_logs_only_on_request
         children = _children(launch.pid)
         launch.send_signal(signal.SIGHUP)
         out, _ = launch.communicate(timeout=60)
+        out = "".join(head) + out
     finally:
         if launch.poll() is None:
             launch.kill()
