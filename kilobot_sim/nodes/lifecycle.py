@@ -43,6 +43,7 @@ class ManagedNode(LifecycleNode):
             "lifecycle transitions: ros2 lifecycle set, a launch file's events)")
         self.configured = self.active = self.finalized = False
         self.config_error: Exception | None = None
+        self.starting = False  # inside start(): its transitions log nothing (the node did not)
 
     # ---- what a subclass fills in ----------------------------------------------------------------
     def configure_node(self) -> None:
@@ -65,20 +66,20 @@ class ManagedNode(LifecycleNode):
         except Exception as exc:  # noqa: BLE001 - rclpy would swallow it without a word
             self.config_error = exc
             self.release()
-            if isinstance(exc, ConfigError):
-                if not self.autostart:  # with autostart, main() says it once, on stderr
-                    self.get_logger().error(f"configure failed: {exc}")
-            else:
-                self.get_logger().error(f"configure failed: {traceback.format_exc()}")
+            if not self.starting:  # at autostart, start() raises it: main() says it once
+                why = exc if isinstance(exc, ConfigError) else traceback.format_exc()
+                self.get_logger().error(f"configure failed: {why}")
             return TransitionCallbackReturn.FAILURE
         self.configured = True
-        self.get_logger().info("configured (inactive): activate to start")
+        if not self.starting:
+            self.get_logger().info("configured (inactive): activate to start")
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state) -> TransitionCallbackReturn:
         self.active = True
         self.on_active(True)
-        self.get_logger().info("active")
+        if not self.starting:
+            self.get_logger().info("active")
         return TransitionCallbackReturn.SUCCESS
 
     def on_deactivate(self, state) -> TransitionCallbackReturn:
@@ -110,9 +111,13 @@ class ManagedNode(LifecycleNode):
         run_node) and activate."""
         if not self.autostart:
             return
-        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
-            raise self.config_error
-        self.trigger_activate()
+        self.starting = True
+        try:
+            if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+                raise self.config_error
+            self.trigger_activate()
+        finally:
+            self.starting = False
 
     def spin_until_active(self, executor) -> bool:
         """Serve the node's services until it is active (True) or finalized (False)."""
