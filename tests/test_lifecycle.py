@@ -190,3 +190,29 @@ def test_a_simulator_cleaned_up_and_configured_again_runs_its_trial(tmp_path):
     end = next(e for e in events if e["event"] == "end")
     assert end["status"] == "completed" and end["n_steps"] == cfg.n_steps
     assert (C.PING_TRIAL, 0) in robot.ticks
+
+
+def test_the_launcher_brings_its_nodes_to_active_and_names_one_that_refuses(tmp_path):
+    """kilobot-swarm launch's activate(): a worker started unconfigured is configured and
+    activated through its lifecycle services; a simulator whose configure fails is named, and
+    the call raises instead of waiting."""
+    from kilobot_sim.nodes.launcher import NodePlan, ProcessGroup, _start, activate
+    from tests.ros_graph import fresh_domain, ros_env
+
+    domain = fresh_domain()
+    group = ProcessGroup(ros_env(domain), tmp_path)
+    try:
+        with listener(domain) as (node, ex):
+            worker = _start(group, NodePlan("worker_5", "worker", N.WORKER, name="worker_5",
+                                            managed=True))
+            bad = _start(group, NodePlan("simulator", "simulator", N.SIMULATOR, managed=True,
+                                         parameters={"pose_rate_hz": 3.0}))
+            activate(node, ex, group, [worker])
+            assert Lifecycle(node, ex, "/worker_5").get() == "active"
+            with pytest.raises(RuntimeError, match="^simulator refused to configure; see "):
+                activate(node, ex, group, [bad])
+            assert bad.poll() is None  # unconfigured, still answering
+            assert Lifecycle(node, ex, "/" + C.SIMULATOR_NODE).get() == "unconfigured"
+    finally:
+        group.stop()
+    assert "configure failed: pose_rate_hz = 3.0" in bad.log_path.read_text()

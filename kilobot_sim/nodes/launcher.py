@@ -433,29 +433,39 @@ def _start(group, plan: NodePlan, log: bool = True):
 
 
 def activate(node, executor, group, procs, timeout_s: float = 120.0) -> None:
-    """Configure, then activate, the lifecycle nodes of `procs` (started by _start) through
-    their lifecycle services (lifecycle_msgs/srv/ChangeState), each call once discovery shows
-    the service; a refused transition or a node that dies raises RuntimeError naming it."""
+    """Bring the lifecycle nodes of `procs` (started by _start) to active through their
+    lifecycle services: GetState, then ChangeState configure and activate as their state asks,
+    each call once discovery shows the services; a refused transition or a node that dies
+    raises RuntimeError naming it."""
     from msg_tools import contract as C
 
-    ChangeState, _, Transition, _ = C.lifecycle_types()
-    clients = [(p, node.create_client(ChangeState, C.change_state_service(
-        "/" + p.plan.node_name))) for p in procs]
-    try:
-        for p, client in clients:
-            _wait(executor, client.service_is_ready, timeout_s, group,
-                  f"{p.name}'s lifecycle service")
-        for transition, label in ((Transition.TRANSITION_CONFIGURE, "configure"),
-                                  (Transition.TRANSITION_ACTIVATE, "activate")):
-            calls = [(p, client.call_async(ChangeState.Request(
-                transition=Transition(id=transition)))) for p, client in clients]
-            for p, future in calls:
-                _wait(executor, future.done, timeout_s, group, f"{p.name}'s {label}")
-                if not future.result().success:
+    ChangeState, GetState, Transition, State = C.lifecycle_types()
+    steps = {State.PRIMARY_STATE_UNCONFIGURED: (Transition.TRANSITION_CONFIGURE, "configure"),
+             State.PRIMARY_STATE_INACTIVE: (Transition.TRANSITION_ACTIVATE, "activate")}
+
+    def answer(client, request, what):
+        future = client.call_async(request)
+        _wait(executor, future.done, timeout_s, group, what)
+        return future.result()
+
+    for p in procs:
+        name = "/" + p.plan.node_name
+        change = node.create_client(ChangeState, C.change_state_service(name))
+        get = node.create_client(GetState, C.get_state_service(name))
+        try:
+            _wait(executor, lambda: change.service_is_ready() and get.service_is_ready(),
+                  timeout_s, group, f"{p.name}'s lifecycle services")
+            while (state := answer(get, GetState.Request(), f"{p.name}'s state").current_state
+                   ).id != State.PRIMARY_STATE_ACTIVE:
+                if state.id not in steps:
+                    raise RuntimeError(f"{p.name} is {state.label}; see {p.log_path}")
+                transition, label = steps[state.id]
+                request = ChangeState.Request(transition=Transition(id=transition))
+                if not answer(change, request, f"{p.name}'s {label}").success:
                     raise RuntimeError(f"{p.name} refused to {label}; see {p.log_path}")
-    finally:
-        for _, client in clients:
-            node.destroy_client(client)
+        finally:
+            node.destroy_client(change)
+            node.destroy_client(get)
 
 
 def activate_alone(domain: int, group, procs) -> None:
