@@ -40,6 +40,7 @@
     chunk_robot_ticks: 20000000          # per engine call; cancel is checked between calls
     # the lifecycle nodes (simulator, workers)
     autostart: true            # configure and activate at start (false: wait for ros2 lifecycle set)
+    transition_listeners: 0    # transition-event readers to discover in configure (a launch: 1)
     # evaluator
     log_path: ""               # "": <ROS log folder>/kilobot_swarm/<namespace>/<node>/log.jsonl
     # GA driver

@@ -12,7 +12,9 @@ as these launch files do: of two values the later one wins.
 The simulator and the workers are lifecycle nodes: they start as `launch_ros.actions.
 LifecycleNode` with autostart:=false, a ChangeState event configures each at start and, when it
 reaches inactive from configuring, another activates it (a later deactivate, from `ros2
-lifecycle set`, stays). A node whose configure fails stays unconfigured, and launch logs it."""
+lifecycle set`, stays). Each waits in configure until it has discovered launch's reader of its
+transition events (transition_listeners:=1): an event sent before is lost, and the node would
+stay inactive. A node whose configure fails stays unconfigured, and launch logs it."""
 import os
 
 from ament_index_python.packages import get_package_share_directory
@@ -66,7 +68,8 @@ def describe(args: tuple, plans, namespace_help: str, ends_with_last: str | None
                                      name=plan.node_name, namespace=namespace or "/",
                                      arguments=plan.arguments, output="screen",
                                      parameters=[parameters_file, plan.parameters,
-                                                 {"autostart": False}])
+                                                 {"autostart": False,
+                                                  "transition_listeners": 1}])
                 actions += [node, *driven(node)]
             else:
                 node = Node(package=PACKAGE, executable=plan.executable, name=plan.name,

@@ -19,6 +19,7 @@ autostart:=false and drive the transitions.
 """
 from __future__ import annotations
 
+import time
 import traceback
 
 from rclpy.executors import ExternalShutdownException
@@ -29,6 +30,8 @@ from msg_tools import contract as C
 
 #: wall seconds of one executor round while a managed node waits for a transition
 WAIT_S = 0.25
+#: the most wall seconds configure waits for its transition-event readers to be discovered
+LISTENERS_WAIT_S = 10.0
 
 
 class ManagedNode(LifecycleNode):
@@ -41,6 +44,10 @@ class ManagedNode(LifecycleNode):
         self.autostart = C.declare_read_only(
             self, "autostart", True, "configure and activate at start (false: wait for the "
             "lifecycle transitions: ros2 lifecycle set, a launch file's events)")
+        self.transition_listeners = C.declare_read_only(
+            self, "transition_listeners", 0, "readers of this node's transition events to "
+            "discover before configure ends (a launch that activates the node once it is "
+            "inactive: an event sent before the reader is matched never reaches it)", 0, 100)
         self.configured = self.active = self.finalized = False
         self.config_error: Exception | None = None
         self.starting = False  # inside start(): its transitions log nothing (the node did not)
@@ -61,6 +68,7 @@ class ManagedNode(LifecycleNode):
     # ---- the transitions ---------------------------------------------------------------------
     def on_configure(self, state) -> TransitionCallbackReturn:
         self.config_error = None
+        self._await_transition_listeners()
         try:
             self.configure_node()
         except Exception as exc:  # noqa: BLE001 - rclpy would swallow it without a word
@@ -103,6 +111,19 @@ class ManagedNode(LifecycleNode):
         self.active, self.finalized = False, True
         self.get_logger().info("shutting down")
         return TransitionCallbackReturn.SUCCESS
+
+    def _await_transition_listeners(self) -> None:
+        """Until the graph shows transition_listeners readers of this node's transition events
+        (at most LISTENERS_WAIT_S): a launch's OnStateTransition then hears that configure
+        ended. Inside a transition callback no executor may spin: the graph is polled."""
+        topic = self.get_fully_qualified_name() + C.TOPIC_TRANSITION_EVENT_SUFFIX
+        deadline = time.monotonic() + LISTENERS_WAIT_S
+        while self.count_subscribers(topic) < self.transition_listeners:
+            if time.monotonic() > deadline:
+                self.get_logger().warning(f"{self.transition_listeners} readers of {topic} "
+                                          f"not discovered within {LISTENERS_WAIT_S:g} s")
+                return
+            time.sleep(0.01)  # a poll of the graph, not a wait for a fixed time
 
     # ---- for main() ------------------------------------------------------------------------------
     def start(self) -> None:
