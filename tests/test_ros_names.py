@@ -134,12 +134,18 @@ def test_two_namespaced_swarms_on_one_domain_give_the_batch_engines_trials(tmp_p
                                      f"seed:={seed}", "-p", f"trial_length_s:={seconds}",
                                      "-p", "reply_timeout_s:=30.0",
                                      "-p", "event_subscribers:=1", *remap))  # this listener
-        done = lambda: all(any(e["event"] == "end" for e in ev) for ev in events.values())  # noqa
+        # the graph's names over the whole run: a simulator that has ended its trial leaves the
+        # graph, and its publisher-only topics (tf, tf_static) with it
+        names: set = set()
+
+        def done():
+            names.update(name for name, _ in node.get_topic_names_and_types())
+            return all(any(e["event"] == "end" for e in ev) for ev in events.values())
+
         assert spin_until(ex, done, 300, procs)
         spin_until(ex, lambda: markers and markers[-1].markers[0].header.stamp.sec >= seconds, 10)
         # nothing of either swarm in the root namespace, no TF without tf2_msgs; each swarm's
         # tree in its own namespace
-        names = {name for name, _ in node.get_topic_names_and_types()}
         assert not any(n.startswith("/kilobot") for n in names), sorted(names)
         assert ("/arena_a/kilobot/tick" in names) and ("/arena_b/kilobot/tick" in names)
         import importlib.util
