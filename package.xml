@@ -17,6 +17,7 @@
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
+  <exec_depend>lifecycle_msgs</exec_depend>  <!-- the simulator and the worker are lifecycle nodes -->
   <exec_depend>tf2_msgs</exec_depend>  <!-- a ROS install's, or interfaces/tf2_msgs -->
   <exec_depend>kilobot_interfaces</exec_depend>  <!-- interfaces/kilobot_interfaces -->
   <exec_depend>ament_index_python</exec_depend>

@@ -124,6 +124,9 @@ def test_a_left_fold_file_is_one_network_in_the_node_and_the_engine(tmp_path):
         def __init__(self, **given):
             self.given = given
 
+        def has_parameter(self, name):
+            return False  # nothing declared yet: a node's first configure
+
         def declare_parameter(self, name, default, descriptor=None):
             return type("Parameter", (), {"value": self.given.get(name, default)})
 
