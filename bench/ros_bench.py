@@ -1,6 +1,6 @@
 """ROS node-graph benchmarks, printed as JSON:
   lockstep   ticks/s of a lockstep trial with 20 controller nodes in --processes processes
-  evaluate   the evaluate service's overhead beyond the engine's own time, per call
+  evaluate   the Evaluate action's overhead beyond the engine's own time, per goal
   ga         wall time of GA generations (P = 40 x S_e = 8, paper scale) on --workers workers
   startup    seconds from starting 20 controller nodes (in 2 and in 20 processes) and the
              simulator until the first trial starts (discovery of the whole graph), median of 3
@@ -87,12 +87,13 @@ def startup(processes: int, domain: int, repeats: int = 3) -> dict:
 
 
 def evaluate_overhead(domain: int, calls: int = 20) -> dict:
-    """Wall time of one goal through the evaluate protocol (publish the goal, hear `done`)
-    beyond the engine's own time, one goal at a time."""
+    """Wall time of one goal through the Evaluate action (send the goal, get its result) beyond
+    the engine's own time, one goal at a time."""
     import rclpy
+    from rclpy.action import ActionClient
     from rclpy.executors import SingleThreadedExecutor
 
-    from msg_tools.evaluate import parse_reply, request_text
+    from msg_tools.evaluate import request_text
 
     g = group(domain)
     g.start("worker", N.SIMULATOR, [*_params(lockstep="false"), "-r", "__node:=bench_worker"])
@@ -101,32 +102,29 @@ def evaluate_overhead(domain: int, calls: int = 20) -> dict:
     node = rclpy.create_node("bench_client", context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
-    overheads, engine, replies = [], [], {}
-    qos = C.evaluate_qos()
-    pub = node.create_publisher(C.EvaluateRequestMsg, C.evaluate_request_topic("/bench_worker"), qos)
+    overheads, engine = [], []
+    client = ActionClient(node, C.evaluate_action(), C.evaluate_action_name("/bench_worker"))
 
-    def on_reply(msg):
-        data = parse_reply(msg.data)
-        if data is not None and data["status"] == "done":
-            replies[data["id"]] = data
+    def wait(future):
+        while not future.done():
+            ex.spin_once(timeout_sec=0.01)
+        return future.result()
 
-    sub = node.create_subscription(C.EvaluateReplyMsg, C.evaluate_reply_topic("/bench_worker"),
-                                   on_reply, qos)
     try:
-        while not (pub.get_subscription_count() > 0 and sub.get_publisher_count() > 0):
+        while not client.server_is_ready():
             ex.spin_once(timeout_sec=0.05)
         for i in range(calls + 2):
-            id = f"bench-{i}"
-            text = request_text(id, {"name": "lmcrw", "rho": 0.75, "alpha": 1.8}, seed=1, trials=8)
+            goal = C.evaluate_goal_msg(json.loads(request_text(
+                f"bench-{i}", {"name": "lmcrw", "rho": 0.75, "alpha": 1.8}, seed=1, trials=8)))
             t0 = time.perf_counter()
-            pub.publish(C.EvaluateRequestMsg(data=text))
-            while id not in replies:
-                ex.spin_once(timeout_sec=0.01)
+            result = wait(wait(client.send_goal_async(goal)).get_result_async()).result
             wall = time.perf_counter() - t0
+            assert result.status == "done", result.reason
             if i >= 2:  # the first calls compile or load the engine
-                overheads.append(wall - replies[id]["engine_s"])
-                engine.append(replies[id]["engine_s"])
+                overheads.append(wall - result.engine_s)
+                engine.append(result.engine_s)
     finally:
+        client.destroy()
         ex.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=ctx)

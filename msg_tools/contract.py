@@ -50,23 +50,20 @@ Motor commands on cmd_vel (the simulator maps them to wheels and adds the robot'
   right     linear.x = w * L / 2,    angular.z = -w     (pivot on the right wheel)
 with v = 0.01 m/s, w = pi/4 rad/s and wheel base L = 0.025 m (the profile's values).
 
-Evaluate protocol (an action on two standard topics per worker; payloads in msg_tools.evaluate):
-  <worker>/evaluate/request  std_msgs/String  JSON kilobot-evaluate-request/2: a goal
-                                               (op "evaluate", with its client-chosen id) or a
-                                               cancel (op "cancel", id); reliable, depth 1000
-  <worker>/evaluate/reply     std_msgs/String  JSON kilobot-evaluate-reply/1: accepted, busy,
-                                               refused, progress, done, cancelled or failed, each
-                                               with the goal's id and sha256; reliable, depth 1000
-  <worker>/evaluate          kilobot_interfaces/action/Evaluate  the same goals as a typed action
-                                               (kilobot_sim.nodes.evaluate_action), served by
-                                               the same server, where kilobot_interfaces is built;
-                                               the worker pool's (kilobot_sim.nodes.worker_pool)
-  A request and its id travel in one message; a worker queues goals (up to its
-  `max_queued_requests`, then it answers busy), runs them one at a time off its executor thread,
-  in chunks of trials with a cancel check between chunks, and never dies of a request. Over the
-  action the id is the goal's request_id (a re-sent one runs once, and every goal of that id ends
-  with its result), and each result's sha256 is that of evaluate_goal_text(goal, request_id),
-  which the client checks.
+Evaluate protocol (one typed action per worker; the goal's checks in msg_tools.evaluate):
+  <worker>/evaluate          kilobot_interfaces/action/Evaluate  a goal names the strategy, the
+                                               world and the trials, with a client-chosen
+                                               request_id; its feedback counts the trials done,
+                                               its result carries the first passages and fits
+                                               (kilobot_sim.nodes.evaluate_action); the worker
+                                               pool (kilobot_sim.nodes.worker_pool) is its client
+  A worker serves nothing else of its own: no request or reply topic (the JSON texts of
+  msg_tools.evaluate are the server's internal form, never on the wire). It queues goals (up to
+  its `max_queued_requests`, then it answers busy), runs them one at a time off its executor
+  thread, in chunks of trials with a cancel check between chunks, and never dies of a goal. A
+  goal re-sent with a request_id the worker holds runs once, and every goal of that id ends with
+  its result; each result's sha256 is that of evaluate_goal_text(goal, request_id), which the
+  client checks.
 
 Services:
   kilobot_evaluator/summary std_srvs/Trigger  refit now, and answer the summary as JSON (the dict
@@ -96,6 +93,7 @@ reads it remapped (`--ros-args -r /tf:=/arena_a/tf -r /tf_static:=/arena_a/tf_st
 """
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -104,7 +102,6 @@ from geometry_msgs.msg import (Pose, PoseArray, PoseStamped, Quaternion, Transfo
                                TwistStamped)
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
-from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
@@ -118,8 +115,6 @@ CmdMsg = TwistStamped
 PosesMsg = PoseArray
 TargetMsg = PoseStamped
 ClockMsg = Clock
-EvaluateRequestMsg = String
-EvaluateReplyMsg = String
 MarkersMsg = MarkerArray
 SummarySrv = Trigger
 
@@ -137,10 +132,6 @@ TOPIC_TRIAL_EVENTS = "kilobot/trial_events"
 TOPIC_SUMMARY = "kilobot/summary"
 TOPIC_TF = "tf"
 TOPIC_TF_STATIC = "tf_static"
-TOPIC_EVALUATE_REQUEST = "~/evaluate/request"  # private: each worker's <worker>/evaluate/request
-TOPIC_EVALUATE_REPLY = "~/evaluate/reply"  # private: each worker's <worker>/evaluate/reply
-EVALUATE_REQUEST_SUFFIX = "/evaluate/request"
-EVALUATE_REPLY_SUFFIX = "/evaluate/reply"
 SERVICE_SUMMARY = "kilobot_evaluator/summary"
 EVALUATOR_NODE = "kilobot_evaluator"
 
@@ -212,20 +203,6 @@ def events_qos():
     neither a burst nor a stalled reader drops an event (the evaluator ignores repeats)."""
     return QoSProfile(depth=EVENT_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                       history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-
-
-def evaluate_qos():
-    """The evaluate protocol's topics: reliable, volatile, QUEUE_DEPTH deep."""
-    return reliable_qos()
-
-
-def evaluate_request_topic(worker: str) -> str:
-    """/<worker>/evaluate/request for a worker's fully qualified node name."""
-    return worker.rstrip("/") + EVALUATE_REQUEST_SUFFIX
-
-
-def evaluate_reply_topic(worker: str) -> str:
-    return worker.rstrip("/") + EVALUATE_REPLY_SUFFIX
 
 
 # ---- parameters ---------------------------------------------------------------------------------

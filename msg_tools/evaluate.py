@@ -1,12 +1,11 @@
-"""The evaluate protocol's payloads: versioned JSON goals and replies, checked, with ids. Imports
+"""The evaluate protocol's texts: versioned JSON goals and replies, checked, with ids. Imports
 no ROS (the protocol's state machines, kilobot_sim.nodes.protocol, are tested without DDS).
 
-The protocol is a small action on two standard topics per worker (see msg_tools.contract):
-a client publishes a goal or a cancel on `/<worker>/evaluate/request` (std_msgs/String) and
-hears every answer on `/<worker>/evaluate/reply` (std_msgs/String). Each message carries the
-client-chosen `id`, so a request and its id travel together in one message and a client takes
-only the replies to its own ids (every reply also carries the sha256 of the goal's text, which
-the client checks too).
+They are the worker's internal form, never on the wire: a worker's one interface is the Evaluate
+action (msg_tools.contract, kilobot_sim.nodes.evaluate_action), whose goal becomes a goal text
+here (contract.evaluate_goal_text) and whose feedback and result are made of the replies. Each
+text carries the client-chosen `id` (the goal's request_id), and every reply the sha256 of the
+goal's text, which the client checks.
 
 Goal (schema kilobot-evaluate-request/2, op "evaluate"):
   {"schema": "kilobot-evaluate-request/2", "op": "evaluate", "id": "client-chosen, unique",

@@ -142,38 +142,13 @@ def call(node, executor, srv_type, name, request, timeout=60.0):
     return future.result()
 
 
-class EvaluateClient:
-    """A test's client of one worker's evaluate protocol: send goals and cancels, collect every
-    reply (all ids, so a test can see what it was not meant to get)."""
+def evaluate_goal(id: str, controller: dict, **request):
+    """An Evaluate goal of the string protocol's request fields (msg_tools.evaluate.request_text's
+    arguments, unchecked: a test may build a goal the worker must refuse), request_id id."""
+    from msg_tools import contract as C
+    from msg_tools.evaluate import request_text
 
-    def __init__(self, node, executor, worker: str):
-        from msg_tools import contract as C
-
-        self.node, self.executor = node, executor
-        qos = C.evaluate_qos()
-        self.pub = node.create_publisher(C.EvaluateRequestMsg, C.evaluate_request_topic(worker), qos)
-        self.replies = []
-        self.sub = node.create_subscription(C.EvaluateReplyMsg, C.evaluate_reply_topic(worker),
-                                            lambda m: self.replies.append(json.loads(m.data)), qos)
-        self.C = C
-
-    def wait_ready(self, timeout=60.0, procs=()):
-        assert spin_until(self.executor, lambda: self.pub.get_subscription_count() > 0
-                          and self.sub.get_publisher_count() > 0, timeout, procs), \
-            "worker not discovered"
-
-    def send(self, text: str):
-        self.pub.publish(self.C.EvaluateRequestMsg(data=text))
-
-    def of(self, id: str, status=None):
-        return [r for r in self.replies if r["id"] == id and (status is None or r["status"] == status)]
-
-    def final(self, id: str, timeout=300.0, procs=()):
-        from msg_tools.evaluate import FINAL
-
-        assert spin_until(self.executor, lambda: any(r["status"] in FINAL for r in self.of(id)),
-                          timeout, procs), f"no final reply for {id}"
-        return next(r for r in self.of(id) if r["status"] in FINAL)
+    return C.evaluate_goal_msg(json.loads(request_text(id, controller, **request)))
 
 
 def action_client(node, executor, worker: str, procs=()):
@@ -201,3 +176,9 @@ def goal_result(executor, handle, procs=(), timeout=300):
     done = handle.get_result_async()
     assert spin_until(executor, done.done, timeout, procs)
     return done.result().status, done.result().result
+
+
+def run_goal(executor, client, goal, procs=(), feedback=None, timeout=300):
+    """(final status code, result) of a goal sent and accepted (accepted_goal, goal_result)."""
+    return goal_result(executor, accepted_goal(executor, client, goal, procs, feedback), procs,
+                       timeout)

@@ -1,6 +1,6 @@
-"""The Evaluate action beside the string protocol, on a real worker process: a typed goal gives
-the batch engine's first passages with feedback per chunk, a re-sent request id is not run again,
-a bad goal is aborted with the one-line reason, and a cancelled goal ends canceled."""
+"""The Evaluate action, a worker's one evaluate interface, on a real worker process: a typed goal
+gives the batch engine's first passages with feedback per chunk, a re-sent request id is not run
+again, a bad goal is aborted with the one-line reason, and a cancelled goal ends canceled."""
 import numpy as np
 import pytest
 
@@ -10,7 +10,7 @@ from kilobot_sim.config import DEFAULT_PROFILE, load_profile
 from kilobot_sim.engine import simulate
 from msg_tools import contract as C
 from tests.ros_graph import (accepted_goal, action_client, goal_result, listener,
-                              node_processes, spin_until)
+                              node_processes, run_goal, spin_until)
 
 pytestmark = pytest.mark.ros
 
@@ -25,11 +25,7 @@ def _goal(**fields):
     return goal
 
 
-def _run(ex, client, goal, procs, feedback=None):
-    return goal_result(ex, accepted_goal(ex, client, goal, procs, feedback), procs)
-
-
-def test_a_typed_goal_runs_on_the_string_protocols_server(tmp_path):
+def test_a_typed_goal_gives_the_batch_engines_trials_feedback_and_its_result(tmp_path):
     from action_msgs.msg import GoalStatus
 
     with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
@@ -37,10 +33,10 @@ def test_a_typed_goal_runs_on_the_string_protocols_server(tmp_path):
                              "-p", "chunk_robot_ticks:=10000", "-r", "__node:=worker_1")
         client = action_client(node, ex, "/worker_1", [worker])
         feedback = []
-        status, result = _run(ex, client, _goal(trials=3, request_id="t1"), [worker],
+        status, result = run_goal(ex, client, _goal(trials=3, request_id="t1"), [worker],
                               lambda f: feedback.append(f.feedback.trials_done))
-        again = _run(ex, client, _goal(trials=3, request_id="t1"), [worker])
-        bad = _run(ex, client, _goal(rho=1.5, trials=1), [worker])
+        again = run_goal(ex, client, _goal(trials=3, request_id="t1"), [worker])
+        bad = run_goal(ex, client, _goal(rho=1.5, trials=1), [worker])
         long = accepted_goal(ex, client, _goal(trials=10, overrides=[]), [worker])
         long.cancel_goal_async()
         cancelled = goal_result(ex, long, [worker])

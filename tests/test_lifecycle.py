@@ -136,8 +136,9 @@ def test_a_bad_parameter_fails_configure_and_the_node_answers_on(tmp_path):
 
 
 def test_an_inactive_worker_answers_busy_and_lets_its_goal_finish(tmp_path):
-    from msg_tools.evaluate import request_text
-    from tests.ros_graph import EvaluateClient
+    from action_msgs.msg import GoalStatus
+
+    from tests.ros_graph import accepted_goal, action_client, evaluate_goal, goal_result, run_goal
 
     with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
         worker = nodes.start("worker", N.WORKER, *ros_args(autostart=False,
@@ -146,23 +147,26 @@ def test_an_inactive_worker_answers_busy_and_lets_its_goal_finish(tmp_path):
         lc = Lifecycle(node, ex, "/worker_1")
         assert lc.get() == "unconfigured"
         assert lc.set(Transition.TRANSITION_CONFIGURE)
-        client = EvaluateClient(node, ex, "/worker_1")
-        client.wait_ready(60, [worker])
-        short = request_text("short", LMCRW, seed=1, trials=2, overrides={"trial_length_s": 60.0})
-        client.send(short)
-        busy = client.final("short", 60, [worker])
-        assert busy["status"] == "busy" and "inactive" in busy["reason"]
+        client = action_client(node, ex, "/worker_1", [worker])
+        short = evaluate_goal("short", LMCRW, seed=1, trials=2,
+                              overrides={"trial_length_s": 60.0})
+        busy = run_goal(ex, client, short, [worker], timeout=60)
+        assert busy[0] == GoalStatus.STATUS_ABORTED and busy[1].status == "busy"
+        assert "inactive" in busy[1].reason
         assert lc.set(Transition.TRANSITION_ACTIVATE)
-        client.send(short)  # what a pool does with a busy answer: the same goal, later
-        assert spin_until(ex, lambda: client.of("short", "done"), 300, [worker])
-        client.send(request_text("long", LMCRW, seed=2, trials=400,
-                                 overrides={"trial_length_s": 300.0}))
-        assert spin_until(ex, lambda: client.of("long", "accepted"), 60, [worker])
+        # what a pool does with a busy answer: the same goal, later
+        assert run_goal(ex, client, short, [worker])[0] == GoalStatus.STATUS_SUCCEEDED
+        long = accepted_goal(ex, client, evaluate_goal("long", LMCRW, seed=2, trials=400,
+                                                       overrides={"trial_length_s": 300.0}),
+                             [worker])
+        assert spin_until(ex, lambda: "goal 'long' accepted:" in worker.log_path.read_text(), 60,
+                          [worker])
         assert lc.set(Transition.TRANSITION_DEACTIVATE)
-        client.send(request_text("late", LMCRW, seed=3, trials=1))
-        late = client.final("late", 60, [worker])
-        assert late["status"] == "busy" and "inactive" in late["reason"]
-        assert client.final("long", 300, [worker])["status"] == "done"  # it ran to its end
+        late = run_goal(ex, client, evaluate_goal("late", LMCRW, seed=3, trials=1), [worker],
+                        timeout=60)
+        assert late[1].status == "busy" and "inactive" in late[1].reason
+        ran = goal_result(ex, long, [worker])  # it ran to its end
+        assert ran[0] == GoalStatus.STATUS_SUCCEEDED and ran[1].status == "done"
         assert lc.set(Transition.TRANSITION_CLEANUP) and lc.get() == "unconfigured"
         assert lc.set(Transition.TRANSITION_UNCONFIGURED_SHUTDOWN)
         assert worker.wait(60) == 0

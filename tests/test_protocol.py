@@ -91,6 +91,21 @@ def test_every_refusal_carries_the_sha256_of_what_was_sent(server, text):
         assert reply["id"] in ("x", "u")
 
 
+@pytest.mark.parametrize("text, word", [
+    (E.request_text("g70", {"name": "bn", "genome": [2**70] * 780}, seed=1, trials=2), "genome"),
+    (E.request_text("t70", LMCRW, seed=1, trial_indices=[2**70]), "trial_indices"),
+    ('{"schema": "%s", "id": "deep", "x": %s%s}' % (SCHEMA_EVALUATE_REQUEST, "[" * 100_000,
+                                                    "]" * 100_000), "nested")])
+def test_texts_that_killed_the_old_worker_are_refused_and_it_keeps_serving(server, text, word):
+    """2**70 in a genome or a trial index and JSON nested 100 000 deep ended the worker of the
+    string protocol; no typed goal carries them, but the server's texts still may."""
+    w, sent = server
+    w.on_request(text)
+    assert sent[-1]["status"] == "refused" and word in sent[-1]["reason"], sent[-1]
+    w.on_request(goal("after"))
+    assert sent[-1]["id"] == "after" and sent[-1]["status"] == "accepted"
+
+
 def test_the_reply_cache_is_capped_in_characters(server, monkeypatch):
     """Before, a worker kept its last 256 final replies whatever their size."""
     w, _ = server

@@ -4,6 +4,7 @@ localhost-only discovery, and ends every process it starts."""
 import contextlib
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -159,75 +160,67 @@ def test_stop_robot_option_continues_without_the_dead_robot(tmp_path):
 LMCRW = {"name": "lmcrw", "rho": 0.75, "alpha": 1.8}
 
 
-def _crashing_and_huge_requests():
-    """Requests that killed the old worker (2**70 in a genome or a trial index, JSON nested
-    100 000 deep) and one that blocked it for an hour (100 000 paper trials)."""
-    from msg_tools.contract import SCHEMA_EVALUATE_REQUEST
-    from msg_tools.evaluate import request_text
+def _refused_goals():
+    """Goals the worker refuses in one line naming the field: one that would have blocked it for
+    an hour (100 000 trials), an unknown controller, a short genome, a genome value and a trial
+    index out of range, too many trials, an unknown override. (Texts no typed goal can carry,
+    unreadable JSON and 2**70 in a genome, are the server's own tests: tests/test_protocol.py.)"""
+    from tests.ros_graph import evaluate_goal
 
-    deep = '{"schema": "%s", "id": "deep", "x": %s%s}' % (SCHEMA_EVALUATE_REQUEST, "[" * 100_000,
-                                                          "]" * 100_000)
     return [
-        ("g70", request_text("g70", {"name": "bn", "genome": [2**70] * 780}, seed=1, trials=2),
-         "genome"),
-        ("t70", request_text("t70", LMCRW, seed=1, trial_indices=[2**70]), "trial_indices"),
-        ("deep", deep, "nested"),
-        ("huge", request_text("huge", LMCRW, seed=1, trials=100_000), "robot-ticks"),
-        ("ppo", request_text("ppo", {"name": "ppo"}, seed=1, trials=5), "controller.name"),
-        ("short", request_text("short", {"name": "bn", "genome": [0] * 779}, seed=1, trials=5),
-         "genome"),
-        ("many", request_text("many", LMCRW, seed=1, trials=10**9), "trials"),
+        (evaluate_goal("huge", LMCRW, seed=1, trials=100_000), "robot-ticks"),
+        (evaluate_goal("ppo", {"name": "ppo"}, seed=1, trials=5), "controller.name"),
+        (evaluate_goal("short", {"name": "bn", "genome": [0] * 779}, seed=1, trials=5), "genome"),
+        (evaluate_goal("g3", {"name": "bn", "genome": [3] * 780}, seed=1, trials=2), "genome"),
+        (evaluate_goal("t63", LMCRW, seed=1, trial_indices=[2**63 - 1]), "trial_indices"),
+        (evaluate_goal("many", LMCRW, seed=1, trials=10**9), "trials"),
+        (evaluate_goal("typo", LMCRW, seed=1, trials=2, overrides={"trial_lenght_s": 60.0}),
+         "trial_lenght_s"),
     ]
 
 
-def test_crashing_huge_and_bad_requests_are_refused_and_the_worker_keeps_serving(tmp_path):
-    from msg_tools.evaluate import request_text
-    from tests.ros_graph import EvaluateClient
+def test_huge_and_bad_goals_are_refused_and_the_worker_keeps_serving(tmp_path):
+    from action_msgs.msg import GoalStatus
+
+    from msg_tools import contract as C
+    from tests.ros_graph import action_client, evaluate_goal, run_goal
 
     with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
-        # small engine calls: the good request below runs in several chunks
+        # small engine calls: the good goal below runs in several chunks
         worker = nodes.start("worker", SIM, *ros_args(lockstep=False, chunk_robot_ticks=10_000),
                              "-r", "__node:=worker_1")
-        client = EvaluateClient(node, ex, "/worker_1")
-        client.wait_ready(60, [worker])
-        for id, text, word in _crashing_and_huge_requests():
-            client.send(text)
-            if id == "deep":  # unreadable, so its id is unknown: refused with id ""
-                assert spin_until(ex, lambda: client.of(""), 60, [worker])
-                reply = client.of("")[-1]
-            else:
-                reply = client.final(id, 60, [worker])
-            assert reply["status"] == "refused" and word in reply["reason"], (id, reply)
-        client.send("{not json")
-        assert spin_until(ex, lambda: any("JSON" in r["reason"] for r in client.of("")), 60,
-                          [worker])
-        good = request_text("d", LMCRW, seed=4, trials=3, overrides={"trial_length_s": 60.0})
-        client.send(good)
-        result = client.final("d", 300, [worker])
+        client = action_client(node, ex, "/worker_1", [worker])
+        for goal, word in _refused_goals():
+            status, result = run_goal(ex, client, goal, [worker], timeout=60)
+            assert status == GoalStatus.STATUS_ABORTED and result.status == "refused" \
+                and word in result.reason, (goal.request_id, result.reason)
+        good = evaluate_goal("d", LMCRW, seed=4, trials=3, overrides={"trial_length_s": 60.0})
+        status, result = run_goal(ex, client, good, [worker])
         assert worker.poll() is None
     batch = simulate(load_profile(DEFAULT_PROFILE, trial_length_s=60.0), LMCRWSpec(0.75, 1.8), 4, 3)
-    assert result["status"] == "done" and result["trials"] == [0, 1, 2]
-    assert np.array_equal(result["first_passage_steps"], batch.first_passage_steps)
+    fields = C.evaluate_result_fields(result)
+    assert status == GoalStatus.STATUS_SUCCEEDED and fields["trials"] == [0, 1, 2]
+    assert np.array_equal(fields["first_passage_steps"], batch.first_passage_steps)
 
 
-def test_a_running_request_is_cancelled_and_the_node_answers_meanwhile(tmp_path):
+def test_a_running_goal_is_cancelled_and_the_node_answers_meanwhile(tmp_path):
+    from action_msgs.msg import GoalStatus
     from rcl_interfaces.srv import DescribeParameters, SetParameters
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 
-    from msg_tools.evaluate import cancel_text, request_text
-    from tests.ros_graph import EvaluateClient
+    from tests.ros_graph import accepted_goal, action_client, evaluate_goal, goal_result
 
     with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
         worker = nodes.start("worker", SIM, *ros_args(lockstep=False, chunk_robot_ticks=200_000,
                                                       max_queued_requests=1),
                              "-r", "__node:=worker_1")
-        client = EvaluateClient(node, ex, "/worker_1")
-        client.wait_ready(60, [worker])
-        client.send(request_text("long", LMCRW, seed=1, trials=1000,
-                                 overrides={"trial_length_s": 300.0}))
-        # a chunk done (the heartbeat's progress may still say 0 trials on a loaded machine)
-        assert spin_until(ex, lambda: any(m["trials_done"] > 0 for m in client.of("long", "progress")),
-                          120, [worker])
+        client = action_client(node, ex, "/worker_1", [worker])
+        done = []
+        long = accepted_goal(ex, client, evaluate_goal("long", LMCRW, seed=1, trials=1000,
+                                                       overrides={"trial_length_s": 300.0}),
+                             [worker], lambda f: done.append(f.feedback.trials_done))
+        # a chunk done (the heartbeat's feedback may still say 0 trials on a loaded machine)
+        assert spin_until(ex, lambda: any(n > 0 for n in done), 120, [worker])
         # while it runs: parameter services answer, read-only parameters say so and refuse
         req = DescribeParameters.Request(names=["seed"])
         desc = call(node, ex, DescribeParameters, "/worker_1/describe_parameters", req, 30)
@@ -236,24 +229,38 @@ def test_a_running_request_is_cancelled_and_the_node_answers_meanwhile(tmp_path)
         sp = SetParameters.Request(parameters=[Parameter(name="seed", value=ParameterValue(
             type=ParameterType.PARAMETER_INTEGER, integer_value=5))])
         assert not call(node, ex, SetParameters, "/worker_1/set_parameters", sp, 30).results[0].successful
-        # a second client's request waits its turn
-        nxt = request_text("next", LMCRW, seed=2, trials=2, overrides={"trial_length_s": 60.0})
-        client.send(nxt)
-        assert spin_until(ex, lambda: client.of("next", "accepted"), 30, [worker])
+        # a second goal waits its turn
+        nxt = evaluate_goal("next", LMCRW, seed=2, trials=2, overrides={"trial_length_s": 60.0})
+        queued = accepted_goal(ex, client, nxt, [worker])
+        assert spin_until(ex, lambda: _goal_lines(worker, "next", "accepted:"), 30, [worker])
         # the queue (1) is full: busy; the same goal sent again is not queued twice; its id
         # with another goal is refused
-        client.send(request_text("third", LMCRW, seed=3, trials=2))
-        assert client.final("third", 30, [worker])["status"] == "busy"
-        client.send(nxt)
-        client.send(request_text("next", LMCRW, seed=9, trials=2))
-        assert spin_until(ex, lambda: len(client.of("next", "accepted")) == 2
-                          and client.of("next", "refused"), 30, [worker])
-        client.send(cancel_text("long"))
-        cancelled = client.final("long", 60, [worker])
-        assert cancelled["status"] == "cancelled" and 0 < cancelled["trials_done"] < 1000
-        assert spin_until(ex, lambda: client.of("next", "done"), 120, [worker])
-        assert len(client.of("next", "done")) == 1
+        third = evaluate_goal("third", LMCRW, seed=3, trials=2)
+        busy = goal_result(ex, accepted_goal(ex, client, third, [worker]), [worker], 30)
+        again = accepted_goal(ex, client, nxt, [worker])
+        other = goal_result(ex, accepted_goal(ex, client, evaluate_goal("next", LMCRW, seed=9,
+                                                                         trials=2), [worker]),
+                            [worker], 30)
+        long.cancel_goal_async()
+        cancelled = goal_result(ex, long, [worker], 60)
+        ends = [goal_result(ex, h, [worker], 120) for h in (queued, again)]
         assert worker.poll() is None
+    assert busy[0] == GoalStatus.STATUS_ABORTED and busy[1].status == "busy"
+    assert other[0] == GoalStatus.STATUS_ABORTED and other[1].status == "refused"
+    assert "id" in other[1].reason
+    assert cancelled[0] == GoalStatus.STATUS_CANCELED and cancelled[1].status == "cancelled"
+    stopped_after = [int(n) for n in _goal_lines(worker, "long", r"cancelled after (\d+) of 1000")]
+    assert len(stopped_after) == 1 and 0 < stopped_after[0] < 1000
+    # the queued goal and its re-sent copy: one run, both succeed with its result
+    assert [e[0] for e in ends] == [GoalStatus.STATUS_SUCCEEDED] * 2
+    assert ends[0][1].engine_s == ends[1][1].engine_s
+    assert len(_goal_lines(worker, "next", "accepted:")) == 1
+    assert len(_goal_lines(worker, "next", "done:")) == 1
+
+
+def _goal_lines(proc, id, what):
+    """What a worker's log says of goal id (re.findall of `goal '<id>' <what>`)."""
+    return re.findall(rf"goal '{re.escape(id)}' {what}", proc.log_path.read_text())
 
 
 def _client_process(domain, out, seeds):
@@ -393,8 +400,8 @@ def _children_cmdlines(pid: int) -> list[str]:
 def test_launch_workers_serves_goals_until_sighup_and_keeps_logs_only_on_request(tmp_path):
     """`launch workers` beside workers.launch.py (before, only ros2 launch had it); SIGHUP (a
     closed terminal) stops it as SIGTERM does."""
-    from msg_tools.evaluate import request_text
-    from tests.ros_graph import EvaluateClient, fresh_domain, ros_env
+    from msg_tools import contract as C
+    from tests.ros_graph import action_client, evaluate_goal, fresh_domain, ros_env, run_goal
 
     domain = fresh_domain()
     launch = subprocess.Popen([sys.executable, "-m", "kilobot_sim.commands", "launch", "workers",
@@ -409,11 +416,11 @@ def test_launch_workers_serves_goals_until_sighup_and_keeps_logs_only_on_request
             head.append(launch.stdout.readline())
             assert head[-1], "".join(head)
         with listener(domain) as (node, ex):
-            client = EvaluateClient(node, ex, "/worker_3")
-            client.wait_ready(120, [launch])
-            client.send(request_text("w", LMCRW, seed=2, trials=2,
-                                     overrides={"trial_length_s": 30.0}))
-            done = client.final("w", 300, [launch])
+            client = action_client(node, ex, "/worker_3", [launch])
+            _, result = run_goal(ex, client, evaluate_goal("w", LMCRW, seed=2, trials=2,
+                                                           overrides={"trial_length_s": 30.0}),
+                                 [launch])
+            done = C.evaluate_result_fields(result)
         children = _children(launch.pid)
         launch.send_signal(signal.SIGHUP)
         out, _ = launch.communicate(timeout=60)
@@ -490,15 +497,13 @@ def test_ctrl_c_while_still_importing_is_one_line(tmp_path, module):
 def test_sighup_stops_a_node_cleanly_and_leaves_no_shared_memory(tmp_path):
     """Before, SIGHUP's default action ended a node without rclpy's shutdown: its Fast DDS
     shared memory stayed behind."""
-    from msg_tools import contract as C
     from kilobot_sim.nodes.processes import fastdds_shm_files
+    from tests.ros_graph import action_client
 
     before = fastdds_shm_files()
     with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
         worker = nodes.start("worker", SIM, *ros_args(lockstep=False), "-r", "__node:=hup")
-        pub = node.create_publisher(C.EvaluateRequestMsg, C.evaluate_request_topic("/hup"),
-                                    C.evaluate_qos())
-        assert spin_until(ex, lambda: pub.get_subscription_count() > 0, 60, [worker])
+        action_client(node, ex, "/hup", [worker])  # up and serving
         os.killpg(worker.pid, signal.SIGHUP)
         assert worker.wait(30) == 0
         log = worker.log_path.read_text()
@@ -510,26 +515,21 @@ def test_sighup_stops_a_node_cleanly_and_leaves_no_shared_memory(tmp_path):
 def test_a_busy_worker_stops_on_a_signal_without_waiting_for_its_engine_call(tmp_path, sig):
     """One engine call of about a minute (4000 paper trials in one chunk). Before, the node
     shut down and then waited for the call to end before the process exited."""
-    from msg_tools.evaluate import request_text
-    from tests.ros_graph import EvaluateClient
+    from tests.ros_graph import accepted_goal, action_client, evaluate_goal
 
     with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
         worker = nodes.start("worker", SIM, *ros_args(lockstep=False, chunk_robot_ticks=10**12,
                                                       max_request_robot_ticks=10**12),
                              "-r", "__node:=busy_1")
-        client = EvaluateClient(node, ex, "/busy_1")
-        client.wait_ready(60, [worker])
-        goal = request_text("long", LMCRW, seed=1, trials=4000)
-        for _ in range(30):  # re-sent with its id until accepted, as a WorkerPool does
-            client.send(goal)
-            if spin_until(ex, lambda: client.of("long", "accepted"), 2, [worker]):
-                break
-        assert client.of("long", "accepted")
+        client = action_client(node, ex, "/busy_1", [worker])
+        heard = []
+        accepted_goal(ex, client, evaluate_goal("long", LMCRW, seed=1, trials=4000), [worker],
+                      heard.append)
         # the heartbeat says it runs (it is sent only while a goal is on the engine thread)
-        assert spin_until(ex, lambda: client.of("long", "progress"), 60, [worker])
+        assert spin_until(ex, lambda: heard, 60, [worker])
         os.killpg(worker.pid, sig)
         assert worker.wait(20) == 0, worker.log_path.read_text()[-2000:]
-        assert not client.of("long", "done")
+        assert not _goal_lines(worker, "long", "done")
     assert "Traceback" not in worker.log_path.read_text()
 
 

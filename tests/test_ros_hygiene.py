@@ -1,7 +1,7 @@
 """What a ROS 2 user expects of the graph: settable rates that validate their values, parameter
 services on every node, the evaluator's log keyed by its namespace, sensor QoS for poses and
-markers, /clock at every tick, a DELETEALL per trial, a worker that advertises only the evaluate
-protocol and logs each goal, and a GA driver kept to its own namespace. The tests marked `ros`
+markers, /clock at every tick, a DELETEALL per trial, a worker that advertises only the Evaluate
+action and logs each goal, and a GA driver kept to its own namespace. The tests marked `ros`
 start nodes, each on a ROS domain of its own, and end every process they start."""
 import json
 import signal
@@ -13,8 +13,8 @@ from kilobot_sim import nodes as N
 from kilobot_sim.config import ConfigError, load_profile
 from msg_tools import contract as C
 from tests.ros_cli import ROOT
-from tests.ros_graph import EvaluateClient, call, collect_summaries, end_event, fresh_domain, \
-    listener, node_processes, spin_until
+from tests.ros_graph import call, collect_summaries, end_event, fresh_domain, listener, \
+    node_processes, spin_until
 
 
 def ros_args(**params):
@@ -180,33 +180,55 @@ def _published_by(node, name, namespace="/"):
         return set()
 
 
-@pytest.mark.ros
-def test_a_worker_advertises_only_the_evaluate_protocol_and_logs_each_goal_once(tmp_path):
-    from msg_tools.evaluate import request_text
+def _subscribed_by(node, name, namespace="/"):
+    from rclpy._rclpy_pybind11 import NodeNameNonExistentError
 
-    goal = request_text("g1", {"name": "lmcrw", "rho": 0.75, "alpha": 1.8}, seed=1,
-                        trial_indices=[0, 1], overrides={"trial_length_s": 20.0})
+    try:
+        return {topic for topic, _ in node.get_subscriber_names_and_types_by_node(name, namespace)}
+    except NodeNameNonExistentError:
+        return set()
+
+
+@pytest.mark.ros
+def test_a_worker_advertises_only_the_evaluate_action_and_logs_each_goal_once(tmp_path):
+    """Before, a worker also served the goals as JSON on two std_msgs/String topics
+    (<worker>/evaluate/request and /reply) beside the action."""
+    from action_msgs.msg import GoalStatus
+    from rclpy.action.graph import get_action_server_names_and_types_by_node
+
+    from tests.ros_graph import action_client, evaluate_goal, run_goal
+
+    goal = evaluate_goal("g1", {"name": "lmcrw", "rho": 0.75, "alpha": 1.8}, seed=1,
+                         trial_indices=[0, 1], overrides={"trial_length_s": 20.0})
+    action = "/worker_7/evaluate/_action/"
     with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
         worker = nodes.start("worker", N.WORKER, "--ros-args", "-r", "__node:=worker_7")
-        client = EvaluateClient(node, ex, "/worker_7")
-        client.wait_ready(procs=[worker])
-        reply = "/worker_7/evaluate/reply"
-        assert spin_until(ex, lambda: reply in _published_by(node, "worker_7"), 30, [worker])
-        # rclpy's own topics (a lifecycle node's transitions among them) and the reply: no
-        # /clock, no lockstep topic, no phantom publisher
-        assert _published_by(node, "worker_7") == {
-            "/worker_7/evaluate/reply", "/rosout", "/parameter_events",
-            "/worker_7" + C.TOPIC_TRANSITION_EVENT_SUFFIX}
+        client = action_client(node, ex, "/worker_7", [worker])
+        assert spin_until(ex, lambda: {action + "feedback", action + "status"}
+                          <= _published_by(node, "worker_7_action"), 30, [worker])
+        # rclpy's own topics (a lifecycle node's transitions among them) and the action's: no
+        # request or reply topic, no /clock, no lockstep topic, no phantom publisher
+        transitions = "/worker_7" + C.TOPIC_TRANSITION_EVENT_SUFFIX
+        assert _published_by(node, "worker_7") == {"/rosout", "/parameter_events", transitions}
+        assert _subscribed_by(node, "worker_7") == set()
+        assert {t for t in _published_by(node, "worker_7_action")
+                if t.startswith("/worker_7/")} == {action + "feedback", action + "status"}
+        assert _subscribed_by(node, "worker_7_action") == set()
+        assert get_action_server_names_and_types_by_node(node, "worker_7_action", "/") == [
+            ("/worker_7/evaluate", ["kilobot_interfaces/action/Evaluate"])]
+        assert not [t for t, _ in node.get_topic_names_and_types()
+                    if t.startswith("/worker_7/") and not t.startswith(action)
+                    and t != transitions]
         assert node.count_publishers("/clock") == 0
         assert node.count_publishers("/kilobot/tick") == 0
-        client.send(goal)
-        assert client.final("g1", procs=[worker])["status"] == "done"
-        client.send(goal)  # sent again: its stored result again, no new goal
-        assert spin_until(ex, lambda: len(client.of("g1", "done")) == 2, 30, [worker])
+        first = run_goal(ex, client, goal, [worker])
+        again = run_goal(ex, client, goal, [worker])  # sent again: its stored result, no new goal
         nodes.stop(worker)
+    assert [first[0], again[0]] == [GoalStatus.STATUS_SUCCEEDED] * 2
+    assert first[1].engine_s == again[1].engine_s
     log = worker.log_path.read_text()
     assert log.count("goal 'g1' accepted") == 1, log
-    assert log.count("goal 'g1' done") == 1, log
+    assert log.count("goal 'g1' done:") == 1, log  # one run (the action logs each goal)
 
 
 @pytest.mark.ros

@@ -2,7 +2,6 @@
 of its id, a busy worker is asked again, a stopping pool cancels what it still has out, and a
 result whose sha256 is not that of the goal sent is never taken. (Two pools on one worker get
 their own results: tests/test_ros_graph.py's concurrent clients.)"""
-import json
 import re
 import threading
 
@@ -15,8 +14,8 @@ from kilobot_sim.engine import simulate
 from kilobot_sim.nodes.worker_pool import WorkerPool
 from msg_tools import contract as C
 from msg_tools import evaluate as E
-from tests.ros_graph import (accepted_goal, action_client, goal_result, listener,
-                              node_processes, spin_until)
+from tests.ros_graph import (accepted_goal, action_client, evaluate_goal, goal_result,
+                              listener, node_processes, spin_until)
 
 pytestmark = pytest.mark.ros
 
@@ -30,8 +29,8 @@ def _request(seed, trials=2, trial_length_s=30.0):
 
 def _goal(id, seed, trials, trial_length_s=600.0):
     """An Evaluate goal with its request_id."""
-    return C.evaluate_goal_msg(json.loads(E.request_text(
-        id, LMCRW, seed=seed, trials=trials, overrides={"trial_length_s": trial_length_s})))
+    return evaluate_goal(id, LMCRW, seed=seed, trials=trials,
+                         overrides={"trial_length_s": trial_length_s})
 
 
 def _steps(seed, trials=2, trial_length_s=30.0):

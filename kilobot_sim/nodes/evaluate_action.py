@@ -1,5 +1,6 @@
-"""The Evaluate action (kilobot_interfaces/action/Evaluate) on a worker, beside the string
-protocol and served by the same protocol.EvaluateServer.
+"""The Evaluate action (kilobot_interfaces/action/Evaluate): a worker's one way in for goals,
+served by protocol.EvaluateServer, which speaks the texts of msg_tools.evaluate inside the worker
+(none of them goes on the wire).
 
 A typed goal becomes the string protocol's goal (msg_tools.contract.evaluate_goal_request, with
 the goal's request_id, or one made of the action's goal id) and goes through the same checks,
@@ -32,8 +33,8 @@ CANCEL_POLL_S = 0.1
 
 class EvaluateActionServer:
     """The action `<worker>/evaluate` for the worker node `node`, its goals served by `server`
-    (an EvaluateServer whose send this wraps: every reply still goes out where it went, and the
-    replies to the action's own ids also reach their goals).
+    (an EvaluateServer whose send this wraps: the replies to the action's ids reach their goals;
+    the send it wraps is the worker's own sink, which drops them).
 
     It lives on a node of its own (`<worker>_action`, in the worker's namespace) spun by an
     executor on its own threads: a goal's execute callback waits for its final reply there,
@@ -46,7 +47,7 @@ class EvaluateActionServer:
         self.action = C.evaluate_action()
         self.lock = threading.Lock()
         # id -> the action goals of that id (a re-sent goal is a second one), each
-        # [goal handle, final reply or None, Event]
+        # [goal handle, final reply or None, Event, sha256 of its text]
         self.goals: dict[str, list[list]] = {}
         send = server.send
 
@@ -76,7 +77,9 @@ class EvaluateActionServer:
         with self.lock:
             helds = list(self.goals.get(reply["id"], ()))
         for held in helds:
-            handle, _, ended = held
+            handle, _, ended, sha = held
+            if reply.get("request_sha256") != sha:
+                continue  # another goal's answer under this id (one refused for reusing it)
             if reply["status"] == "progress":
                 handle.publish_feedback(self.action.Feedback(trials_done=reply["trials_done"],
                                                              trials=reply["trials"]))
@@ -87,14 +90,15 @@ class EvaluateActionServer:
     def _execute(self, handle):
         key = bytes(handle.goal_id.uuid)
         id = handle.request.request_id or "action-" + key.hex()
-        held = [handle, None, threading.Event()]
+        text = C.evaluate_goal_text(handle.request, id)
+        held = [handle, None, threading.Event(), E.text_sha256(text)]
         with self.lock:
             self.goals.setdefault(id, []).append(held)
         try:
             self.log.info(f"goal {id!r} received")
             # a re-sent id the server holds: its current status (accepted, or the stored final
             # reply, which ends this goal too), never a second run
-            self.server.on_request(C.evaluate_goal_text(handle.request, id))
+            self.server.on_request(text)
             cancel_sent = False
             while not held[2].wait(CANCEL_POLL_S):
                 if not self.node.context.ok():

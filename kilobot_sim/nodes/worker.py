@@ -2,14 +2,15 @@
 else on the graph (no lockstep topic, no clock): `ros2 run kilobot_swarm worker`, what
 workers.launch.py, `kilobot-swarm launch workers|evolve` and the studies start.
 
-Goals with their ids arrive on the worker's request topic, wait in a queue, and run one at a time
+Goals with their ids arrive on the worker's Evaluate action (kilobot_sim.nodes.evaluate_action,
+its only interface on the graph besides rclpy's own), wait in a queue, and run one at a time
 on a thread of their own in chunks of trials (cancel is checked between chunks), so the executor
 keeps answering requests, cancels and parameter calls while the engine runs. Each goal gives one
 log line when it is accepted and one when it ends. The simulator node serves the same protocol
 beside its lockstep trials (the same EvaluateWorker).
 
 A lifecycle node (nodes/lifecycle.py): configure reads the parameters and creates the evaluate
-topics and action; only an active worker accepts goals: an inactive one answers each new goal
+action; only an active worker accepts goals: an inactive one answers each new goal
 busy, saying it is inactive (a pool sends it again later), and lets the goals it holds finish.
 With autostart (the default) it configures and activates itself at start.
 """
@@ -48,10 +49,10 @@ _WORKERS: list = []  # this process's evaluate workers (main() ends at once if o
 
 
 class EvaluateWorker:
-    """The evaluate protocol's server (protocol.EvaluateServer) on this node's topics: the
-    server's replies go out on the reply topic, goals run one at a time on this object's thread
-    in chunks of trials (cancel is checked between chunks), and a timer sends the running goal's
-    heartbeat. It accepts goals once activated (accept(True)); until then, and after
+    """The evaluate protocol's server (protocol.EvaluateServer) behind this node's Evaluate
+    action: the server's replies reach their goals through the action alone, goals run one at a
+    time on this object's thread in chunks of trials (cancel is checked between chunks), and a
+    timer sends the running goal's heartbeat. It accepts goals once activated (accept(True)); until then, and after
     accept(False), new goals are answered busy."""
 
     INACTIVE = "the worker is inactive (lifecycle): send it again once it is activated"
@@ -60,44 +61,24 @@ class EvaluateWorker:
         _WORKERS.append(self)
         self.node, self.log = node, node.get_logger()
         self.chunk_robot_ticks = chunk_robot_ticks
-        qos = C.evaluate_qos()
-        self.pub = node.create_publisher(C.EvaluateReplyMsg, C.TOPIC_EVALUATE_REPLY, qos)
-        self.server = EvaluateServer(self._send, self.log.warning, max_queued, max_robot_ticks,
-                                     on_accepted=self._accepted)
+        # no topic of its own: the action wraps the server's send (its replies reach the goals)
+        self.server = EvaluateServer(lambda text: None, self.log.warning, max_queued,
+                                     max_robot_ticks, on_accepted=self._accepted)
         self.server.refusing = self.INACTIVE
-        self.sub = node.create_subscription(C.EvaluateRequestMsg, C.TOPIC_EVALUATE_REQUEST,
-                                            self.on_request, qos)
         self.thread = threading.Thread(target=self._serve, name="evaluate", daemon=True)
         self.thread.start()
         # a heartbeat while a goal runs: clients time out on silence, not on a long engine call;
         # wall time whatever use_sim_time says (a worker's simulated time is no clock of the ROS
         # graph's, and a client's patience is measured in seconds of its own)
         self.timer = node.create_timer(HEARTBEAT_S, self.server.heartbeat, clock=steady_clock())
-        # the same goals as a typed action, where kilobot_interfaces is built
-        self.action = None
-        try:
-            from kilobot_sim.nodes.evaluate_action import EvaluateActionServer
+        # the goals' one way in (kilobot_interfaces missing: InterfacesMissing, one line)
+        from kilobot_sim.nodes.evaluate_action import EvaluateActionServer
 
-            self.action = EvaluateActionServer(node, self.server, max_queued)
-        except ImportError as exc:
-            self.log.info(f"string protocol only: {exc}")
-
-    def _send(self, text: str) -> None:
-        try:
-            self.pub.publish(C.EvaluateReplyMsg(data=text))
-        except Exception as exc:  # noqa: BLE001 - a shut-down context while stopping
-            if not self.server.stopping:
-                self.log.warning(f"could not publish a reply: {exc}")
+        self.action = EvaluateActionServer(node, self.server, max_queued)
 
     def _accepted(self, job, ahead: int) -> None:
         self.log.info(f"goal {job.id!r} accepted: {job.trials.size} trials of {job.cfg.robots} "
                       f"robots, profile {job.cfg.profile}, {ahead} ahead of it")
-
-    def on_request(self, msg) -> None:
-        try:
-            self.server.on_request(msg.data)
-        except Exception as exc:  # noqa: BLE001 - no request may end the worker
-            self.log.error(f"request handling failed: {type(exc).__name__}: {exc}")
 
     def _serve(self) -> None:
         while (job := self.server.next_job()) is not None:
@@ -152,11 +133,10 @@ class EvaluateWorker:
         self.thread.join(timeout=0.1)
 
     def destroy(self) -> None:
-        """stop(), and the worker's topics and timer off its node (a lifecycle cleanup)."""
+        """stop() (the action goes with its node), and the timer off the worker's node (a
+        lifecycle cleanup)."""
         self.stop()
         self.node.destroy_timer(self.timer)
-        self.node.destroy_subscription(self.sub)
-        self.node.destroy_publisher(self.pub)
 
     @property
     def busy(self) -> bool:
@@ -164,15 +144,15 @@ class EvaluateWorker:
 
 
 class WorkerNode(ManagedNode):
-    """A batch worker: its evaluate request and reply topics, and rclpy's own (rosout,
-    parameter events, parameter services, the lifecycle services). It has no lockstep and reads
+    """A batch worker: its Evaluate action, and rclpy's own (rosout, parameter events,
+    parameter services, the lifecycle services). It has no lockstep and reads
     no world profile: each goal names its own. use_sim_time is unused: its only timer (the
     heartbeat) is wall time.
 
     configure: reads max_queued_requests, max_request_robot_ticks, chunk_robot_ticks and creates
-    the evaluate topics and action; activate: goals are accepted; deactivate: new goals are
+    the evaluate action; activate: goals are accepted; deactivate: new goals are
     answered busy (inactive), those held finish; cleanup (refused while a goal is held): the
-    topics go; shutdown: main() returns, exit 0."""
+    action goes; shutdown: main() returns, exit 0."""
 
     def __init__(self, **kwargs):
         super().__init__(C.WORKER_NODE, **kwargs)
@@ -181,8 +161,8 @@ class WorkerNode(ManagedNode):
 
     def configure_node(self) -> None:
         self.worker = EvaluateWorker(self, *declare_worker_parameters(self))
-        self.get_logger().info(f"serving the evaluate protocol on "
-                               f"{self.resolve_topic_name(C.TOPIC_EVALUATE_REQUEST)}")
+        self.get_logger().info(f"serving the Evaluate action on "
+                               f"{C.evaluate_action_name(self.get_fully_qualified_name())}")
 
     def release(self) -> None:
         if self.worker is not None:
