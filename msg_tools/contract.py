@@ -66,14 +66,11 @@ Evaluate protocol (one typed action per worker; the goal's checks in msg_tools.e
   client checks.
 
 Services:
-  kilobot_evaluator/summary std_srvs/Trigger  refit now, and answer the summary as JSON (the dict
-                                               of summary_fields, schema kilobot-summary/1); the
-                                               typed summary is the latched topic. It stays a
-                                               Trigger so that `ros2 service call` and any client
-                                               without kilobot_interfaces can read it, and the
-                                               JSON keeps the evaluator log's names (t_f, lambda,
-                                               k, ...), as `kilobot-swarm launch swarm --json`
-                                               prints them
+  kilobot_evaluator/summary kilobot_interfaces/GetSummary  refit now, and answer the summary
+                                               (a kilobot_interfaces/Summary, the one the
+                                               latched topic carries; summary_fields gives its
+                                               dict, schema kilobot-summary/1, with the evaluator
+                                               log's names t_f, lambda, k, ...)
 
 The dict forms of a trial event and the summary (trial_event_fields, summary_fields) are the
 evaluator's log records and the launcher's output: the evaluator's log stays JSON lines, so a log
@@ -102,13 +99,13 @@ from geometry_msgs.msg import (Pose, PoseArray, PoseStamped, Quaternion, Transfo
                                TwistStamped)
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
-from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
 from kilobot_controllers.kernels import LEFT, RIGHT, STOP, STRAIGHT
 
-# message and service types of each topic and service below; TickMsg, HitMsg, EventMsg and
-# SummaryMsg are kilobot_interfaces' Tick, Hit, TrialEvent and Summary, looked up on first use
+# message and service types of each topic and service below; TickMsg, HitMsg, EventMsg,
+# SummaryMsg and SummarySrv are kilobot_interfaces' Tick, Hit, TrialEvent, Summary and
+# GetSummary, looked up on first use
 # (__getattr__ below): a module that imports this one runs where the interfaces are not built
 # until it uses one of them
 CmdMsg = TwistStamped
@@ -116,7 +113,6 @@ PosesMsg = PoseArray
 TargetMsg = PoseStamped
 ClockMsg = Clock
 MarkersMsg = MarkerArray
-SummarySrv = Trigger
 
 FRAME = "arena"
 #: the parent of FRAME on tf_static (RViz's default fixed frame)
@@ -454,9 +450,15 @@ def typed_interfaces():
 
 
 def __getattr__(name: str):
-    """TickMsg, HitMsg, EventMsg, SummaryMsg: the typed messages, imported on first use."""
+    """TickMsg, HitMsg, EventMsg, SummaryMsg, SummarySrv: the typed messages and the summary
+    service, imported on first use."""
     if name in _TYPED:
         return getattr(typed_interfaces(), _TYPED[name])
+    if name == "SummarySrv":
+        typed_interfaces()
+        from kilobot_interfaces.srv import GetSummary
+
+        return GetSummary
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 

@@ -325,7 +325,7 @@ def test_evaluator_log_survives_a_restart(tmp_path):
         # the restarted evaluator announces what it read back from its log
         assert spin_until(ex, lambda: summaries and summaries[-1]["trials"] == 2, 60, [ev2])
         reply = call(node, ex, C.SummarySrv, C.SERVICE_SUMMARY, C.SummarySrv.Request())
-        assert json.loads(reply.message)["trials"] == 2
+        assert C.summary_fields(reply.summary)["trials"] == 2
         events_pub = node.create_publisher(C.EventMsg, C.TOPIC_TRIAL_EVENTS, C.events_qos())
         assert spin_until(ex, lambda: events_pub.get_subscription_count() > 0, 60, [ev2])
         events_pub.publish(ends[2])

@@ -13,6 +13,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/FirstPassageFit.msg"
   "msg/Summary.msg"
   "msg/TrialEvent.msg"
+  "srv/GetSummary.srv"
   "action/Evaluate.action"
   DEPENDENCIES action_msgs rcl_interfaces
 )

@@ -234,8 +234,7 @@ class EvaluatorNode(Node):
 
     def on_summary(self, request, response):
         self._publish_summary()
-        response.success = True
-        response.message = json.dumps(self.summary)
+        response.summary = C.summary_msg(self.summary)
         return response
 
     def destroy_node(self):
