@@ -33,8 +33,7 @@ CANCEL_POLL_S = 0.1
 
 class EvaluateActionServer:
     """The action `<worker>/evaluate` for the worker node `node`, its goals served by `server`
-    (an EvaluateServer whose send this wraps: the replies to the action's ids reach their goals;
-    the send it wraps is the worker's own sink, which drops them).
+    (an EvaluateServer whose send this becomes: each reply reaches the goals of its id).
 
     It lives on a node of its own (`<worker>_action`, in the worker's namespace) spun by an
     executor on its own threads: a goal's execute callback waits for its final reply there,
@@ -49,13 +48,7 @@ class EvaluateActionServer:
         # id -> the action goals of that id (a re-sent goal is a second one), each
         # [goal handle, final reply or None, Event, sha256 of its text]
         self.goals: dict[str, list[list]] = {}
-        send = server.send
-
-        def send_and_route(text: str) -> None:
-            send(text)
-            self._route(text)
-
-        server.send = send_and_route
+        server.send = self._route  # the server's replies go to their goals, and nowhere else
         worker = node.get_fully_qualified_name()
         # not the process's --ros-args: a `-r __node:=worker_1` would name this node too, and its
         # parameter services would answer beside the worker's

@@ -48,7 +48,7 @@ class ManagedNode(LifecycleNode):
             self, "transition_listeners", 0, "readers of this node's transition events to "
             "discover before configure ends (a launch that activates the node once it is "
             "inactive: an event sent before the reader is matched never reaches it)", 0, 100)
-        self.configured = self.active = self.finalized = False
+        self.active = self.finalized = False
         self.config_error: Exception | None = None
         self.starting = False  # inside start(): its transitions log nothing (the node did not)
 
@@ -78,22 +78,21 @@ class ManagedNode(LifecycleNode):
                 why = exc if isinstance(exc, ConfigError) else traceback.format_exc()
                 self.get_logger().error(f"configure failed: {why}")
             return TransitionCallbackReturn.FAILURE
-        self.configured = True
         if not self.starting:
             self.get_logger().info("configured (inactive): activate to start")
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state) -> TransitionCallbackReturn:
-        self.active = True
-        self.on_active(True)
-        if not self.starting:
-            self.get_logger().info("active")
-        return TransitionCallbackReturn.SUCCESS
+        return self._switch(True, "active")
 
     def on_deactivate(self, state) -> TransitionCallbackReturn:
-        self.active = False
-        self.on_active(False)
-        self.get_logger().info("inactive: what runs now ends first")
+        return self._switch(False, "inactive: what runs now ends first")
+
+    def _switch(self, active: bool, line: str) -> TransitionCallbackReturn:
+        self.active = active
+        self.on_active(active)
+        if not self.starting:  # autostart's own activation logs nothing
+            self.get_logger().info(line)
         return TransitionCallbackReturn.SUCCESS
 
     def on_cleanup(self, state) -> TransitionCallbackReturn:
@@ -102,7 +101,6 @@ class ManagedNode(LifecycleNode):
             self.get_logger().warning(f"cleanup refused: {busy}")
             return TransitionCallbackReturn.FAILURE
         self.release()
-        self.configured = False
         return TransitionCallbackReturn.SUCCESS
 
     def on_shutdown(self, state) -> TransitionCallbackReturn:

@@ -61,7 +61,7 @@ class EvaluateWorker:
         _WORKERS.append(self)
         self.node, self.log = node, node.get_logger()
         self.chunk_robot_ticks = chunk_robot_ticks
-        # no topic of its own: the action wraps the server's send (its replies reach the goals)
+        # no topic of its own: the action below takes the server's send (replies reach goals)
         self.server = EvaluateServer(lambda text: None, self.log.warning, max_queued,
                                      max_robot_ticks, on_accepted=self._accepted)
         self.server.refusing = self.INACTIVE
