@@ -95,6 +95,7 @@ setup(
     version=VERSION,
     packages=["kilobot_sim", "kilobot_sim.commands", "kilobot_sim.nodes", "kilobot_sim.studies",
               "kilobot_controllers", "msg_tools"],
+    package_data={"kilobot_sim.nodes": ["fastdds_profiles.xml"]},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),

@@ -163,12 +163,22 @@ def action_client(node, executor, worker: str, procs=()):
     return client
 
 
-def accepted_goal(executor, client, goal, procs=(), feedback=None):
-    """The handle of an Evaluate goal, once the worker has accepted it."""
-    sent = client.send_goal_async(goal, feedback_callback=feedback)
-    assert spin_until(executor, sent.done, 60, procs)
-    assert sent.result().accepted
-    return sent.result()
+def accepted_goal(executor, client, goal, procs=(), feedback=None, resend_s=15.0):
+    """The handle of an Evaluate goal, once the worker has accepted it. A goal unanswered for
+    resend_s is sent again, as a WorkerPool does (a goal response can be lost while discovery
+    is still matching the worker's writer with this client's reader); the worker holds one goal
+    of a request_id however often it comes, so a re-sent goal that has one never runs twice."""
+    sent = []
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        sent.append(client.send_goal_async(goal, feedback_callback=feedback))
+        if spin_until(executor, lambda: any(s.done() for s in sent),
+                      min(resend_s, deadline - time.monotonic()), procs):
+            break
+    answered = [s for s in sent if s.done()]
+    assert answered, f"no goal response to {len(sent)} sends in 60 s"
+    assert answered[0].result().accepted
+    return answered[0].result()
 
 
 def goal_result(executor, handle, procs=(), timeout=300):

@@ -28,6 +28,8 @@ def test_install_into_a_prefix_gives_the_ros2_run_layout(tmp_path):
                 "ga_driver", "worker"):
         assert (prefix / "lib/kilobot_swarm" / exe).is_file(), exe
     assert not (prefix / "bin").exists()
+    # the Fast DDS profiles every node starts with (package data, kilobot_sim.nodes.processes)
+    assert list(prefix.glob("lib/python3*/site-packages/kilobot_sim/nodes/fastdds_profiles.xml"))
     site = next((prefix / "lib").glob("python3*/site-packages"))
     for pkg in ("kilobot_sim", "kilobot_sim/commands", "kilobot_sim/nodes", "kilobot_sim/studies",
                 "kilobot_controllers", "msg_tools"):

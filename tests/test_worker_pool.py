@@ -53,15 +53,9 @@ def test_a_re_sent_goal_runs_once_and_every_goal_of_its_id_ends_with_its_result(
     with node_processes(tmp_path) as nodes, listener(nodes.domain) as (node, ex):
         worker = nodes.start("worker", N.WORKER, "--ros-args", "-r", "__node:=resend_worker")
         client = action_client(node, ex, "/resend_worker", [worker])
-        # a goal response sent before the worker has matched this client's response reader is
-        # lost (Fast DDS: "failed to send response (timeout)"), as a pool's re-send covers: send
-        # one goal until its response comes, so the two below are not lost to discovery
-        warm = _goal("warm-up", 1, 1, 60.0)
-        for _ in range(12):
-            if spin_until(ex, client.send_goal_async(warm).done, 5, [worker]):
-                break
-        else:
-            raise AssertionError("no goal response from the worker within 60 s")
+        # one goal answered first (re-sent until it is), so that the two raw sends below are
+        # not lost to discovery still under way
+        accepted_goal(ex, client, _goal("warm-up", 1, 1, 60.0), [worker], resend_s=5.0)
         goal = _goal("twice", 3, 3, 60.0)
         # the second goal before the first's answer, as a client that heard nothing re-sends
         sent = [client.send_goal_async(goal), client.send_goal_async(goal)]

@@ -108,6 +108,7 @@ def run_node(prog: str, description: str, body, args=None, add_options=None, sto
     topics' messages, contract.InterfacesMissing), is one line and exit 1; Ctrl-C, SIGTERM, or
     the context shut down under a call is a clean stop (exit `stopped`). The body appends
     callables to `cleanup` (its nodes' destroy_node); they run last to first."""
+    import os
     import sys
 
     import rclpy
@@ -117,9 +118,12 @@ def run_node(prog: str, description: str, body, args=None, add_options=None, sto
     from kilobot_sim.config import ConfigError
     from msg_tools.contract import InterfacesMissing
 
+    from kilobot_sim.nodes.processes import fastdds_profiles
+
     argv = sys.argv if args is None else args
     opts = node_options(prog, description, argv, add_options)
     interrupted = note_interrupts()
+    fastdds_profiles(os.environ)  # read by Fast DDS when rclpy.init makes the participant
     rclpy.init(args=argv)
     cleanup: list = []
     try:

@@ -1,19 +1,36 @@
 """Process hygiene for node processes, apart from the ROS contract (msg_tools keeps names, QoS,
-payloads and conversions): the DDS environment a run's processes start with, and the Fast DDS
-shared-memory segments a killed participant leaves behind. Imports no ROS, so the launcher and the
-tests can use it before rclpy is loaded."""
+payloads and conversions): the DDS environment a run's processes start with, the Fast DDS
+profiles every node of this package starts with, and the Fast DDS shared-memory segments a killed
+participant leaves behind. Imports no ROS, so the launcher and the tests can use it before rclpy
+is loaded."""
 from __future__ import annotations
 
 import os
+from pathlib import Path
+
+#: Fast DDS's environment variable for an XML profiles file (Fast DDS 2.x, as Jazzy ships it)
+PROFILES_VARIABLE = "FASTRTPS_DEFAULT_PROFILES_FILE"
+#: the profiles file: a service waits up to 5 s (not Fast DDS's 100 ms) for a new client's
+#: response reader before it answers (the file says why)
+PROFILES_FILE = Path(__file__).with_name("fastdds_profiles.xml")
+
+
+def fastdds_profiles(env) -> None:
+    """Point Fast DDS at this package's profiles file in `env` (a dict, or os.environ before
+    rclpy.init) unless the user named a profiles file of their own (either Fast DDS spelling)."""
+    if PROFILES_FILE.is_file() and not env.get(PROFILES_VARIABLE) \
+            and not env.get("FASTDDS_DEFAULT_PROFILES_FILE"):
+        env[PROFILES_VARIABLE] = str(PROFILES_FILE)
 
 
 def dds_environment(env: dict, domain: int | None = None) -> dict:
-    """Environment for node processes: discovery kept on this host and a domain of the run's
-    own, each unless the user already set it."""
+    """Environment for node processes: discovery kept on this host, a domain of the run's own
+    and this package's Fast DDS profiles, each unless the user already set it."""
     env = dict(env)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     if domain is not None:
         env.setdefault("ROS_DOMAIN_ID", str(domain))
+    fastdds_profiles(env)
     return env
 
 
