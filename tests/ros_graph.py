@@ -22,6 +22,7 @@ def ros_env(domain: int) -> dict:
     env = dds_environment(os.environ)
     env["ROS_DOMAIN_ID"] = str(domain)  # always the test's own domain
     env["PYTHONUNBUFFERED"] = "1"
+    env["PYTHONFAULTHANDLER"] = "1"  # a node that crashes leaves its threads' stacks in its log
     return env
 
 

@@ -20,6 +20,7 @@ import threading
 from rclpy.action import ActionServer, CancelResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
+from rclpy.logging import LoggingSeverity
 from rclpy.node import Node
 
 from kilobot_sim.nodes import spin_in_background
@@ -95,7 +96,10 @@ class EvaluateActionServer:
             cancel_sent = False
             while not held[2].wait(CANCEL_POLL_S):
                 if not self.node.context.ok():
-                    handle.abort()
+                    # the process is stopping: no client can hear an abort now, and the handles
+                    # are left alone (destroy says why); rclpy's own abort of an unended goal
+                    # fails quietly then, without its warning (the logger of rclpy's server)
+                    self.log.get_child("action_server").set_level(LoggingSeverity.ERROR)
                     return self.action.Result(status="failed", reason="the worker stopped")
                 if handle.is_cancel_requested and not cancel_sent:
                     # the goal is canceling now: its cancelled reply (at once for a queued goal,
@@ -127,6 +131,15 @@ class EvaluateActionServer:
         return CancelResponse.ACCEPT
 
     def destroy(self) -> None:
+        """Stop serving; destroy the action's handles only while the context is up (a lifecycle
+        cleanup, which waits until no goal is held). rclpy 7.1's Executor.shutdown does not wait
+        for the callbacks in flight (it tests the flag it has just set), so when the process is
+        stopping (context down) this executor's threads may still be ending their goals on these
+        handles (abort, result, status): destroying them under those calls crashed a worker with
+        SIGSEGV on SIGINT in CI. The process's end takes them then."""
         self.executor.shutdown(timeout_sec=1.0)
+        if not self.node.context.ok():
+            return
+        self.thread.join(timeout=2.0)
         self.server_handle.destroy()
         self.node.destroy_node()
