@@ -358,13 +358,19 @@ def test_ros2_param_reads_every_robot_and_sets_only_the_rates(ros2_kit, tmp_path
                     "--ros-args", "-p", "rho:=0.5")
         nodes.start("simulator", N.SIMULATOR, "--ros-args", "-p", "robots:=2", "-p", "trials:=0")
 
+        deadline = time.monotonic() + 120
+
         def ros2(*args):
-            out = subprocess.run(["ros2", *args], env=env, capture_output=True, text=True,
-                                 timeout=120)
-            return out.stdout.strip() + out.stderr.strip()
+            # the first call starts the CLI's daemon but answers from a node of its own; the
+            # daemon may not know a node yet on the next call: ask again until it does
+            while True:
+                out = subprocess.run(["ros2", *args], env=env, capture_output=True, text=True,
+                                     timeout=120)
+                said = out.stdout.strip() + out.stderr.strip()
+                if said != "Node not found" or time.monotonic() > deadline:
+                    return said
 
         try:  # the CLI's daemon (of this domain) holds the graph between calls; stopped last
-            deadline = time.monotonic() + 120
             while not {"/kilobot_1", "/kilobot_simulator"} <= set(ros2("node", "list").split()):
                 assert time.monotonic() < deadline, "nodes not discovered"
             assert ros2("param", "get", "/kilobot_1", "rho") == "Double value is: 0.5"
