@@ -169,6 +169,8 @@ def accepted_goal(executor, client, goal, procs=(), feedback=None, resend_s=15.0
     resend_s is sent again, as a WorkerPool does (a goal response can be lost while discovery
     is still matching the worker's writer with this client's reader); the worker holds one goal
     of a request_id however often it comes, so a re-sent goal that has one never runs twice."""
+    if not goal.request_id:
+        resend_s = 60.0  # without one, a re-sent goal would be a second goal
     sent = []
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:

@@ -1,10 +1,12 @@
 """The Fast DDS profiles every node of the package starts with (kilobot_sim.nodes.processes): a
 service's response writer waits long enough for a new client's reader before it answers."""
 import os
+import signal
 import xml.etree.ElementTree as ET
 
 from kilobot_sim.nodes import run_node
-from kilobot_sim.nodes.processes import PROFILES_FILE, PROFILES_VARIABLE, dds_environment
+from kilobot_sim.nodes.processes import (PROFILES_FILE, PROFILES_VARIABLE, dds_environment,
+                                         fastdds_profiles)
 
 NS = {"dds": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
 #: Fast DDS's default max_blocking_time, which rmw_fastrtps uses as the wait for a client's reader
@@ -34,15 +36,35 @@ def test_node_processes_get_the_profiles_unless_the_user_named_their_own():
         assert env.get(PROFILES_VARIABLE, "mine.xml") == "mine.xml"
 
 
+def test_a_user_default_profiles_file_in_the_working_folder_is_left_to_fast_dds(tmp_path):
+    (tmp_path / "DEFAULT_FASTRTPS_PROFILES.xml").write_text("<dds/>")
+    env = {}
+    fastdds_profiles(env, str(tmp_path))
+    assert PROFILES_VARIABLE not in env
+    env = {"SKIP_DEFAULT_XML_FILE": "1"}  # Fast DDS skips that file then: ours applies
+    fastdds_profiles(env, str(tmp_path))
+    assert env[PROFILES_VARIABLE] == str(PROFILES_FILE)
+
+
 def test_a_node_started_without_the_variable_sets_it_before_rclpy_init(monkeypatch):
     """`ros2 run` starts a node in the user's environment: the node points Fast DDS at the
     profiles itself, before rclpy.init makes its participant."""
+    import rclpy
+
     monkeypatch.delenv(PROFILES_VARIABLE, raising=False)
     monkeypatch.delenv("FASTDDS_DEFAULT_PROFILES_FILE", raising=False)
-    seen = {}
+    seen, init = {}, rclpy.init
 
-    def body(opts, cleanup):
-        seen["value"] = os.environ.get(PROFILES_VARIABLE)
+    def recording_init(*args, **kwargs):
+        seen["at init"] = os.environ.get(PROFILES_VARIABLE)
+        return init(*args, **kwargs)
 
-    assert run_node("probe", "a probe", body, args=["probe"]) == 0
-    assert seen["value"] == str(PROFILES_FILE)
+    monkeypatch.setattr(rclpy, "init", recording_init)
+    # run_node ends by ignoring further Ctrl-C (a node's last moments): not in this process
+    handlers = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGHUP)}
+    try:
+        assert run_node("probe", "a probe", lambda opts, cleanup: None, args=["probe"]) == 0
+    finally:
+        for sig, handler in handlers.items():
+            signal.signal(sig, handler)
+    assert seen["at init"] == str(PROFILES_FILE)

@@ -46,6 +46,7 @@ class EvaluateActionServer:
         self.server = server
         self.action = C.evaluate_action()
         self.lock = threading.Lock()
+        self.ending = threading.Event()  # the process is stopping (destroy(release=False))
         # id -> the action goals of that id (a re-sent goal is a second one), each
         # [goal handle, final reply or None, Event, sha256 of its text]
         self.goals: dict[str, list[list]] = {}
@@ -95,10 +96,11 @@ class EvaluateActionServer:
             self.server.on_request(text)
             cancel_sent = False
             while not held[2].wait(CANCEL_POLL_S):
-                if not self.node.context.ok():
-                    # the process is stopping: no client can hear an abort now, and the handles
-                    # are left alone (destroy says why); rclpy's own abort of an unended goal
-                    # fails quietly then, without its warning (the logger of rclpy's server)
+                if self.ending.is_set() or not self.node.context.ok():
+                    # the process is stopping: end without touching the handles (destroy says
+                    # why); rclpy then aborts the unended goal itself (an error inside its task
+                    # where the context is gone, which nothing prints), without its warning
+                    # (the logger of rclpy's server)
                     self.log.get_child("action_server").set_level(LoggingSeverity.ERROR)
                     return self.action.Result(status="failed", reason="the worker stopped")
                 if handle.is_cancel_requested and not cancel_sent:
@@ -130,15 +132,18 @@ class EvaluateActionServer:
         not started yet (a cancel sent right after the acceptance)."""
         return CancelResponse.ACCEPT
 
-    def destroy(self) -> None:
-        """Stop serving; destroy the action's handles only while the context is up (a lifecycle
-        cleanup, which waits until no goal is held). rclpy 7.1's Executor.shutdown does not wait
-        for the callbacks in flight (it tests the flag it has just set), so when the process is
-        stopping (context down) this executor's threads may still be ending their goals on these
-        handles (abort, result, status): destroying them under those calls crashed a worker with
-        SIGSEGV on SIGINT in CI. The process's end takes them then."""
+    def destroy(self, release: bool) -> None:
+        """Stop serving. release (a lifecycle cleanup, refused while a goal is held): the
+        action's handles and node are destroyed. Not release (the process is stopping): they are
+        left to the process's end, because rclpy 7.1's Executor.shutdown does not wait for the
+        callbacks in flight (it tests the flag it has just set), and this executor's threads may
+        still be ending goals on them (status, result): destroying them under those calls crashed
+        a worker with SIGSEGV on SIGINT in CI. Whether the context is down yet says nothing here
+        (rclpy shuts it down on a thread of its own after a signal, and never on SIGHUP)."""
+        if not release:
+            self.ending.set()
         self.executor.shutdown(timeout_sec=1.0)
-        if not self.node.context.ok():
+        if not release:
             return
         self.thread.join(timeout=2.0)
         self.server_handle.destroy()

@@ -15,10 +15,18 @@ PROFILES_VARIABLE = "FASTRTPS_DEFAULT_PROFILES_FILE"
 PROFILES_FILE = Path(__file__).with_name("fastdds_profiles.xml")
 
 
-def fastdds_profiles(env) -> None:
+#: the profiles file Fast DDS also loads from the working folder (unless SKIP_DEFAULT_XML_FILE=1)
+USER_DEFAULT_FILE = "DEFAULT_FASTRTPS_PROFILES.xml"
+
+
+def fastdds_profiles(env, cwd: str = ".") -> None:
     """Point Fast DDS at this package's profiles file in `env` (a dict, or os.environ before
-    rclpy.init) unless the user named a profiles file of their own (either Fast DDS spelling)."""
-    if PROFILES_FILE.is_file() and not env.get(PROFILES_VARIABLE) \
+    rclpy.init) unless the user has profiles of their own: a file named in the variable (or in
+    Fast DDS 3's spelling), or the DEFAULT_FASTRTPS_PROFILES.xml in the working folder `cwd`
+    that Fast DDS would load after ours (its profile of the same name would then be refused)."""
+    own_default = env.get("SKIP_DEFAULT_XML_FILE") != "1" \
+        and os.path.isfile(os.path.join(cwd, USER_DEFAULT_FILE))
+    if PROFILES_FILE.is_file() and not own_default and not env.get(PROFILES_VARIABLE) \
             and not env.get("FASTDDS_DEFAULT_PROFILES_FILE"):
         env[PROFILES_VARIABLE] = str(PROFILES_FILE)
 

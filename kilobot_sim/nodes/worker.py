@@ -124,10 +124,12 @@ class EvaluateWorker:
             job = self.server.running or next(iter(self.server.queue), None)
         return None if job is None else f"goal {job.id!r} is queued or running"
 
-    def stop(self) -> None:
+    def stop(self, release: bool = False) -> None:
+        """Stop serving (the process is stopping; release: a lifecycle cleanup, which also
+        destroys the action's handles: EvaluateActionServer.destroy)."""
         self.server.stop()
         if self.action is not None:
-            self.action.destroy()
+            self.action.destroy(release)
             self.action = None
         # a daemon thread: a chunk in flight ends with the process (main() does not wait)
         self.thread.join(timeout=0.1)
@@ -135,7 +137,7 @@ class EvaluateWorker:
     def destroy(self) -> None:
         """stop() (the action goes with its node), and the timer off the worker's node (a
         lifecycle cleanup)."""
-        self.stop()
+        self.stop(release=True)
         self.node.destroy_timer(self.timer)
 
     @property
