@@ -402,14 +402,20 @@ def _ros2_lifecycle(env):
 
 
 def _wait_for_state(lifecycle, node: str, state: str, procs) -> None:
-    """`ros2 lifecycle get` until it names `state` (discovery: the CLI's daemon learns the
-    graph), failing at once if a process ends."""
+    """`ros2 lifecycle get` until it names `state`, and `ros2 lifecycle nodes` until it lists
+    the node (discovery: the CLI's daemon learns the graph), failing at once if a process
+    ends."""
     import time
 
     deadline = time.monotonic() + 120
     while (got := lifecycle("get", node)) != state:
         assert all(p.poll() is None for p in procs), got
         assert time.monotonic() < deadline, got
+    # the first call spawned the CLI's daemon but answered from a node of its own: wait until
+    # the daemon, which answers every later call, lists the node too
+    while node not in (listed := lifecycle("nodes")).split():
+        assert all(p.poll() is None for p in procs), listed
+        assert time.monotonic() < deadline, f"the ros2 CLI's daemon lists no {node}: {listed!r}"
 
 
 def test_ros2_lifecycle_drives_the_simulator_of_a_ros2_launch_swarm(colcon_workspace, ros2_kit,
