@@ -4,12 +4,12 @@ import signal
 import numba
 import pytest
 
-# Tests that start ROS nodes keep discovery on this host and use their own domain.
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-# ...and the package's Fast DDS profiles, as its nodes do (the tests' own servers answer too)
-from kilobot_sim.nodes.processes import fastdds_profiles  # noqa: E402
+# Tests that start ROS nodes keep discovery on this host (each uses its own domain) and the
+# package's Fast DDS profiles, as its nodes do (the tests' own servers answer too): the
+# environment the launcher gives its children.
+from kilobot_sim.nodes.processes import dds_environment  # noqa: E402
 
-fastdds_profiles(os.environ)
+os.environ.update(dds_environment(os.environ))
 
 # A test run started as a background job of a non-interactive shell (`pytest &`, nohup) inherits
 # SIGINT ignored, and so would every process it starts: the tests that stop a launch or a node

@@ -13,8 +13,6 @@ PROFILES_VARIABLE = "FASTRTPS_DEFAULT_PROFILES_FILE"
 #: the profiles file: a service waits up to 5 s (not Fast DDS's 100 ms) for a new client's
 #: response reader before it answers (the file says why)
 PROFILES_FILE = Path(__file__).with_name("fastdds_profiles.xml")
-
-
 #: the profiles file Fast DDS also loads from the working folder (unless SKIP_DEFAULT_XML_FILE=1)
 USER_DEFAULT_FILE = "DEFAULT_FASTRTPS_PROFILES.xml"
 
